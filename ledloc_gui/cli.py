@@ -1,0 +1,58 @@
+"""The headless ``ledloc`` command.
+
+Each sub-command lives in ``ledloc_gui/commands/<name>.py`` and provides
+``register(subparsers)``, which adds its parser and sets ``func`` to a function taking the
+parsed arguments and returning an exit code. Bad input ends in one clear line on stderr
+and a non-zero exit, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+
+from . import __version__, commands
+from .commands import UserError
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, not the usage dump, then exit 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog="ledloc", description="ledloc: LED-chip visual localization, headless.")
+    p.add_argument("--version", action="version", version=f"ledloc {__version__}")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for mod in sorted(m.name for m in pkgutil.iter_modules(commands.__path__)):
+        if not mod.startswith("_"):
+            importlib.import_module(f"{commands.__name__}.{mod}").register(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except UserError as exc:
+        print(f"ledloc {args.command}: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"ledloc {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # a device fault or a bug: still one line, never a traceback
+        from .hardware.errors import DeviceError
+
+        kind = "" if isinstance(exc, DeviceError) else f"{type(exc).__name__}: "
+        print(f"ledloc {args.command}: {kind}{exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Pure computation: detection, calibration, positioning, analysis. Never imports Qt."""

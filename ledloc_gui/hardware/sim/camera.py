@@ -1,0 +1,86 @@
+"""The simulated camera plugin: frames rendered from the simulated station."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..camera import Camera, Frame
+from ..errors import CameraError
+from .station import MODES, SimStation, shared_station
+
+
+class SimCamera(Camera):
+    """A camera on a SimStation. Delivers at most ``frame_rate`` frames per second of the
+    station's clock, each rendered at the table's true position when it is grabbed."""
+
+    def __init__(self, station: SimStation | None = None, mode: str = "fast",
+                 preset: str = "default", seed: int = 0):
+        if mode not in MODES:
+            raise ValueError(f"unknown render mode {mode!r}; choose one of: {', '.join(MODES)}")
+        self._station = station
+        self._preset, self._seed = preset, seed
+        self.mode = mode
+        self._open = False
+        self._next_t = 0.0
+        self._index = 0
+        self.name = "simulated camera"
+
+    @property
+    def station(self) -> SimStation:
+        if self._station is None:
+            self._station = shared_station(self._preset, self._seed)
+        return self._station
+
+    def open(self) -> None:
+        self._open = True
+        self._next_t = self.station.clock.now()
+
+    def close(self) -> None:
+        self._open = False
+
+    @property
+    def is_open(self) -> bool:
+        return self._open
+
+    @property
+    def sensor_size(self) -> tuple[int, int]:
+        p = self.station.camera
+        return p.width, p.height
+
+    def grab(self) -> Frame:
+        if not self._open:
+            raise CameraError("The simulated camera is not open.", hint="Open it before grabbing.")
+        st = self.station
+        clock = st.clock
+        # the sensor delivers on its own frame clock; wait for the next slot plus the exposure
+        wait = self._next_t - clock.now()
+        if wait > 0:
+            clock.sleep(wait)
+        p = st.camera
+        clock.sleep(p.exposure_ms / 1000.0)
+        img, truth = st.frame(self.mode)
+        self._next_t = clock.now() + 1.0 / p.frame_rate
+        self._index += 1
+        return Frame(img, truth["time_s"], p.exposure_ms, p.gain, self._index, {"truth": truth})
+
+    def settings(self) -> dict[str, Any]:
+        p = self.station.camera
+        return {"exposure_ms": p.exposure_ms, "gain": p.gain, "render_mode": self.mode}
+
+    def set(self, name: str, value: Any) -> None:
+        if name == "exposure_ms":
+            v = float(value)
+            if not 0.01 <= v <= 1000:
+                raise ValueError("exposure must be between 0.01 and 1000 ms")
+            self.station.set_camera(exposure_ms=v)
+        elif name == "gain":
+            v = float(value)
+            if not 0.1 <= v <= 16:
+                raise ValueError("gain must be between 0.1 and 16")
+            self.station.set_camera(gain=v)
+        elif name == "render_mode":
+            if value not in MODES:
+                raise ValueError(f"render mode must be one of: {', '.join(MODES)}")
+            self.mode = value
+        else:
+            super().set(name, value)

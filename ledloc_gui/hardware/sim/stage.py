@@ -1,0 +1,108 @@
+"""The simulated stage plugin: the Stage interface straight on the simulated table.
+
+(The GRBL driver talking to the simulated GRBL controller is the other way to reach the
+same table; this one has no serial layer.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import DeviceTimeout, StageAlarm
+from ..stage import Stage, StageState, StageStatus, Travel
+from .station import SimStation, shared_station
+
+
+class SimStage(Stage):
+    def __init__(self, station: SimStation | None = None, preset: str = "default", seed: int = 0):
+        self._station = station
+        self._preset, self._seed = preset, seed
+        self._connected = False
+        self._jogging = False
+        self.name = "simulated table"
+
+    @property
+    def station(self) -> SimStation:
+        if self._station is None:
+            self._station = shared_station(self._preset, self._seed)
+        return self._station
+
+    @property
+    def table(self):
+        return self.station.table
+
+    def connect(self) -> None:
+        self._connected = True
+
+    def close(self) -> None:
+        if self._connected:
+            self.table.stop()
+        self._connected = False
+
+    @property
+    def travel(self) -> Travel:
+        return self.table.params.travel
+
+    def status(self) -> StageStatus:
+        tb = self.table
+        x, y = tb.encoder()
+        if not self._connected:
+            state = StageState.DISCONNECTED
+        elif tb.alarm:
+            state = StageState.ALARM
+        elif tb.is_moving():
+            state = StageState.JOG if self._jogging else StageState.MOVING
+        elif tb.held:
+            state = StageState.HOLD
+        else:
+            self._jogging = False
+            state = StageState.IDLE
+        return StageStatus(state, float(x), float(y), float(tb.speed()), tb.alarm or "")
+
+    def _check_alarm(self):
+        if self.table.alarm:
+            raise StageAlarm(f"The table is in alarm ({self.table.alarm}).", hint="Unlock or home it first.")
+
+    def home(self) -> None:
+        self.table.home()
+        self.table.wait_idle()
+
+    def unlock(self) -> None:
+        self.table.unlock()
+
+    def move_to(self, x_um: float, y_um: float, speed_um_s: float | None = None, wait: bool = True) -> None:
+        self._check_alarm()
+        self.check_travel(x_um, y_um)
+        if self.table.is_moving():
+            self.wait_idle()
+        self._jogging = False
+        self.table.move_to(x_um, y_um, speed_um_s)
+        if wait:
+            self.wait_idle()
+
+    def jog(self, dx_um: float, dy_um: float, speed_um_s: float) -> None:
+        self._check_alarm()
+        x, y = self.table.encoder()
+        tr = self.travel
+        # a jog stops at the travel limit rather than being refused (as GRBL's soft-limit jog does)
+        tx = float(np.clip(x + dx_um, tr.x_min, tr.x_max))
+        ty = float(np.clip(y + dy_um, tr.y_min, tr.y_max))
+        if self.table.is_moving():
+            self.table.stop()
+            self.table.wait_idle(settle=False)
+        self._jogging = True
+        self.table.move_to(tx, ty, speed_um_s)
+
+    def jog_cancel(self) -> None:
+        self.table.stop()
+
+    def stop(self) -> None:
+        self.table.stop()
+
+    def wait_idle(self, timeout_s: float | None = None) -> None:
+        tb = self.table
+        end = tb.motion_end_time + tb.params.settle_s
+        if timeout_s is not None and end - tb.clock.now() > timeout_s:
+            tb.clock.sleep(timeout_s)
+            raise DeviceTimeout(f"The table did not stop within {timeout_s:.1f} s.")
+        tb.wait_idle()

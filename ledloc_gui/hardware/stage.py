@@ -1,0 +1,110 @@
+"""The Stage interface every X-Y table plugin implements. Lengths in µm, speeds in µm/s."""
+
+from __future__ import annotations
+
+import abc
+import enum
+from dataclasses import dataclass
+
+
+class StageState(enum.Enum):
+    IDLE = "idle"
+    MOVING = "moving"
+    JOG = "jog"
+    HOLD = "hold"
+    HOMING = "homing"
+    ALARM = "alarm"
+    DISCONNECTED = "disconnected"
+
+
+@dataclass(frozen=True)
+class StageStatus:
+    state: StageState
+    x_um: float
+    y_um: float
+    feed_um_s: float = 0.0
+    message: str = ""
+
+
+@dataclass(frozen=True)
+class Travel:
+    """Allowed table positions, inclusive, in µm."""
+
+    x_min: float = 0.0
+    x_max: float = 300_000.0
+    y_min: float = 0.0
+    y_max: float = 300_000.0
+
+    def contains(self, x: float, y: float, tol: float = 1e-6) -> bool:
+        return (self.x_min - tol <= x <= self.x_max + tol) and (self.y_min - tol <= y <= self.y_max + tol)
+
+    def describe(self) -> str:
+        return (f"X {self.x_min / 1000:.3f}..{self.x_max / 1000:.3f} mm, "
+                f"Y {self.y_min / 1000:.3f}..{self.y_max / 1000:.3f} mm")
+
+
+class Stage(abc.ABC):
+    """An X-Y table. Moves block until arrival unless ``wait=False``."""
+
+    name: str = "stage"
+
+    @abc.abstractmethod
+    def connect(self) -> None: ...
+
+    @abc.abstractmethod
+    def close(self) -> None: ...
+
+    @property
+    @abc.abstractmethod
+    def travel(self) -> Travel: ...
+
+    @abc.abstractmethod
+    def status(self) -> StageStatus: ...
+
+    def position(self) -> tuple[float, float]:
+        """Encoder position in µm."""
+        st = self.status()
+        return st.x_um, st.y_um
+
+    @abc.abstractmethod
+    def home(self) -> None: ...
+
+    @abc.abstractmethod
+    def unlock(self) -> None: ...
+
+    @abc.abstractmethod
+    def move_to(self, x_um: float, y_um: float, speed_um_s: float | None = None, wait: bool = True) -> None: ...
+
+    def move_by(self, dx_um: float, dy_um: float, speed_um_s: float | None = None, wait: bool = True) -> None:
+        x, y = self.position()
+        self.move_to(x + dx_um, y + dy_um, speed_um_s, wait)
+
+    @abc.abstractmethod
+    def jog(self, dx_um: float, dy_um: float, speed_um_s: float) -> None:
+        """Start a relative jog and return at once; jog_cancel() stops it."""
+
+    @abc.abstractmethod
+    def jog_cancel(self) -> None: ...
+
+    @abc.abstractmethod
+    def wait_idle(self, timeout_s: float | None = None) -> None: ...
+
+    @abc.abstractmethod
+    def stop(self) -> None:
+        """Halt the table at once (decelerate to rest); the remaining move is dropped."""
+
+    def check_travel(self, x_um: float, y_um: float) -> None:
+        from .errors import TravelLimitError
+
+        if not self.travel.contains(x_um, y_um):
+            raise TravelLimitError(
+                f"Move to X {x_um / 1000:.3f} mm, Y {y_um / 1000:.3f} mm refused: outside the table's travel "
+                f"({self.travel.describe()}).",
+                hint="Choose a target inside the travel.")
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
