@@ -1,0 +1,90 @@
+"""``ledloc simulate``: accurate-mode frames of the simulated station, with the truth beside each."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+
+import cv2
+import numpy as np
+
+from . import UserError
+from ._io import ensure_writable_dir, positive_int, write_atomic, write_json_atomic
+
+
+def register(sub) -> None:
+    from ..hardware.sim.presets import PRESETS
+    from ..hardware.sim.wafer import CHIP_TYPES
+
+    p = sub.add_parser(
+        "simulate", help="render simulated frames (PNG) with their truth (JSON)",
+        description="Render accurate-mode frames of the simulated station while the table steps across "
+                    "the wafer. Each frame NAME.png gets NAME.json beside it with the truth: every whole "
+                    "chip in view in pixel coordinates (centre of the top-left pixel = (0, 0)), the camera "
+                    "parameters and the table position.")
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="station preset (default: default)")
+    p.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same frames")
+    p.add_argument("--frames", type=positive_int, default=1, metavar="N", help="number of frames (default 1)")
+    p.add_argument("--chip", choices=sorted(CHIP_TYPES), help="chip type on the wafer (default: the preset's)")
+    p.add_argument("--mode", choices=("accurate", "fast"), default="accurate",
+                   help="render mode; accurate (default) is for measurements, fast for live view")
+    p.add_argument("--out", required=True, metavar="DIR", help="folder for the frames (created if missing)")
+    p.add_argument("--json", action="store_true", help="print a JSON summary instead of one line per frame")
+    p.set_defaults(func=run)
+
+
+def raster_positions(centre: np.ndarray, step: np.ndarray, n: int) -> list[np.ndarray]:
+    """n table positions in S order on a square-ish raster around centre."""
+    cols = max(1, math.ceil(math.sqrt(n)))
+    rows = math.ceil(n / cols) if n else 0
+    out = []
+    for r in range(rows):
+        order = range(cols) if r % 2 == 0 else range(cols - 1, -1, -1)
+        for c in order:
+            if len(out) < n:
+                off = np.array([c - (cols - 1) / 2, r - (rows - 1) / 2]) * step
+                out.append(centre + off)
+    return out
+
+
+def run(args) -> int:
+    from ..hardware.sim.clock import VirtualClock
+    from ..hardware.sim.presets import preset, with_chip
+    from ..hardware.sim.station import SimStation
+
+    out = ensure_writable_dir(args.out)
+    cfg = preset(args.preset)
+    if args.chip:
+        cfg = with_chip(cfg, args.chip)
+    st = SimStation(cfg, seed=args.seed, clock=VirtualClock(), preset_name=args.preset)
+    p = st.camera
+    step = np.array([p.width, p.height]) * p.scale_um_per_px * 0.6
+    written = []
+    for i, pos in enumerate(raster_positions(np.asarray(cfg.wafer.centre_um, float), step, args.frames)):
+        try:
+            st.table.move_to(*pos)
+        except Exception as exc:
+            raise UserError(f"frame {i}: {exc}") from None
+        st.table.wait_idle()
+        img, truth = st.frame(args.mode)
+        name = f"frame_{i:04d}"
+        ok, png = cv2.imencode(".png", img)
+        if not ok:
+            raise UserError(f"could not encode frame {i} as PNG")
+        try:
+            write_atomic(out / f"{name}.png", png.tobytes())
+            truth["image"] = f"{name}.png"
+            write_json_atomic(out / f"{name}.json", truth)
+        except OSError as exc:
+            raise UserError(f"cannot write into {str(out)!r}: {exc.strerror or exc}") from None
+        written.append({"image": str(out / f"{name}.png"), "truth": str(out / f"{name}.json"),
+                        "chips": len(truth["chips"]), "table_um": truth["table"]["encoder_um"]})
+        if not args.json:
+            print(f"{out / (name + '.png')}: {len(truth['chips'])} whole chips, table at "
+                  f"X {pos[0] / 1000:.3f} mm, Y {pos[1] / 1000:.3f} mm")
+    if args.json:
+        json.dump({"preset": args.preset, "seed": args.seed, "frames": written,
+                   "truth_params": st.truth_params()}, sys.stdout, indent=1)
+        print()
+    return 0

@@ -1,0 +1,99 @@
+"""The accurate renderer draws chips where the analytic projection puts them."""
+
+import numpy as np
+import pytest
+
+from ledloc_gui.hardware.sim.render import expose, scene_accurate
+from simhelpers import intensity_centroid, projected_outline_centre, single_chip_station
+
+NO_DUST = np.zeros((0, 4))
+
+
+def _offsets(st, n, seed):
+    rng = np.random.default_rng(seed)
+    p = st.camera
+    half = np.array([p.width, p.height]) * p.scale_um_per_px * 0.35
+    return rng.uniform(-1, 1, (n, 2)) * half
+
+
+@pytest.mark.parametrize("preset_name", ["ideal", "default", "paper"])
+def test_accurate_scene_centre_matches_projected_outline(preset_name):
+    """Many sub-pixel positions and rotations (0..5° and 45°), tilts, perspective, distortion."""
+    errs = []
+    rng = np.random.default_rng(1)
+    for k, rot in enumerate(list(rng.uniform(-5, 5, 14)) + [45.0, -45.0]):
+        st = single_chip_station(preset_name, rotation_deg=float(rot), seed=k)
+        for off in _offsets(st, 2, k):
+            view = np.asarray(st.config.wafer.centre_um) - off
+            lay = st.layout(view)
+            assert len(lay) == 1
+            scene = scene_accurate(lay, NO_DUST, st.camera, pads=False)
+            errs.append(intensity_centroid(scene, st.camera.background) - projected_outline_centre(st, view))
+    e = np.array(errs)
+    assert np.all(np.abs(e.mean(0)) <= 0.005)
+    assert np.all(np.abs(e).max(0) <= 0.005)
+
+
+def test_accurate_frame_without_noise_is_unbiased_after_quantisation():
+    errs = []
+    for k in range(12):
+        st = single_chip_station("ideal", rotation_deg=float(k) * 0.4, seed=k)
+        for off in _offsets(st, 2, 100 + k):
+            view = np.asarray(st.config.wafer.centre_um) - off
+            lay = st.layout(view)
+            img = expose(scene_accurate(lay, NO_DUST, st.camera, pads=False), st.camera, np.random.default_rng(0))
+            assert img.dtype == np.uint8
+            errs.append(intensity_centroid(img, st.camera.background) - projected_outline_centre(st, view))
+    assert np.all(np.abs(np.mean(errs, 0)) <= 0.005)
+
+
+def test_chip_size_and_angle_in_truth_follow_the_scale():
+    st = single_chip_station("ideal", rotation_deg=2.0)
+    img, truth = st.frame("accurate")
+    (chip,) = truth["chips"]
+    W, H = st.wafer.size
+    s = st.camera.scale_um_per_px
+    assert chip["width"] == pytest.approx(W / s, rel=1e-6)
+    assert chip["height"] == pytest.approx(H / s, rel=1e-6)
+    assert chip["angle_deg"] == pytest.approx(2.0, abs=1e-6)
+    # the chip is bright where the truth says it is, dark away from it
+    x, y = int(round(chip["x"])), int(round(chip["y"]))
+    assert img[y, x] > st.camera.background + 50
+    assert img[5, 5] < st.camera.background + 10
+
+
+def test_sixteen_bit_frames_keep_the_scale_of_eight_bit():
+    st = single_chip_station("ideal", bit_depth=16)
+    img, truth = st.frame("accurate")
+    assert img.dtype == np.uint16
+    (chip,) = truth["chips"]
+    assert img[int(chip["y"]), int(chip["x"])] == pytest.approx(st.camera.chip_level * 256, rel=0.01)
+
+
+def test_fast_mode_draws_the_same_chips_as_the_truth(station):
+    img, truth = station.frame("fast")
+    p = station.camera
+    assert img.shape == (p.height, p.width) and img.dtype == np.uint8
+    assert len(truth["chips"]) > 100
+    ctr = np.array([[c["x"], c["y"]] for c in truth["chips"]])
+    inside = img[np.rint(ctr[:, 1]).astype(int), np.rint(ctr[:, 0]).astype(int)]
+    # every chip centre is on chip body or on a pad, never on the dark street
+    assert np.all(inside > (p.background + p.chip_level) / 2)
+
+
+def test_noise_level_follows_the_camera_settings():
+    quiet = single_chip_station("ideal", read_noise=0.5, electrons_per_level=0.0)
+    loud = single_chip_station("ideal", read_noise=4.0, electrons_per_level=0.0)
+    s_q = quiet.frame("accurate")[0][:40, :40].std()
+    s_l = loud.frame("accurate")[0][:40, :40].std()
+    assert s_q == pytest.approx(np.sqrt(0.5 ** 2 + 1 / 12), rel=0.25)
+    assert s_l == pytest.approx(4.0, rel=0.1)
+
+
+def test_exposure_and_gain_scale_the_image():
+    st = single_chip_station("ideal")
+    base = st.frame("accurate")[0][:20, :20].mean()
+    st.set_camera(exposure_ms=st.camera.nominal_exposure_ms * 2)
+    assert st.frame("accurate")[0][:20, :20].mean() == pytest.approx(2 * base, rel=0.02)
+    st.set_camera(exposure_ms=st.camera.nominal_exposure_ms, gain=1.5)
+    assert st.frame("accurate")[0][:20, :20].mean() == pytest.approx(1.5 * base, rel=0.02)

@@ -1,0 +1,77 @@
+"""``ledloc simulate``: frames, truth beside them, determinism, and bad input."""
+
+import json
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import pytest
+
+from ledloc_gui.cli import main
+
+
+def test_simulate_writes_frames_with_truth(tmp_path, capsys):
+    assert main(["simulate", "--preset", "paper", "--seed", "4", "--frames", "3", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.count("whole chips") == 3
+    positions = []
+    for i in range(3):
+        img = cv2.imread(str(tmp_path / f"frame_{i:04d}.png"), cv2.IMREAD_UNCHANGED)
+        truth = json.loads((tmp_path / f"frame_{i:04d}.json").read_text())
+        assert img.shape == (truth["camera"]["height"], truth["camera"]["width"])
+        assert truth["camera"]["alpha_deg"] == 2.78 and truth["image"] == f"frame_{i:04d}.png"
+        assert truth["chips"], "a frame of the wafer shows chips"
+        xy = np.array([[c["x"], c["y"]] for c in truth["chips"]])
+        assert np.all((xy >= 0) & (xy <= [img.shape[1] - 1, img.shape[0] - 1]))
+        bright = img[np.rint(xy[:, 1]).astype(int), np.rint(xy[:, 0]).astype(int)]
+        assert np.median(bright) > truth["camera"]["background"] + 30
+        for key in ("x", "y", "angle_deg", "width", "height", "id"):
+            assert key in truth["chips"][0]
+        positions.append(tuple(truth["table"]["encoder_um"]))
+    assert len(set(positions)) == 3, "frames step the table across the wafer"
+
+
+def test_simulate_is_deterministic_for_a_seed(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    for d in (a, b):
+        assert main(["simulate", "--seed", "9", "--frames", "1", "--out", str(d)]) == 0
+    assert (a / "frame_0000.png").read_bytes() == (b / "frame_0000.png").read_bytes()
+    assert json.loads((a / "frame_0000.json").read_text()) == json.loads((b / "frame_0000.json").read_text())
+
+
+def test_simulate_json_summary(tmp_path, capsys):
+    assert main(["simulate", "--frames", "2", "--chip", "35mil", "--out", str(tmp_path), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert len(summary["frames"]) == 2 and summary["truth_params"]["scale_um_per_px"] > 0
+    truth = json.loads((tmp_path / "frame_0000.json").read_text())
+    assert truth["wafer"]["chip"] == "35mil"
+
+
+def test_zero_frames_is_a_valid_empty_run(tmp_path):
+    assert main(["simulate", "--frames", "0", "--out", str(tmp_path)]) == 0
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--preset", "bogus"], "invalid choice: 'bogus'"),
+    (["--frames", "-3"], "-3 is negative"),
+    (["--frames", "many"], "'many' is not a whole number"),
+    (["--chip", "3mil"], "invalid choice"),
+])
+def test_bad_input_gets_one_clear_line(tmp_path, args, needle):
+    r = subprocess.run([sys.executable, "-m", "ledloc_gui.cli", "simulate", "--out", str(tmp_path / "o"), *args],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert needle in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_unwritable_output_folder_gets_one_clear_line(tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("not a folder")
+    r = subprocess.run([sys.executable, "-m", "ledloc_gui.cli", "simulate", "--out", str(blocker / "frames")],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "cannot create the output folder" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
