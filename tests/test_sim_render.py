@@ -4,16 +4,9 @@ import numpy as np
 import pytest
 
 from ledloc_gui.hardware.sim.render import expose, scene_accurate
-from simhelpers import intensity_centroid, projected_outline_centre, single_chip_station
+from simhelpers import intensity_centroid, projected_outline_centre, random_view_offsets, single_chip_station
 
 NO_DUST = np.zeros((0, 4))
-
-
-def _offsets(st, n, seed):
-    rng = np.random.default_rng(seed)
-    p = st.camera
-    half = np.array([p.width, p.height]) * p.scale_um_per_px * 0.35
-    return rng.uniform(-1, 1, (n, 2)) * half
 
 
 @pytest.mark.parametrize("preset_name", ["ideal", "default", "paper"])
@@ -23,7 +16,7 @@ def test_accurate_scene_centre_matches_projected_outline(preset_name):
     rng = np.random.default_rng(1)
     for k, rot in enumerate(list(rng.uniform(-5, 5, 14)) + [45.0, -45.0]):
         st = single_chip_station(preset_name, rotation_deg=float(rot), seed=k)
-        for off in _offsets(st, 2, k):
+        for off in random_view_offsets(st, 2, k):
             view = np.asarray(st.config.wafer.centre_um) - off
             lay = st.layout(view)
             assert len(lay) == 1
@@ -38,7 +31,7 @@ def test_accurate_frame_without_noise_is_unbiased_after_quantisation():
     errs = []
     for k in range(12):
         st = single_chip_station("ideal", rotation_deg=float(k) * 0.4, seed=k)
-        for off in _offsets(st, 2, 100 + k):
+        for off in random_view_offsets(st, 2, 100 + k):
             view = np.asarray(st.config.wafer.centre_um) - off
             lay = st.layout(view)
             img = expose(scene_accurate(lay, NO_DUST, st.camera, pads=False), st.camera, np.random.default_rng(0))

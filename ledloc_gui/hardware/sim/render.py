@@ -25,6 +25,14 @@ def _box(x: np.ndarray, x0, x1, sigma: float) -> np.ndarray:
     return ndtr((x1 - x) / sigma) - ndtr((x0 - x) / sigma)
 
 
+def _centred_box(x: np.ndarray, a: float, sigma: float) -> np.ndarray:
+    """Blurred indicator of [-a, a]. It is even in x, and for a > 8σ the far edge adds less
+    than 1e-15, so one CDF per pixel is exact to float precision."""
+    if a > 8 * sigma:
+        return ndtr((a - np.abs(x)) / sigma)
+    return _box(x, -a, a, sigma)
+
+
 def _window(cx: float, cy: float, r: float, W: int, H: int):
     x0, x1 = max(int(np.floor(cx - r)), 0), min(int(np.ceil(cx + r)) + 1, W)
     y0, y1 = max(int(np.floor(cy - r)), 0), min(int(np.ceil(cy + r)) + 1, H)
@@ -47,14 +55,13 @@ def scene_accurate(layout: ChipLayout, dust: np.ndarray, p: CameraParams, pads: 
         X, Y = np.meshgrid(np.arange(x0, x1) - cx, np.arange(y0, y1) - cy)
         c, s = np.cos(ph), np.sin(ph)
         xl, yl = X * c + Y * s, -X * s + Y * c
-        chip = _box(xl, -a, a, sig) * _box(yl, -b, b, sig)
+        chip = _centred_box(xl, a, sig) * _centred_box(yl, b, sig)
         side, off, depth, wn = layout.notch[i]
         if side >= 0:
             chip -= _notch(xl, yl, int(side), off, depth, wn, a, b, sig)
-        val = body * chip
+        img[y0:y1, x0:x1] += body * chip
         if pads and padc:
-            val += padc * _pads(layout, i, X + cx, Y + cy, sig)
-        img[y0:y1, x0:x1] += val
+            _add_pads(img, layout, i, padc, sig)
     _add_dust(img, dust, sig)
     return img
 
@@ -70,16 +77,22 @@ def _notch(xl, yl, side, off, depth, wn, a, b, sig):
     return _box(xl, xc - wn / 2, xc + wn / 2, sig) * _box(yl, *ys, sig)
 
 
-def _pads(layout: ChipLayout, i: int, X, Y, sig):
+def _add_pads(img: np.ndarray, layout: ChipLayout, i: int, level: float, sig: float) -> None:
+    """The P pad (a disc) and the N pad (a square), each in its own small window."""
+    H, W = img.shape
     px, py, pr = layout.p_pad[i]
-    disc = ndtr((pr - np.hypot(X - px, Y - py)) / sig)
+    x0, x1, y0, y1 = _window(px, py, pr + 4 * sig + 1, W, H)
+    if x0 < x1 and y0 < y1:
+        X, Y = np.meshgrid(np.arange(x0, x1) - px, np.arange(y0, y1) - py)
+        img[y0:y1, x0:x1] += level * ndtr((pr - np.hypot(X, Y)) / sig)
     q = layout.n_pad[i]
-    nc = q.mean(0)
-    ph = layout.phi[i]
-    c, s = np.cos(ph), np.sin(ph)
+    nx, ny = q.mean(0)
     h = np.hypot(*(q[1] - q[0])) / 2
-    xl, yl = (X - nc[0]) * c + (Y - nc[1]) * s, -(X - nc[0]) * s + (Y - nc[1]) * c
-    return disc + _box(xl, -h, h, sig) * _box(yl, -h, h, sig)
+    x0, x1, y0, y1 = _window(nx, ny, h * 1.5 + 4 * sig + 1, W, H)
+    if x0 < x1 and y0 < y1:
+        X, Y = np.meshgrid(np.arange(x0, x1) - nx, np.arange(y0, y1) - ny)
+        c, s = np.cos(layout.phi[i]), np.sin(layout.phi[i])
+        img[y0:y1, x0:x1] += level * _box(X * c + Y * s, -h, h, sig) * _box(-X * s + Y * c, -h, h, sig)
 
 
 def _add_dust(img: np.ndarray, dust: np.ndarray, sig: float) -> None:
@@ -110,8 +123,9 @@ def expose(scene: np.ndarray, p: CameraParams, rng: np.random.Generator, light: 
     if light is not None:
         sig = sig * light
     if p.electrons_per_level > 0:
-        e = np.maximum(sig, 0) * p.electrons_per_level
-        sig = rng.poisson(e) / p.electrons_per_level
+        # shot noise: Poisson in electrons; at thousands of electrons a Gaussian of the same
+        # variance is indistinguishable and several times cheaper
+        sig = sig + np.sqrt(np.maximum(sig, 0) / p.electrons_per_level) * rng.standard_normal(sig.shape)
     out = sig * p.gain
     if p.read_noise > 0:
         out = out + rng.normal(0.0, p.read_noise, out.shape)

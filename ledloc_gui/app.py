@@ -1,0 +1,66 @@
+"""``ledloc-gui``: the desktop application."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+    from .hardware.sim.presets import PRESETS
+
+    p = argparse.ArgumentParser(prog="ledloc-gui", description="ledloc station: live view, stage control, calibration.")
+    p.add_argument("--version", action="version", version=f"ledloc {__version__}")
+    p.add_argument("--sim", action="store_true", help="use the simulated station (the default when no hardware is set up)")
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="simulated station preset")
+    p.add_argument("--seed", type=int, default=0, help="simulated station seed")
+    p.add_argument("--quit-after", type=float, metavar="S", help="quit cleanly after S seconds")
+    p.add_argument("--screenshot", metavar="PATH", help="save a PNG of the window as it is when the app quits")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if args.quit_after is not None and args.quit_after < 0:
+        print("ledloc-gui: error: --quit-after must be 0 or more seconds", file=sys.stderr)
+        return 2
+
+    from PySide6 import QtCore, QtWidgets
+
+    from .gui.main_window import MainWindow
+    from .hardware.devices import open_devices
+
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
+    app.setApplicationName("ledloc")
+    app.setOrganizationName("ledloc")
+    try:
+        devices = open_devices(preset=args.preset, seed=args.seed)
+    except Exception as exc:
+        print(f"ledloc-gui: could not open the station: {exc}", file=sys.stderr)
+        return 1
+    win = MainWindow(devices)
+    win.show()
+
+    shot_ok = True
+
+    def quit_now():
+        nonlocal shot_ok
+        if args.screenshot:
+            shot_ok = win.grab().save(args.screenshot)
+            if not shot_ok:
+                print(f"ledloc-gui: could not save the screenshot to {args.screenshot}", file=sys.stderr)
+        win.close()
+        app.quit()
+
+    if args.quit_after is not None:
+        QtCore.QTimer.singleShot(int(args.quit_after * 1000), quit_now)
+    elif args.screenshot:
+        app.aboutToQuit.connect(lambda: None)
+    rc = app.exec()
+    win.shutdown()
+    return rc if shot_ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

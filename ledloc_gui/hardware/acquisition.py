@@ -1,0 +1,76 @@
+"""A background grabber that keeps only the newest frame.
+
+The live view pulls ``latest()`` on its own timer, so a slow consumer never builds a
+queue of stale frames and the camera never waits for the screen.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+
+from .camera import Camera, Frame
+from .errors import DeviceError
+
+
+class FrameGrabber:
+    def __init__(self, camera: Camera, name: str = "grabber"):
+        self.camera = camera
+        self._name = name
+        self._lock = threading.Lock()
+        self._latest: Frame | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._times: deque[float] = deque(maxlen=30)
+        self.error: str | None = None
+        self.frames = 0
+
+    def start(self) -> None:
+        if self._thread and self._thread.is_alive():
+            return
+        if not self.camera.is_open:
+            self.camera.open()
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                f = self.camera.grab()
+            except DeviceError as exc:
+                # keep the last good frame on screen; say what went wrong; try again shortly
+                self.error = str(exc)
+                self._stop.wait(0.2)
+                continue
+            with self._lock:
+                self._latest = f
+                self.frames += 1
+                self._times.append(time.monotonic())
+            self.error = None
+
+    def latest(self) -> Frame | None:
+        with self._lock:
+            return self._latest
+
+    def fps(self) -> float:
+        """Frames per second over the last ~30 frames (wall time)."""
+        with self._lock:
+            t = list(self._times)
+        if len(t) < 2 or t[-1] <= t[0]:
+            return 0.0
+        return (len(t) - 1) / (t[-1] - t[0])
+
+    def stop(self, timeout: float = 2.0) -> bool:
+        """Stop the thread; returns True if it ended within the timeout."""
+        self._stop.set()
+        th = self._thread
+        if th is not None:
+            th.join(timeout)
+            return not th.is_alive()
+        return True
+
+    @property
+    def running(self) -> bool:
+        return bool(self._thread and self._thread.is_alive())

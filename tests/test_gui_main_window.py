@@ -1,0 +1,61 @@
+"""The first main window: live frames from the simulated station, clean shutdown, screenshot."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PySide6 import QtGui
+
+from ledloc_gui.gui.main_window import MainWindow
+from ledloc_gui.hardware.devices import open_devices
+
+
+@pytest.fixture
+def window(qtbot):
+    devices = open_devices(preset="default", seed=3)
+    win = MainWindow(devices)
+    qtbot.addWidget(win)
+    win.show()
+    yield win
+    win.shutdown()
+
+
+def test_live_view_shows_the_newest_camera_frame(window, qtbot):
+    qtbot.waitUntil(lambda: window.frames_shown >= 3, timeout=5000)
+    shown = window.live.image.image
+    w, h = window.devices.camera.sensor_size
+    assert shown.shape == (h, w)
+    # the picture is the wafer: bright chips on a dark street
+    assert np.percentile(shown, 90) > 120 and np.percentile(shown, 10) < 80
+    assert "Simulated station (default, seed 3)" in window.connection_label.text()
+
+
+def test_status_bar_follows_the_table(window, qtbot):
+    window.devices.stage.move_to(151_000, 149_000)
+    qtbot.waitUntil(lambda: "X 151.000 mm" in window.position_label.text(), timeout=3000)
+    assert "Y 149.000 mm" in window.position_label.text()
+
+
+def test_closing_stops_the_grabber_thread(window, qtbot):
+    qtbot.waitUntil(lambda: window.grabber.running, timeout=2000)
+    window.close()
+    assert not window.grabber.running
+
+
+def test_app_quits_after_and_saves_a_screenshot(tmp_path):
+    shot = tmp_path / "shot.png"
+    r = subprocess.run([sys.executable, "-m", "ledloc_gui.app", "--sim", "--quit-after", "1.5",
+                        "--screenshot", str(shot)], capture_output=True, text=True, timeout=60,
+                       env={**__import__("os").environ, "QT_QPA_PLATFORM": "offscreen"})
+    assert r.returncode == 0, r.stderr
+    img = QtGui.QImage(str(shot))
+    assert not img.isNull() and img.width() >= 640 and img.height() >= 480
+
+
+def test_app_help_and_bad_arguments():
+    r = subprocess.run([sys.executable, "-m", "ledloc_gui.app", "--help"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "--screenshot" in r.stdout and "--quit-after" in r.stdout
+    r = subprocess.run([sys.executable, "-m", "ledloc_gui.app", "--preset", "moon"], capture_output=True, text=True,
+                       timeout=60)
+    assert r.returncode == 2 and "invalid choice" in r.stderr and "Traceback" not in r.stderr
