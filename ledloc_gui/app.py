@@ -28,18 +28,27 @@ def main(argv: list[str] | None = None) -> int:
 
     from PySide6 import QtCore, QtWidgets
 
+    from .core.settings import Settings
     from .gui.main_window import MainWindow
     from .hardware.devices import open_devices
 
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
     app.setApplicationName("ledloc")
     app.setOrganizationName("ledloc")
+    settings = Settings.load()
+    hw = settings.data["hardware"]
+    sim = args.sim or (hw["camera"] == "sim" and hw["stage"] == "sim")
+    preset = args.preset if (args.sim or args.preset != "default") else hw["preset"]
     try:
-        devices = open_devices(preset=args.preset, seed=args.seed)
+        if sim:
+            devices = open_devices(preset=preset, seed=args.seed)
+        else:
+            devices = open_devices(hw["camera"], hw["stage"], hw["camera_options"], hw["stage_options"],
+                                   preset=preset, seed=args.seed)
     except Exception as exc:
         print(f"ledloc-gui: could not open the station: {exc}", file=sys.stderr)
         return 1
-    win = MainWindow(devices)
+    win = MainWindow(devices, settings)
     win.show()
 
     shot_ok = True
@@ -56,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quit_after is not None:
         QtCore.QTimer.singleShot(int(args.quit_after * 1000), quit_now)
     elif args.screenshot:
-        app.aboutToQuit.connect(lambda: None)
+        app.aboutToQuit.connect(quit_now)
     rc = app.exec()
     win.shutdown()
     return rc if shot_ok else 1

@@ -1,23 +1,29 @@
-"""The operator's main window (first version: the live camera view and the status bar)."""
+"""The operator's main window: live view in the centre, docks around it, STOP always in reach."""
 
 from __future__ import annotations
 
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from .. import __version__
+from ..core.settings import Settings
 from ..hardware.acquisition import FrameGrabber
 from ..hardware.devices import Devices
+from .keyjog import KeyJogFilter
 from .live_view import LiveView
+from .stage_adapter import StageAdapter
+from .stage_panel import StagePanel, stop_button
 
 VIEW_INTERVAL_MS = 30
 
 
 class MainWindow(QtWidgets.QMainWindow):
-    def __init__(self, devices: Devices, title_extra: str = ""):
+    def __init__(self, devices: Devices, settings: Settings | None = None, title_extra: str = ""):
         super().__init__()
         self.devices = devices
+        self.settings = settings or Settings.load()
         self.setWindowTitle(f"ledloc {__version__}" + (f" — {title_extra}" if title_extra else ""))
-        self.resize(1280, 900)
+        self.resize(1400, 900)
+
         self.live = LiveView(self)
         self.setCentralWidget(self.live)
         w, h = devices.camera.sensor_size
@@ -25,16 +31,23 @@ class MainWindow(QtWidgets.QMainWindow):
         if devices.station is not None:
             self.live.set_scale(devices.station.camera.scale_um_per_px)
 
-        sb = self.statusBar()
-        self.connection_label = QtWidgets.QLabel()
-        self.fps_label = QtWidgets.QLabel("camera — fps")
-        self.position_label = QtWidgets.QLabel("X — mm  Y — mm")
-        for lab in (self.connection_label, self.position_label, self.fps_label):
-            lab.setContentsMargins(6, 0, 6, 0)
-            sb.addPermanentWidget(lab)
-        self.connection_label.setText(self._describe_devices())
-        for msg in devices.messages:
-            sb.showMessage(msg, 15000)
+        self.stage = StageAdapter(devices.stage, self)
+        self.stage_panel = StagePanel(self.stage)
+        self.stage_dock = self._dock("Stage", "stageDock", self.stage_panel, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
+        self.log = QtWidgets.QPlainTextEdit()
+        self.log.setReadOnly(True)
+        self.log.setMaximumBlockCount(2000)
+        self.log_dock = self._dock("Messages", "messagesDock", self.log, QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
+
+        self.resizeDocks([self.log_dock], [110], QtCore.Qt.Orientation.Vertical)
+        self.resizeDocks([self.stage_dock], [300], QtCore.Qt.Orientation.Horizontal)
+        self._build_actions()
+        self._build_status_bar()
+        self.stage.error.connect(self.report)
+        self.stage.status.connect(self._show_stage_status)
+
+        self.key_jog = KeyJogFilter(self.stage_panel, self)
+        QtWidgets.QApplication.instance().installEventFilter(self.key_jog)
 
         self.grabber = FrameGrabber(devices.camera)
         self.grabber.start()
@@ -45,7 +58,72 @@ class MainWindow(QtWidgets.QMainWindow):
         self._timer.start(VIEW_INTERVAL_MS)
         self._status_timer = QtCore.QTimer(self)
         self._status_timer.timeout.connect(self._update_status)
-        self._status_timer.start(200)
+        self._status_timer.start(250)
+        self._shut = False
+
+        self._restore_ui()
+        for msg in devices.messages + self.settings.messages:
+            self.report(msg)
+
+    # ---- construction -------------------------------------------------------------------------
+    def _dock(self, title: str, name: str, widget: QtWidgets.QWidget, area) -> QtWidgets.QDockWidget:
+        d = QtWidgets.QDockWidget(title, self)
+        d.setObjectName(name)      # saveState needs stable names
+        d.setWidget(widget)
+        self.addDockWidget(area, d)
+        return d
+
+    def _build_actions(self) -> None:
+        mb = self.menuBar()
+        file_menu = mb.addMenu("&File")
+        quit_act = file_menu.addAction("&Quit")
+        quit_act.setShortcut(QtGui.QKeySequence.StandardKey.Quit)
+        quit_act.triggered.connect(self.close)
+
+        st_menu = mb.addMenu("&Stage")
+        self.stop_action = QtGui.QAction("STOP", self)
+        self.stop_action.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Escape))
+        self.stop_action.setShortcutContext(QtCore.Qt.ShortcutContext.ApplicationShortcut)
+        self.stop_action.triggered.connect(self.stage.controller.stop_now)
+        st_menu.addAction(self.stop_action)
+        home = st_menu.addAction("&Home")
+        home.setShortcut(QtGui.QKeySequence("Ctrl+H"))
+        home.triggered.connect(self.stage.controller.home)
+        unlock = st_menu.addAction("&Unlock")
+        unlock.setShortcut(QtGui.QKeySequence("Ctrl+U"))
+        unlock.triggered.connect(self.stage.controller.unlock)
+
+        view_menu = mb.addMenu("&View")
+        fit = view_menu.addAction("&Fit image")
+        fit.setShortcut(QtGui.QKeySequence("Ctrl+0"))
+        fit.triggered.connect(lambda: self.live.view.autoRange(padding=0.0))
+        view_menu.addSeparator()
+        for d in (self.stage_dock, self.log_dock):
+            view_menu.addAction(d.toggleViewAction())
+
+        help_menu = mb.addMenu("&Help")
+        about = help_menu.addAction("&About ledloc")
+        about.triggered.connect(self.show_about)
+
+        tb = self.addToolBar("Station")
+        tb.setObjectName("stationToolbar")
+        tb.setMovable(False)
+        self.toolbar_stop = stop_button(tb)
+        self.toolbar_stop.clicked.connect(self.stage.controller.stop_now)
+        tb.addWidget(self.toolbar_stop)
+        tb.addSeparator()
+        tb.addAction(home)
+        tb.addAction(unlock)
+        tb.addAction(fit)
+
+    def _build_status_bar(self) -> None:
+        sb = self.statusBar()
+        self.connection_label = QtWidgets.QLabel(self._describe_devices())
+        self.position_label = QtWidgets.QLabel("X — mm  Y — mm")
+        self.fps_label = QtWidgets.QLabel("camera — fps")
+        for lab in (self.connection_label, self.position_label, self.fps_label):
+            lab.setContentsMargins(6, 0, 6, 0)
+            sb.addPermanentWidget(lab)
 
     def _describe_devices(self) -> str:
         d = self.devices
@@ -53,6 +131,27 @@ class MainWindow(QtWidgets.QMainWindow):
             return f"Simulated station ({d.station.preset_name}, seed {d.station.seed})"
         return f"{d.camera.name} · {d.stage.name}"
 
+    # ---- settings -----------------------------------------------------------------------------
+    def _restore_ui(self) -> None:
+        ui = self.settings.data["ui"]
+        for key, fn in (("geometry", self.restoreGeometry), ("window_state", self.restoreState)):
+            if ui.get(key):
+                fn(QtCore.QByteArray.fromBase64(ui[key].encode("ascii")))
+        self.stage_panel.set_step_um(ui["jog_step_um"])
+        self.stage_panel.speed_spin.setValue(ui["jog_speed_um_s"] / 1000.0)
+
+    def save_ui(self) -> None:
+        ui = self.settings.data["ui"]
+        ui["geometry"] = bytes(self.saveGeometry().toBase64()).decode("ascii")
+        ui["window_state"] = bytes(self.saveState().toBase64()).decode("ascii")
+        ui["jog_step_um"] = self.stage_panel.step_um
+        ui["jog_speed_um_s"] = self.stage_panel.jog_speed_um_s
+        try:
+            self.settings.save()
+        except OSError as exc:
+            self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
+
+    # ---- live view ------------------------------------------------------------------------------
     def _pull_frame(self) -> None:
         f = self.grabber.latest()
         if f is None or f.index == self._last_index:
@@ -65,23 +164,39 @@ class MainWindow(QtWidgets.QMainWindow):
         self.fps_label.setText(f"camera {self.grabber.fps():.0f} fps")
         if self.grabber.error:
             self.statusBar().showMessage(f"Camera: {self.grabber.error}", 2000)
-        try:
-            st = self.devices.stage.status()
-            self.position_label.setText(f"X {st.x_um / 1000:.3f} mm  Y {st.y_um / 1000:.3f} mm  · {st.state.value}")
-        except Exception as exc:  # a stage fault is shown, never raised into the event loop
-            self.position_label.setText(f"stage: {exc}")
 
+    def _show_stage_status(self, st) -> None:
+        self.position_label.setText(f"X {st.x_um / 1000:.3f} mm  Y {st.y_um / 1000:.3f} mm  · {st.state.value}")
+
+    def report(self, msg: str) -> None:
+        """A message for the operator: the status bar now, the Messages dock for later."""
+        self.statusBar().showMessage(msg, 10000)
+        stamp = QtCore.QTime.currentTime().toString("HH:mm:ss")
+        self.log.appendPlainText(f"{stamp}  {msg}")
+
+    def show_about(self) -> None:
+        QtWidgets.QMessageBox.about(
+            self, "About ledloc",
+            f"<b>ledloc {__version__}</b><p>Station software for LED-chip visual localization: "
+            "sub-pixel chip detection, camera-to-table calibration and visual-feedback positioning.</p>")
+
+    # ---- shutdown -------------------------------------------------------------------------------
     def shutdown(self) -> None:
-        """Stop the table and every thread; safe to call twice."""
+        """Stop the table and join every thread (within 2 s); safe to call twice."""
+        if self._shut:
+            return
+        self._shut = True
         self._timer.stop()
         self._status_timer.stop()
-        try:
-            self.devices.stage.stop()
-        except Exception:
-            pass
-        self.grabber.stop(2.0)
+        app = QtWidgets.QApplication.instance()
+        if app is not None:
+            app.removeEventFilter(self.key_jog)
+        self.stage.shutdown(1.0)
+        self.grabber.stop(1.0)
         self.devices.close()
 
     def closeEvent(self, event) -> None:
+        if not self._shut:
+            self.save_ui()
         self.shutdown()
         super().closeEvent(event)

@@ -11,6 +11,7 @@ import numpy as np
 from ..errors import DeviceTimeout, StageAlarm
 from ..stage import Stage, StageState, StageStatus, Travel
 from .station import SimStation, shared_station
+from .table import WAIT_SLICE_S
 
 
 class SimStage(Stage):
@@ -101,8 +102,14 @@ class SimStage(Stage):
 
     def wait_idle(self, timeout_s: float | None = None) -> None:
         tb = self.table
-        end = tb.motion_end_time + tb.params.settle_s
-        if timeout_s is not None and end - tb.clock.now() > timeout_s:
-            tb.clock.sleep(timeout_s)
-            raise DeviceTimeout(f"The table did not stop within {timeout_s:.1f} s.")
-        tb.wait_idle()
+        clock = tb.clock
+        t_end = None if timeout_s is None else clock.now() + timeout_s
+        while not (tb.is_settled() and not tb.is_moving()):
+            now = clock.now()
+            if t_end is not None and now >= t_end:
+                raise DeviceTimeout(f"The table did not stop within {timeout_s:.1f} s.")
+            left = tb.motion_end_time + tb.params.settle_s - now
+            step = min(max(left, 1e-4), WAIT_SLICE_S)
+            if t_end is not None:
+                step = min(step, max(t_end - now, 1e-4))
+            clock.sleep(step)

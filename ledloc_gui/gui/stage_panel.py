@@ -1,0 +1,206 @@
+"""The stage panel: position readout, jog buttons and steps, go-to, homing, hold, STOP."""
+
+from __future__ import annotations
+
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from ..hardware.errors import TravelLimitError
+from ..hardware.stage import StageState, StageStatus
+from .stage_adapter import StageAdapter
+
+STEPS_UM = (1, 5, 10, 50, 100, 500, 1000, 5000)
+STATE_TEXT = {
+    StageState.IDLE: ("Idle", "#2e7d32"), StageState.MOVING: ("Moving", "#1565c0"),
+    StageState.JOG: ("Jogging", "#1565c0"), StageState.HOLD: ("Feed hold", "#ef6c00"),
+    StageState.HOMING: ("Homing", "#1565c0"), StageState.ALARM: ("ALARM", "#c62828"),
+    StageState.DISCONNECTED: ("Not connected", "#757575"),
+}
+ALARM_HELP = "The table is locked. Check that nothing is in its way, then Home it (or Unlock if you know where it is)."
+
+
+def step_label(um: float) -> str:
+    return f"{um / 1000:g} mm" if um >= 1000 else f"{um:g} µm"
+
+
+def stop_button(parent: QtWidgets.QWidget | None = None) -> QtWidgets.QPushButton:
+    b = QtWidgets.QPushButton("STOP", parent)
+    b.setObjectName("stopButton")
+    b.setToolTip("Halt the table at once (Esc)")
+    b.setMinimumHeight(44)
+    b.setStyleSheet("QPushButton#stopButton { background: #c62828; color: white; font-weight: bold;"
+                    " font-size: 16pt; border-radius: 6px; padding: 4px 18px; }"
+                    "QPushButton#stopButton:pressed { background: #8e0000; }")
+    return b
+
+
+class StagePanel(QtWidgets.QWidget):
+    def __init__(self, adapter: StageAdapter, parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        self.adapter = adapter
+        travel = adapter.stage.travel
+        lay = QtWidgets.QVBoxLayout(self)
+
+        # readout
+        big = QtGui.QFont()
+        big.setPointSize(15)
+        big.setBold(True)
+        self.x_label, self.y_label = QtWidgets.QLabel("X —"), QtWidgets.QLabel("Y —")
+        for lab in (self.x_label, self.y_label):
+            lab.setFont(big)
+            lab.setTextInteractionFlags(QtCore.Qt.TextInteractionFlag.TextSelectableByMouse)
+        self.state_label = QtWidgets.QLabel("—")
+        self.state_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignCenter)
+        read = QtWidgets.QGridLayout()
+        read.addWidget(self.x_label, 0, 0)
+        read.addWidget(self.y_label, 1, 0)
+        read.addWidget(self.state_label, 0, 1, 2, 1)
+        lay.addLayout(read)
+
+        # jog
+        jog_box = QtWidgets.QGroupBox("Jog")
+        jg = QtWidgets.QGridLayout(jog_box)
+        self.step_combo = QtWidgets.QComboBox()
+        for s in STEPS_UM:
+            self.step_combo.addItem(step_label(s), float(s))
+        self.step_combo.setToolTip("Distance of one jog button press or Shift+arrow")
+        self.jog_buttons: dict[str, QtWidgets.QToolButton] = {}
+        for key, (r, c, dx, dy, arrow) in {
+            "+Y": (2, 1, 0, 1, QtCore.Qt.ArrowType.DownArrow), "-Y": (0, 1, 0, -1, QtCore.Qt.ArrowType.UpArrow),
+            "-X": (1, 0, -1, 0, QtCore.Qt.ArrowType.LeftArrow), "+X": (1, 2, 1, 0, QtCore.Qt.ArrowType.RightArrow),
+        }.items():
+            b = QtWidgets.QToolButton()
+            b.setArrowType(arrow)
+            b.setToolTip(f"Jog {key} by the step")
+            b.setMinimumSize(40, 40)
+            b.clicked.connect(lambda _=False, dx=dx, dy=dy: self.jog_step(dx, dy))
+            jg.addWidget(b, r, c)
+            self.jog_buttons[key] = b
+        jg.addWidget(self.step_combo, 1, 1)
+        self.speed_spin = QtWidgets.QDoubleSpinBox()
+        self.speed_spin.setRange(0.1, 500.0)
+        self.speed_spin.setDecimals(1)
+        self.speed_spin.setSuffix(" mm/s")
+        self.speed_spin.setValue(10.0)
+        self.speed_spin.setToolTip("Jog speed; go-to moves use the rapid rate")
+        jg.addWidget(QtWidgets.QLabel("Speed"), 3, 0)
+        jg.addWidget(self.speed_spin, 3, 1, 1, 2)
+        hint = QtWidgets.QLabel("Arrow keys: hold to jog, release to stop. Shift+arrow: one step.")
+        hint.setWordWrap(True)
+        hint.setStyleSheet("color: #757575;")
+        jg.addWidget(hint, 4, 0, 1, 3)
+        lay.addWidget(jog_box)
+
+        # go to
+        go_box = QtWidgets.QGroupBox("Go to")
+        gg = QtWidgets.QGridLayout(go_box)
+        self.go_x, self.go_y = QtWidgets.QDoubleSpinBox(), QtWidgets.QDoubleSpinBox()
+        for sp, lo, hi in ((self.go_x, travel.x_min, travel.x_max), (self.go_y, travel.y_min, travel.y_max)):
+            sp.setDecimals(3)
+            sp.setSuffix(" mm")
+            # a little past the travel so an out-of-range target can be typed and is refused visibly
+            sp.setRange(lo / 1000 - 50, hi / 1000 + 50)
+            sp.valueChanged.connect(self._check_target)
+        gg.addWidget(QtWidgets.QLabel("X"), 0, 0)
+        gg.addWidget(self.go_x, 0, 1)
+        gg.addWidget(QtWidgets.QLabel("Y"), 1, 0)
+        gg.addWidget(self.go_y, 1, 1)
+        self.go_button = QtWidgets.QPushButton("Go")
+        self.go_button.clicked.connect(self.go_to)
+        gg.addWidget(self.go_button, 0, 2, 2, 1)
+        self.limit_label = QtWidgets.QLabel(f"Travel: {travel.describe()}")
+        self.limit_label.setWordWrap(True)
+        gg.addWidget(self.limit_label, 2, 0, 1, 3)
+        lay.addWidget(go_box)
+
+        # machine
+        mach = QtWidgets.QGridLayout()
+        self.home_button = QtWidgets.QPushButton("Home")
+        self.unlock_button = QtWidgets.QPushButton("Unlock")
+        self.hold_button = QtWidgets.QPushButton("Hold")
+        self.resume_button = QtWidgets.QPushButton("Resume")
+        self.home_button.clicked.connect(adapter.controller.home)
+        self.unlock_button.clicked.connect(adapter.controller.unlock)
+        self.hold_button.clicked.connect(lambda: adapter.controller.call("hold", "hold"))
+        self.resume_button.clicked.connect(lambda: adapter.controller.call("resume", "resume"))
+        for i, b in enumerate((self.home_button, self.unlock_button, self.hold_button, self.resume_button)):
+            mach.addWidget(b, i // 2, i % 2)
+        lay.addLayout(mach)
+        self.stop_button = stop_button(self)
+        self.stop_button.clicked.connect(adapter.controller.stop_now)
+        lay.addWidget(self.stop_button)
+
+        self.message = QtWidgets.QLabel("")
+        self.message.setWordWrap(True)
+        self.message.setStyleSheet("color: #c62828;")
+        lay.addWidget(self.message)
+        lay.addStretch(1)
+
+        self._seeded_target = False
+        adapter.status.connect(self.show_status)
+        adapter.error.connect(self.show_error)
+        self._check_target()
+
+    # ---- actions --------------------------------------------------------------------------
+    @property
+    def step_um(self) -> float:
+        return float(self.step_combo.currentData())
+
+    def set_step_um(self, um: float) -> None:
+        i = self.step_combo.findData(float(um))
+        if i >= 0:
+            self.step_combo.setCurrentIndex(i)
+
+    @property
+    def jog_speed_um_s(self) -> float:
+        return self.speed_spin.value() * 1000.0
+
+    def jog_step(self, dx: int, dy: int) -> None:
+        self.message.clear()
+        self.adapter.controller.jog(dx * self.step_um, dy * self.step_um, self.jog_speed_um_s)
+
+    def jog_continuous(self, dx: int, dy: int) -> None:
+        """Jog toward the travel limit until jog_cancel (a held key)."""
+        t = self.adapter.stage.travel
+        far = max(t.x_max - t.x_min, t.y_max - t.y_min)
+        self.message.clear()
+        self.adapter.controller.jog(dx * far, dy * far, self.jog_speed_um_s)
+
+    def _target_um(self) -> tuple[float, float]:
+        return self.go_x.value() * 1000.0, self.go_y.value() * 1000.0
+
+    def _check_target(self) -> bool:
+        x, y = self._target_um()
+        ok = self.adapter.stage.travel.contains(x, y)
+        self.go_button.setEnabled(ok)
+        bad = "" if ok else "color: #c62828;"
+        self.limit_label.setStyleSheet(bad)
+        self.limit_label.setText(("" if ok else "Outside the travel — ") + f"Travel: {self.adapter.stage.travel.describe()}")
+        return ok
+
+    def go_to(self) -> None:
+        x, y = self._target_um()
+        try:
+            self.adapter.controller.move_to(x, y)
+            self.message.clear()
+        except TravelLimitError as exc:
+            self.show_error(str(exc))
+
+    # ---- display --------------------------------------------------------------------------
+    def show_status(self, st: StageStatus) -> None:
+        if not self._seeded_target:
+            # start the go-to fields at where the table is, not at a corner of the travel
+            self._seeded_target = True
+            self.go_x.setValue(st.x_um / 1000)
+            self.go_y.setValue(st.y_um / 1000)
+        self.x_label.setText(f"X {st.x_um / 1000:10.3f} mm")
+        self.y_label.setText(f"Y {st.y_um / 1000:10.3f} mm")
+        text, colour = STATE_TEXT.get(st.state, (st.state.value, "#757575"))
+        self.state_label.setText(text)
+        self.state_label.setStyleSheet(f"background: {colour}; color: white; font-weight: bold;"
+                                       " padding: 6px; border-radius: 4px;")
+        if st.state is StageState.ALARM:
+            detail = f" ({st.message})" if st.message else ""
+            self.message.setText(f"Alarm{detail}. {ALARM_HELP}")
+
+    def show_error(self, msg: str) -> None:
+        self.message.setText(msg)

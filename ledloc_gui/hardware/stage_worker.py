@@ -1,0 +1,145 @@
+"""Runs a Stage off the caller's thread: one worker for commands, one poller for status.
+
+Moves, homing and jogs queue on the worker, so a window never waits for the table.
+``stop_now`` and ``jog_cancel`` skip the queue: they drop what is waiting and reach the
+stage at once from the caller's thread, because a STOP that waits its turn is no STOP.
+Callbacks run on the worker or poller thread; a GUI adapter forwards them as signals.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from typing import Any, Callable
+
+from .errors import DeviceError
+from .stage import Stage, StageStatus
+
+POLL_INTERVAL_S = 0.1   # 10 Hz readout
+
+
+class StageController:
+    def __init__(self, stage: Stage,
+                 on_status: Callable[[StageStatus], None] | None = None,
+                 on_error: Callable[[str], None] | None = None,
+                 on_busy: Callable[[bool, str], None] | None = None):
+        self.stage = stage
+        self.on_status = on_status or (lambda s: None)
+        self.on_error = on_error or (lambda m: None)
+        self.on_busy = on_busy or (lambda b, what: None)
+        self._q: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._generation = 0        # bumped by stop_now: queued work from before is dropped
+        self._lock = threading.Lock()
+        self._worker = threading.Thread(target=self._work, name="stage-worker", daemon=True)
+        self._poller = threading.Thread(target=self._poll, name="stage-poller", daemon=True)
+        self.last_status: StageStatus | None = None
+        self.last_error: str | None = None
+        self._started = False
+
+    def start(self) -> None:
+        if not self._started:
+            self._started = True
+            self._worker.start()
+            self._poller.start()
+
+    # ---- queued commands ----------------------------------------------------------------
+    def submit(self, what: str, fn: Callable[..., Any], *args, **kw) -> None:
+        with self._lock:
+            gen = self._generation
+        self._q.put((gen, what, fn, args, kw))
+
+    def move_to(self, x_um: float, y_um: float, speed_um_s: float | None = None) -> None:
+        self.stage.check_travel(x_um, y_um)   # refused here, before anything is queued or sent
+        self.submit(f"move to X {x_um / 1000:.3f} mm, Y {y_um / 1000:.3f} mm",
+                    self.stage.move_to, x_um, y_um, speed_um_s)
+
+    def jog(self, dx_um: float, dy_um: float, speed_um_s: float) -> None:
+        self.submit("jog", self.stage.jog, dx_um, dy_um, speed_um_s)
+
+    def home(self) -> None:
+        self.submit("homing", self.stage.home)
+
+    def unlock(self) -> None:
+        self.submit("unlock", self.stage.unlock)
+
+    def call(self, what: str, name: str) -> None:
+        """Queue an optional stage method (hold, resume, reset) if the stage has it."""
+        fn = getattr(self.stage, name, None)
+        if fn is None:
+            self.on_error(f"This stage cannot {what}.")
+            return
+        self.submit(what, fn)
+
+    # ---- immediate ------------------------------------------------------------------------
+    def _drop_queued(self) -> None:
+        with self._lock:
+            self._generation += 1
+        try:
+            while True:
+                self._q.get_nowait()
+        except queue.Empty:
+            pass
+
+    def stop_now(self) -> None:
+        """Halt the table at once and forget every queued command."""
+        self._drop_queued()
+        self._direct("stop", self.stage.stop)
+
+    def jog_cancel(self) -> None:
+        """End a jog now (a held key was released)."""
+        self._drop_queued()
+        self._direct("jog cancel", self.stage.jog_cancel)
+
+    def _direct(self, what: str, fn: Callable[[], Any]) -> None:
+        try:
+            fn()
+        except DeviceError as exc:
+            self._report(f"{what}: {exc}")
+        except Exception as exc:  # a driver fault must reach the operator, not kill the caller
+            self._report(f"{what} failed: {type(exc).__name__}: {exc}")
+
+    # ---- threads ----------------------------------------------------------------------------
+    def _report(self, msg: str) -> None:
+        self.last_error = msg
+        self.on_error(msg)
+
+    def _work(self) -> None:
+        while not self._stop.is_set():
+            try:
+                gen, what, fn, args, kw = self._q.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if gen != self._generation:
+                continue
+            self.on_busy(True, what)
+            try:
+                fn(*args, **kw)
+            except DeviceError as exc:
+                self._report(f"{what.capitalize()}: {exc}")
+            except Exception as exc:
+                self._report(f"{what.capitalize()} failed: {type(exc).__name__}: {exc}")
+            finally:
+                self.on_busy(False, what)
+
+    def _poll(self) -> None:
+        while not self._stop.is_set():
+            try:
+                st = self.stage.status()
+                self.last_status = st
+                self.on_status(st)
+            except Exception as exc:  # keep polling: a transient fault must not end the readout
+                self._report(f"Status: {exc}")
+                self._stop.wait(1.0)
+            self._stop.wait(POLL_INTERVAL_S)
+
+    def shutdown(self, timeout_s: float = 2.0) -> bool:
+        """Stop the table, end both threads; True if they ended within the timeout."""
+        self.stop_now()
+        self._stop.set()
+        ok = True
+        for th in (self._worker, self._poller):
+            if th.is_alive():
+                th.join(timeout_s / 2)
+                ok = ok and not th.is_alive()
+        return ok

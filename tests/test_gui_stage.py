@@ -1,0 +1,141 @@
+"""The stage panel and keyboard jogging on the simulated station, driven as an operator would."""
+
+import json
+
+import pytest
+from PySide6 import QtCore
+
+from ledloc_gui.core.settings import Settings
+from ledloc_gui.gui.main_window import MainWindow
+from ledloc_gui.hardware.devices import open_devices
+from ledloc_gui.hardware.stage import StageState
+
+Key = QtCore.Qt.Key
+
+
+def make_window(qtbot, settings=None):
+    win = MainWindow(open_devices(preset="ideal", seed=1), settings or Settings.load())
+    qtbot.addWidget(win)
+    win.show()
+    win.activateWindow()
+    qtbot.waitUntil(lambda: win.stage.last_status is not None, timeout=3000)
+    return win
+
+
+@pytest.fixture
+def window(qtbot):
+    win = make_window(qtbot)
+    yield win
+    win.shutdown()
+
+
+def table_xy(win):
+    return tuple(win.devices.stage.position())
+
+
+def idle(win):
+    return win.devices.stage.status().state is StageState.IDLE
+
+
+def test_jog_buttons_move_the_table_by_the_step(window, qtbot):
+    panel = window.stage_panel
+    x0, y0 = table_xy(window)
+    panel.set_step_um(500)
+    qtbot.mouseClick(panel.jog_buttons["+X"], QtCore.Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: table_xy(window)[0] == pytest.approx(x0 + 500, abs=0.01) and idle(window), timeout=3000)
+    panel.set_step_um(50)
+    qtbot.mouseClick(panel.jog_buttons["-Y"], QtCore.Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: table_xy(window)[1] == pytest.approx(y0 - 50, abs=0.01) and idle(window), timeout=3000)
+    assert table_xy(window)[0] == pytest.approx(x0 + 500, abs=0.01)
+    qtbot.waitUntil(lambda: f"{(x0 + 500) / 1000:.3f}" in panel.x_label.text(), timeout=2000)
+
+
+def test_a_held_arrow_key_jogs_and_its_release_stops(window, qtbot):
+    panel = window.stage_panel
+    panel.speed_spin.setValue(20.0)
+    window.live.setFocus()
+    x0, _ = table_xy(window)
+    qtbot.keyPress(window.live, Key.Key_Right)
+    qtbot.waitUntil(lambda: table_xy(window)[0] > x0 + 200, timeout=3000)
+    assert window.devices.stage.status().state is StageState.JOG
+    qtbot.keyRelease(window.live, Key.Key_Right)
+    qtbot.waitUntil(lambda: idle(window), timeout=3000)
+    stopped = table_xy(window)[0]
+    qtbot.wait(200)
+    assert table_xy(window)[0] == stopped, "the table stays where it stopped"
+    assert x0 + 200 < stopped < x0 + 100_000
+
+
+def test_shift_arrow_makes_one_step(window, qtbot):
+    window.stage_panel.set_step_um(10)
+    window.live.setFocus()
+    _, y0 = table_xy(window)
+    qtbot.keyPress(window.live, Key.Key_Down, QtCore.Qt.KeyboardModifier.ShiftModifier)
+    qtbot.keyRelease(window.live, Key.Key_Down, QtCore.Qt.KeyboardModifier.ShiftModifier)
+    qtbot.waitUntil(lambda: table_xy(window)[1] == pytest.approx(y0 + 10, abs=0.01) and idle(window), timeout=3000)
+
+
+def test_stop_halts_a_long_move(window, qtbot):
+    x0, y0 = table_xy(window)
+    window.stage.controller.move_to(x0 + 100_000, y0, speed_um_s=50_000)
+    qtbot.waitUntil(lambda: table_xy(window)[0] > x0 + 2_000, timeout=3000)
+    qtbot.mouseClick(window.toolbar_stop, QtCore.Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: idle(window), timeout=3000)
+    x = table_xy(window)[0]
+    assert x0 + 2_000 < x < x0 + 20_000
+    qtbot.wait(300)
+    assert table_xy(window)[0] == x
+
+
+def test_go_to_refuses_targets_outside_the_travel(window, qtbot):
+    panel = window.stage_panel
+    panel.go_x.setValue(320.0)
+    assert not panel.go_button.isEnabled()
+    assert "Outside the travel" in panel.limit_label.text()
+    panel.go_x.setValue(120.5)
+    panel.go_y.setValue(80.25)
+    assert panel.go_button.isEnabled()
+    qtbot.mouseClick(panel.go_button, QtCore.Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: table_xy(window) == pytest.approx((120_500, 80_250), abs=0.01) and idle(window),
+                    timeout=5000)
+
+
+def test_an_alarm_is_shown_in_plain_words_and_cleared_by_homing(window, qtbot):
+    window.devices.station.table.abort("reset during motion")
+    qtbot.waitUntil(lambda: "ALARM" in window.stage_panel.state_label.text(), timeout=3000)
+    assert "Home it" in window.stage_panel.message.text()
+    window.stage_panel.jog_step(1, 0)
+    qtbot.waitUntil(lambda: "in alarm" in window.stage_panel.message.text(), timeout=3000)
+    qtbot.mouseClick(window.stage_panel.home_button, QtCore.Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: "Idle" in window.stage_panel.state_label.text(), timeout=10000)
+
+
+def test_settings_survive_a_restart(qtbot):
+    win = make_window(qtbot)
+    win.stage_panel.set_step_um(5000)
+    win.stage_panel.speed_spin.setValue(42.0)
+    win.log_dock.hide()
+    win.close()
+    again = make_window(qtbot)
+    try:
+        assert again.stage_panel.step_um == 5000
+        assert again.stage_panel.jog_speed_um_s == pytest.approx(42_000)
+        assert again.log_dock.isHidden() and not again.stage_dock.isHidden()
+        assert again.settings.data["ui"]["geometry"]
+    finally:
+        again.shutdown()
+
+
+def test_a_damaged_settings_file_is_kept_aside_and_the_app_starts(qtbot):
+    path = Settings().path
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text('{"version": 1, "ui": {"jog_step_um": ')
+    win = make_window(qtbot)
+    try:
+        assert win.stage_panel.step_um == 100
+        kept = list(path.parent.glob("settings.json.damaged-*"))
+        assert len(kept) == 1 and kept[0].read_text().startswith('{"version": 1')
+        assert "could not be read" in win.log.toPlainText()
+    finally:
+        win.close()
+    assert json.loads(path.read_text())["version"] == 1

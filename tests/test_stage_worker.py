@@ -1,0 +1,68 @@
+"""The stage controller: queued moves off the caller's thread, STOP that skips the queue."""
+
+import threading
+
+import pytest
+
+from ledloc_gui.hardware.errors import TravelLimitError
+from ledloc_gui.hardware.sim.clock import RealClock
+from ledloc_gui.hardware.sim.stage import SimStage
+from ledloc_gui.hardware.sim.station import SimStation
+from ledloc_gui.hardware.stage_worker import StageController
+
+
+@pytest.fixture
+def ctl():
+    # real time: a thread racing a virtual clock could finish a "long" move before STOP arrives
+    stage = SimStage(SimStation("ideal", seed=0, clock=RealClock()))
+    stage.connect()
+    errors, statuses = [], []
+    c = StageController(stage, statuses.append, errors.append)
+    c.errors, c.statuses = errors, statuses
+    c.start()
+    yield c
+    assert c.shutdown(2.0)
+
+
+def wait_for(cond, timeout=5.0):
+    ev = threading.Event()
+    for _ in range(int(timeout / 0.01)):
+        if cond():
+            return True
+        ev.wait(0.01)
+    return cond()
+
+
+def test_moves_run_in_order_on_the_worker(ctl):
+    ctl.move_to(151_000, 150_000)
+    ctl.move_to(151_000, 152_000)
+    assert wait_for(lambda: ctl.stage.position() == pytest.approx((151_000, 152_000)) and
+                    ctl.stage.status().state.value == "idle")
+    assert wait_for(lambda: len(ctl.statuses) > 0)
+    assert ctl.errors == []
+
+
+def test_travel_is_checked_before_anything_is_queued(ctl):
+    with pytest.raises(TravelLimitError):
+        ctl.move_to(-10, 0)
+
+
+def test_stop_now_drops_queued_moves(ctl):
+    ctl.move_to(250_000, 150_000, speed_um_s=1_000)   # long and slow
+    for k in range(5):
+        ctl.move_to(100_000 + k, 100_000)
+    assert wait_for(lambda: ctl.stage.status().state.value == "moving")
+    ctl.stop_now()
+    assert wait_for(lambda: ctl.stage.status().state.value == "idle")
+    x, y = ctl.stage.position()
+    assert 150_000 < x < 151_000 and y == pytest.approx(150_000)
+    ev = threading.Event()
+    ev.wait(0.2)
+    assert ctl.stage.position() == pytest.approx((x, y)), "nothing queued before STOP runs after it"
+
+
+def test_errors_reach_the_callback_in_plain_words(ctl):
+    ctl.stage.table.abort("reset during motion")
+    ctl.jog(100, 0, 1000)
+    assert wait_for(lambda: ctl.errors)
+    assert "alarm" in ctl.errors[0].lower()
