@@ -21,6 +21,8 @@ from ..stage import Travel
 from .clock import Clock, RealClock
 from .motion import Segment
 
+WAIT_SLICE_S = 0.01   # how often a waiting thread looks again (simulated seconds)
+
 
 @dataclass(frozen=True)
 class TableParams:
@@ -167,6 +169,10 @@ class SimTable:
         seg = self._seg
         s, v = seg.s_v(t)
         if v <= 0:
+            if t < seg.t_end:  # the move has not started yet: nothing to brake, stay put
+                err_now = self.true_position(t) - seg.position(t)
+                self._err_from = self._err_to = err_now
+                self._seg = Segment(seg.position(t), seg.u, 0.0, t, 0.0, 1.0, 1.0)
             return
         L = v * v / (2 * self.params.accel_um_s2)
         p = seg.position(t)
@@ -231,8 +237,13 @@ class SimTable:
             return d
 
     def wait_idle(self, settle: bool = True) -> None:
-        """Sleep the clock until the move (and optionally settle) is over."""
-        end = self.motion_end_time + (self.params.settle_s if settle and self._ring_amp > 0 else 0.0)
-        dt = end - self.clock.now()
-        if dt > 0:
-            self.clock.sleep(dt)
+        """Sleep the clock until the move (and optionally settle) is over.
+
+        Sleeps in short slices so that a stop() from another thread, which brings the end
+        of the motion forward, ends the wait too."""
+        while True:
+            end = self.motion_end_time + (self.params.settle_s if settle and self._ring_amp > 0 else 0.0)
+            dt = end - self.clock.now()
+            if dt <= 0:
+                return
+            self.clock.sleep(min(dt, WAIT_SLICE_S))
