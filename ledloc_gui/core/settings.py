@@ -120,3 +120,37 @@ class Settings:
 
     def set(self, section: str, key: str, value: Any) -> None:
         self.data.setdefault(section, {})[key] = value
+
+
+def parse_options(text: str) -> dict[str, Any]:
+    """'index=0, width=1280, path=/dev/video0' → {'index': 0, 'width': 1280, 'path': '/dev/video0'}.
+
+    Raises ValueError naming the piece that is not key=value."""
+    out: dict[str, Any] = {}
+    for piece in (p.strip() for p in text.split(",")):
+        if not piece:
+            continue
+        key, sep, val = piece.partition("=")
+        key, val = key.strip(), val.strip()
+        if not sep or not key.isidentifier():
+            raise ValueError(f"{piece!r} is not of the form name=value")
+        out[key] = _value(val)
+    return out
+
+
+def _value(text: str) -> Any:
+    low = text.lower()
+    if low in ("true", "yes", "on"):
+        return True
+    if low in ("false", "no", "off"):
+        return False
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def format_options(options: dict[str, Any]) -> str:
+    return ", ".join(f"{k}={v}" for k, v in options.items())

@@ -32,7 +32,7 @@ class KeyJogFilter(QtCore.QObject):
         if et not in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease):
             return False
         key = event.key()
-        if key not in DIRS or not self._ours():
+        if key not in DIRS or self.panel is None or not self._ours():
             return False
         if event.isAutoRepeat():
             return True

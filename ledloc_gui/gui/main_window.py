@@ -7,8 +7,10 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from .. import __version__
 from ..core.settings import Settings
 from ..hardware.acquisition import FrameGrabber
-from ..hardware.devices import Devices
+from ..hardware.devices import Devices, open_devices
 from .keyjog import KeyJogFilter
+from .error_plots import ErrorComparison
+from .hardware_dialog import HardwareDialog
 from .live_view import LiveView
 from .stage_adapter import StageAdapter
 from .stage_panel import StagePanel, stop_button
@@ -26,44 +28,93 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.live = LiveView(self)
         self.setCentralWidget(self.live)
-        w, h = devices.camera.sensor_size
-        self.live.set_localization_point((w - 1) / 2, (h - 1) / 2)
-        if devices.station is not None:
-            self.live.set_scale(devices.station.camera.scale_um_per_px)
-
-        self.stage = StageAdapter(devices.stage, self)
-        self.stage_panel = StagePanel(self.stage)
-        self.stage_dock = self._dock("Stage", "stageDock", self.stage_panel, QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
+        self.stage_dock = self._dock("Stage", "stageDock", QtWidgets.QWidget(),
+                                     QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
         self.log = QtWidgets.QPlainTextEdit()
         self.log.setReadOnly(True)
         self.log.setMaximumBlockCount(2000)
         self.log_dock = self._dock("Messages", "messagesDock", self.log, QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
-
-        self.resizeDocks([self.log_dock], [110], QtCore.Qt.Orientation.Vertical)
+        self.errors = ErrorComparison()
+        self.errors_dock = self._dock("Error plots", "errorPlotsDock", self.errors,
+                                      QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
+        self.tabifyDockWidget(self.log_dock, self.errors_dock)
+        self.log_dock.raise_()
+        self.resizeDocks([self.log_dock], [140], QtCore.Qt.Orientation.Vertical)
         self.resizeDocks([self.stage_dock], [300], QtCore.Qt.Orientation.Horizontal)
         self._build_actions()
         self._build_status_bar()
+
+        self.key_jog = KeyJogFilter(None, self)
+        QtWidgets.QApplication.instance().installEventFilter(self.key_jog)
+        self._timer = QtCore.QTimer(self)
+        self._timer.timeout.connect(self._pull_frame)
+        self._status_timer = QtCore.QTimer(self)
+        self._status_timer.timeout.connect(self._update_status)
+        self.frames_shown = 0
+        self._shut = False
+        self._attach(devices)
+        self._restore_ui()
+        for msg in self.settings.messages:
+            self.report(msg)
+
+    # ---- devices ------------------------------------------------------------------------------
+    def _attach(self, devices: Devices) -> None:
+        """Wire a set of devices into the window: stage worker and panel, frame grabber, view."""
+        self.devices = devices
+        w, h = devices.camera.sensor_size
+        self.live.set_localization_point((w - 1) / 2, (h - 1) / 2)
+        self.live.set_scale(devices.station.camera.scale_um_per_px if devices.station is not None else None)
+        self.stage = StageAdapter(devices.stage, self)
+        self.stage_panel = StagePanel(self.stage)
+        self.stage_dock.setWidget(self.stage_panel)
+        self.key_jog.panel = self.stage_panel
         self.stage.error.connect(self.report)
         self.stage.status.connect(self._show_stage_status)
-
-        self.key_jog = KeyJogFilter(self.stage_panel, self)
-        QtWidgets.QApplication.instance().installEventFilter(self.key_jog)
-
         self.grabber = FrameGrabber(devices.camera)
         self.grabber.start()
         self._last_index = -1
-        self.frames_shown = 0
-        self._timer = QtCore.QTimer(self)
-        self._timer.timeout.connect(self._pull_frame)
         self._timer.start(VIEW_INTERVAL_MS)
-        self._status_timer = QtCore.QTimer(self)
-        self._status_timer.timeout.connect(self._update_status)
         self._status_timer.start(250)
-        self._shut = False
-
-        self._restore_ui()
-        for msg in devices.messages + self.settings.messages:
+        self.connection_label.setText(self._describe_devices())
+        for msg in devices.messages:
             self.report(msg)
+
+    def _detach(self) -> None:
+        """Stop the table, join the device threads, close the devices."""
+        self._timer.stop()
+        self._status_timer.stop()
+        self.stage.shutdown(1.0)
+        self.grabber.stop(1.0)
+        self.devices.close()
+
+    def switch_devices(self, devices: Devices) -> None:
+        step, speed = self.stage_panel.step_um, self.stage_panel.jog_speed_um_s
+        self._detach()
+        self._attach(devices)
+        self.stage_panel.set_step_um(step)
+        self.stage_panel.speed_spin.setValue(speed / 1000.0)
+
+    def open_hardware_dialog(self) -> None:
+        dlg = HardwareDialog(self.settings, self)
+        dlg.setModal(True)
+        dlg.accepted.connect(self.apply_hardware_settings)
+        dlg.open()
+        self.hardware_dialog = dlg
+
+    def apply_hardware_settings(self) -> None:
+        """Re-open the devices the settings name; a failing one is reported and simulated."""
+        hw = self.settings.data["hardware"]
+        try:
+            devices = open_devices(hw["camera"], hw["stage"], hw["camera_options"], hw["stage_options"],
+                                   preset=hw["preset"], seed=hw["seed"])
+        except Exception as exc:
+            self.report(f"The hardware could not be opened: {exc}")
+            return
+        self.switch_devices(devices)
+        try:
+            self.settings.save()
+        except OSError as exc:
+            self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
 
     # ---- construction -------------------------------------------------------------------------
     def _dock(self, title: str, name: str, widget: QtWidgets.QWidget, area) -> QtWidgets.QDockWidget:
@@ -84,21 +135,24 @@ class MainWindow(QtWidgets.QMainWindow):
         self.stop_action = QtGui.QAction("STOP", self)
         self.stop_action.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Escape))
         self.stop_action.setShortcutContext(QtCore.Qt.ShortcutContext.ApplicationShortcut)
-        self.stop_action.triggered.connect(self.stage.controller.stop_now)
+        self.stop_action.triggered.connect(lambda: self.stage.controller.stop_now())
         st_menu.addAction(self.stop_action)
         home = st_menu.addAction("&Home")
         home.setShortcut(QtGui.QKeySequence("Ctrl+H"))
-        home.triggered.connect(self.stage.controller.home)
+        home.triggered.connect(lambda: self.stage.controller.home())
         unlock = st_menu.addAction("&Unlock")
         unlock.setShortcut(QtGui.QKeySequence("Ctrl+U"))
-        unlock.triggered.connect(self.stage.controller.unlock)
+        st_menu.addSeparator()
+        hw = st_menu.addAction("Hardware &settings…")
+        hw.triggered.connect(self.open_hardware_dialog)
+        unlock.triggered.connect(lambda: self.stage.controller.unlock())
 
         view_menu = mb.addMenu("&View")
         fit = view_menu.addAction("&Fit image")
         fit.setShortcut(QtGui.QKeySequence("Ctrl+0"))
         fit.triggered.connect(lambda: self.live.view.autoRange(padding=0.0))
         view_menu.addSeparator()
-        for d in (self.stage_dock, self.log_dock):
+        for d in (self.stage_dock, self.log_dock, self.errors_dock):
             view_menu.addAction(d.toggleViewAction())
 
         help_menu = mb.addMenu("&Help")
@@ -109,7 +163,7 @@ class MainWindow(QtWidgets.QMainWindow):
         tb.setObjectName("stationToolbar")
         tb.setMovable(False)
         self.toolbar_stop = stop_button(tb)
-        self.toolbar_stop.clicked.connect(self.stage.controller.stop_now)
+        self.toolbar_stop.clicked.connect(lambda: self.stage.controller.stop_now())
         tb.addWidget(self.toolbar_stop)
         tb.addSeparator()
         tb.addAction(home)
@@ -118,7 +172,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _build_status_bar(self) -> None:
         sb = self.statusBar()
-        self.connection_label = QtWidgets.QLabel(self._describe_devices())
+        self.connection_label = QtWidgets.QLabel("")
         self.position_label = QtWidgets.QLabel("X — mm  Y — mm")
         self.fps_label = QtWidgets.QLabel("camera — fps")
         for lab in (self.connection_label, self.position_label, self.fps_label):
@@ -186,14 +240,10 @@ class MainWindow(QtWidgets.QMainWindow):
         if self._shut:
             return
         self._shut = True
-        self._timer.stop()
-        self._status_timer.stop()
         app = QtWidgets.QApplication.instance()
         if app is not None:
             app.removeEventFilter(self.key_jog)
-        self.stage.shutdown(1.0)
-        self.grabber.stop(1.0)
-        self.devices.close()
+        self._detach()
 
     def closeEvent(self, event) -> None:
         if not self._shut:

@@ -1,0 +1,151 @@
+"""Error plots: a quiver of per-chip positioning errors over the field, and a histogram.
+
+All arrows of a plot are one PlotCurveItem drawn with connect="pairs" (shaft and two head
+strokes per arrow as separate segments), so hundreds of chips cost one item, not hundreds.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6 import QtWidgets
+
+HEAD_FRACTION = 0.28     # arrow-head stroke length relative to the arrow
+HEAD_ANGLE = np.deg2rad(25)
+
+
+def quiver_segments(pos: np.ndarray, vec: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """x and y arrays for connect='pairs': three segments (shaft, two head strokes) per arrow.
+
+    pos: (N, 2) arrow tails in plot units; vec: (N, 2) errors in µm; scale: plot units per µm."""
+    pos = np.asarray(pos, float).reshape(-1, 2)
+    tip = pos + np.asarray(vec, float).reshape(-1, 2) * scale
+    d = pos - tip
+    segs = [pos, tip]
+    for sgn in (1, -1):
+        c, s = np.cos(sgn * HEAD_ANGLE), np.sin(sgn * HEAD_ANGLE)
+        back = np.stack([d[:, 0] * c - d[:, 1] * s, d[:, 0] * s + d[:, 1] * c], 1) * HEAD_FRACTION
+        segs += [tip, tip + back]
+    # interleave: tail, tip, tip, head1, tip, head2 for every arrow
+    pts = np.stack(segs, 1).reshape(-1, 2)
+    return pts[:, 0], pts[:, 1]
+
+
+def auto_scale(vec_sets: list[np.ndarray], field_px: float, n_across: float = 5.0) -> float:
+    """Plot units per µm so that the largest arrow spans about one chip spacing."""
+    mags = [np.hypot(*np.asarray(v, float).reshape(-1, 2).T) for v in vec_sets if len(v)]
+    top = max((float(m.max()) for m in mags if m.size), default=0.0)
+    return (field_px / n_across / top) if top > 0 else 1.0
+
+
+class ErrorMap(pg.PlotWidget):
+    """Quiver of errors at chip positions in the image (pixel coordinates, v down)."""
+
+    def __init__(self, title: str = "", parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        self.setBackground("w")
+        self.setTitle(title, color="#212121")
+        self.getPlotItem().invertY(True)
+        self.setAspectLocked(True)
+        self.setLabel("bottom", "u (px)")
+        self.setLabel("left", "v (px)")
+        self.arrows = pg.PlotCurveItem(pen=pg.mkPen("#1565c0", width=1.5), connect="pairs")
+        self.dots = pg.ScatterPlotItem(size=7, pen=None)
+        self.addItem(self.arrows)
+        self.addItem(self.dots)
+        self.cmap = pg.colormap.get("viridis")
+        self.scale = 1.0
+
+    def set_errors(self, pos_px: np.ndarray, err_um: np.ndarray, scale: float, vmax_um: float | None = None) -> None:
+        pos_px = np.asarray(pos_px, float).reshape(-1, 2)
+        err_um = np.asarray(err_um, float).reshape(-1, 2)
+        self.scale = scale
+        x, y = quiver_segments(pos_px, err_um, scale)
+        self.arrows.setData(x, y)
+        mag = np.hypot(err_um[:, 0], err_um[:, 1])
+        top = vmax_um if vmax_um else (float(mag.max()) if mag.size else 1.0)
+        colours = self.cmap.map(np.clip(mag / max(top, 1e-12), 0, 1), mode="qcolor")
+        self.dots.setData(pos=pos_px, brush=colours)
+
+
+class ErrorHistogram(pg.PlotWidget):
+    def __init__(self, parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        self.setBackground("w")
+        self.setTitle("Error magnitude", color="#212121")
+        self.setLabel("bottom", "|error| (µm)")
+        self.setLabel("left", "chips")
+        self.addLegend(offset=(-10, 10))
+        self._bars: list[pg.BarGraphItem] = []
+
+    def set_runs(self, runs: list[tuple[str, np.ndarray, str]], bins: int = 15) -> None:
+        for b in self._bars:
+            self.removeItem(b)
+        self._bars = []
+        mags = [np.hypot(*np.asarray(e, float).reshape(-1, 2).T) for _, e, _ in runs]
+        top = max((float(m.max()) for m in mags if m.size), default=1.0)
+        edges = np.linspace(0, top * 1.0001, bins + 1)
+        w = (edges[1] - edges[0]) / (len(runs) + 0.5)
+        for k, ((name, _, colour), m) in enumerate(zip(runs, mags)):
+            counts, _ = np.histogram(m, edges)
+            bar = pg.BarGraphItem(x=edges[:-1] + w * (k + 0.75), height=counts, width=w, brush=colour, name=name)
+            self.addItem(bar)
+            self._bars.append(bar)
+
+
+class ErrorComparison(QtWidgets.QWidget):
+    """Before and after runs side by side with one arrow scale, and their histogram."""
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        lay = QtWidgets.QGridLayout(self)
+        self.before = ErrorMap("Before")
+        self.after = ErrorMap("After")
+        self.hist = ErrorHistogram()
+        self.summary = QtWidgets.QLabel("No positioning run yet.")
+        self.summary.setWordWrap(True)
+        self.same_scale = QtWidgets.QCheckBox("Same arrow scale for both")
+        self.same_scale.setChecked(True)
+        self.same_scale.setToolTip("Off: each plot scales its own arrows, to show the pattern of small errors")
+        self.same_scale.toggled.connect(self._redraw)
+        side = QtWidgets.QVBoxLayout()
+        side.addWidget(self.summary)
+        side.addWidget(self.same_scale)
+        side.addStretch(1)
+        lay.addWidget(self.before, 0, 0)
+        lay.addWidget(self.after, 0, 1)
+        lay.addWidget(self.hist, 1, 0)
+        lay.addLayout(side, 1, 1)
+        self._last: tuple | None = None
+
+    def _redraw(self) -> None:
+        if self._last is not None:
+            self.set_runs(*self._last)
+
+    def set_runs(self, pos_before, err_before, pos_after=None, err_after=None, field_px: float = 1280.0,
+                 budget_um: float | None = None) -> None:
+        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um)
+        sets = [err_before] + ([err_after] if err_after is not None else [])
+        same = self.same_scale.isChecked()
+        scale = auto_scale(sets, field_px)
+        vmax = max(float(np.hypot(*np.asarray(e, float).reshape(-1, 2).T).max()) for e in sets if len(e))
+        self.before.set_errors(pos_before, err_before, scale if same else auto_scale([err_before], field_px),
+                               vmax if same else None)
+        runs = [("before", err_before, "#ef6c00")]
+        if err_after is not None:
+            self.after.set_errors(pos_after, err_after, scale if same else auto_scale([err_after], field_px),
+                                  vmax if same else None)
+            runs.append(("after", err_after, "#1565c0"))
+        self.hist.set_runs(runs)
+        lines = []
+        for name, e, _ in runs:
+            m = np.hypot(*np.asarray(e, float).reshape(-1, 2).T)
+            lines.append(f"<b>{name}</b>: max {m.max():.2f} µm, RMS {np.sqrt(np.mean(m ** 2)):.2f} µm "
+                         f"over {m.size} chips")
+        if budget_um:
+            lines.append(f"error budget (systematic error): {budget_um:.2f} µm")
+        if same:
+            lines.append(f"arrow scale: 1 µm = {scale:.1f} px")
+        else:
+            lines.append(f"arrow scales: before 1 µm = {self.before.scale:.1f} px, after 1 µm = {self.after.scale:.1f} px")
+        self.summary.setText("<br>".join(lines))

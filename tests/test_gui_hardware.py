@@ -1,0 +1,84 @@
+"""Hardware settings: plugin switching, the visible fallback, bad options, settings kept."""
+
+import pytest
+
+from ledloc_gui.core.settings import Settings, parse_options
+from ledloc_gui.gui.main_window import MainWindow
+from ledloc_gui.hardware import registry
+from ledloc_gui.hardware.devices import open_devices
+from ledloc_gui.hardware.sim.camera import SimCamera
+
+
+@pytest.fixture
+def window(qtbot):
+    win = MainWindow(open_devices(preset="ideal", seed=1), Settings.load())
+    qtbot.addWidget(win)
+    win.show()
+    yield win
+    win.shutdown()
+
+
+@pytest.fixture
+def broken_camera_plugin():
+    registry.add_entry_point("camera", "acme-cam", "simhelpers:FailingCamera")
+    yield "acme-cam"
+    registry.remove_entry_point("camera", "acme-cam")
+
+
+def test_switching_the_simulated_station_preset(window, qtbot):
+    window.open_hardware_dialog()
+    dlg = window.hardware_dialog
+    dlg.preset_combo.setCurrentIndex(dlg.preset_combo.findData("paper"))
+    dlg.seed_spin.setValue(5)
+    dlg.accept()
+    assert window.devices.station.preset_name == "paper" and window.devices.station.seed == 5
+    assert "paper, seed 5" in window.connection_label.text()
+    qtbot.waitUntil(lambda: window.frames_shown > 0, timeout=5000)
+    assert Settings.load().get("hardware", "preset") == "paper", "the choice survives a restart"
+
+
+def test_a_failing_camera_plugin_is_reported_and_the_simulator_takes_over(window, qtbot, broken_camera_plugin):
+    window.open_hardware_dialog()
+    dlg = window.hardware_dialog
+    assert dlg.camera_combo.findText(broken_camera_plugin) >= 0, "the dialog lists every registered plugin"
+    dlg.camera_combo.setCurrentText(broken_camera_plugin)
+    dlg.camera_options.setText("index=3")
+    dlg.accept()
+    assert isinstance(window.devices.camera, SimCamera)
+    log = window.log.toPlainText()
+    assert "camera 3 is not connected" in log and "simulated camera instead" in log
+    qtbot.waitUntil(lambda: window.grabber.latest() is not None, timeout=5000)
+
+
+def test_bad_options_are_explained_and_nothing_changes(window):
+    before = window.devices
+    window.open_hardware_dialog()
+    dlg = window.hardware_dialog
+    dlg.camera_options.setText("index 0")
+    dlg.accept()
+    assert dlg.isVisible() and "not of the form name=value" in dlg.error_label.text()
+    assert window.devices is before
+    dlg.reject()
+
+
+def test_a_serial_stage_needs_a_port(window, qtbot):
+    registry.add_entry_point("stage", "acme-xy", "simhelpers:FailingCamera")
+    try:
+        window.open_hardware_dialog()
+        dlg = window.hardware_dialog
+        dlg.stage_combo.setCurrentText("acme-xy")
+        assert dlg.port_combo.isEnabled()
+        dlg.port_combo.setCurrentText("")
+        dlg.accept()
+        assert "serial port" in dlg.error_label.text()
+        dlg.reject()
+    finally:
+        registry.remove_entry_point("stage", "acme-xy")
+
+
+def test_parse_options():
+    assert parse_options("index=0, width=1280, path=/dev/video0, mono=yes, gain=1.5") == {
+        "index": 0, "width": 1280, "path": "/dev/video0", "mono": True, "gain": 1.5}
+    assert parse_options("  ") == {}
+    with pytest.raises(ValueError, match="'=3'"):
+        parse_options("=3")
