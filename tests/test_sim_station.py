@@ -143,3 +143,27 @@ def test_sim_stage_moves_jogs_and_stops(station):
     assert stage.position()[0] == pytest.approx(stage.travel.x_max)
     stage.home()
     assert stage.position() == pytest.approx((300_000, 300_000))
+
+
+def test_a_region_of_interest_is_the_same_pixels_as_the_full_frame():
+    cfg = preset("ideal")
+    a = SimStation(cfg, seed=3, clock=VirtualClock())
+    b = SimStation(cfg, seed=3, clock=VirtualClock())
+    full, truth = a.frame("accurate")
+    part, truth_roi = b.frame("accurate", roi=(500, 400, 300, 200))
+    assert part.shape == (200, 300)
+    assert np.array_equal(part, full[400:600, 500:800])
+    assert truth_roi["roi"] == [500, 400, 300, 200] and truth_roi["chips"] == truth["chips"]
+    with pytest.raises(ValueError, match="outside"):
+        a.frame("accurate", roi=(5000, 0, 10, 10))
+
+
+def test_sim_camera_region_of_interest_sets_the_frame_offset(station):
+    cam = SimCamera(station, mode="accurate")
+    cam.open()
+    cam.set("roi", (-20, 100, 400, 300))     # clipped to the sensor
+    f = cam.grab()
+    assert f.offset == (0, 100) and f.image.shape == (300, 380)
+    cam.set("roi", None)
+    g = cam.grab()
+    assert g.offset == (0, 0) and g.image.shape == (station.camera.height, station.camera.width)

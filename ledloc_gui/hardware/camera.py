@@ -14,8 +14,10 @@ class Frame:
     """One image from a camera.
 
     ``image`` is row-major (H, W) grey or (H, W, 3) colour, uint8 or uint16.
-    ``timestamp`` is seconds on the camera's clock; ``meta`` may carry device extras
-    (the simulator puts its truth there).
+    ``timestamp`` is seconds on the camera's clock; ``offset`` is the sensor pixel of
+    ``image[0, 0]`` (non-zero when the camera delivers a region of interest), so a pixel
+    (x, y) of the image is (x + offset[0], y + offset[1]) on the sensor; ``meta`` may
+    carry device extras (the simulator puts its truth there).
     """
 
     image: np.ndarray
@@ -24,6 +26,7 @@ class Frame:
     gain: float = 1.0
     index: int = 0
     meta: dict[str, Any] = field(default_factory=dict)
+    offset: tuple[int, int] = (0, 0)
 
     @property
     def width(self) -> int:

@@ -23,6 +23,7 @@ class SimCamera(Camera):
         self._open = False
         self._next_t = 0.0
         self._index = 0
+        self.roi: tuple[int, int, int, int] | None = None
         self.name = "simulated camera"
 
     @property
@@ -58,14 +59,15 @@ class SimCamera(Camera):
             clock.sleep(wait)
         p = st.camera
         clock.sleep(p.exposure_ms / 1000.0)
-        img, truth = st.frame(self.mode)
+        img, truth = st.frame(self.mode, self.roi)
         self._next_t = clock.now() + 1.0 / p.frame_rate
         self._index += 1
-        return Frame(img, truth["time_s"], p.exposure_ms, p.gain, self._index, {"truth": truth})
+        x0, y0 = truth["roi"][:2]
+        return Frame(img, truth["time_s"], p.exposure_ms, p.gain, self._index, {"truth": truth}, (x0, y0))
 
     def settings(self) -> dict[str, Any]:
         p = self.station.camera
-        return {"exposure_ms": p.exposure_ms, "gain": p.gain, "render_mode": self.mode}
+        return {"exposure_ms": p.exposure_ms, "gain": p.gain, "render_mode": self.mode, "roi": self.roi}
 
     def set(self, name: str, value: Any) -> None:
         if name == "exposure_ms":
@@ -78,6 +80,9 @@ class SimCamera(Camera):
             if not 0.1 <= v <= 16:
                 raise ValueError("gain must be between 0.1 and 16")
             self.station.set_camera(gain=v)
+        elif name == "roi":
+            # a region of interest (x, y, width, height) in sensor pixels, or None for the whole sensor
+            self.roi = None if value is None else self.station.clip_roi(value)
         elif name == "render_mode":
             if value not in MODES:
                 raise ValueError(f"render mode must be one of: {', '.join(MODES)}")

@@ -38,6 +38,14 @@ class ChipLayout:
     def __len__(self) -> int:
         return len(self.index)
 
+    def shifted(self, dx: float, dy: float) -> "ChipLayout":
+        """The same chips with pixel coordinates moved by (dx, dy): a sensor region's view."""
+        d = np.array([dx, dy])
+        p_pad = self.p_pad.copy()
+        p_pad[:, :2] += d
+        return ChipLayout(self.index, self.centre + d, self.phi, self.half_w, self.half_h, self.corners + d,
+                          self.px_per_um, self.whole, self.notch, p_pad, self.n_pad + d)
+
 
 def chip_layout(wafer: Wafer, proj: Projector, view_centre_um: np.ndarray) -> ChipLayout:
     """Lay out every present chip near the view centre (the wafer point on the localization point)."""

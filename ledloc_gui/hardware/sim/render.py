@@ -39,9 +39,10 @@ def _window(cx: float, cy: float, r: float, W: int, H: int):
     return x0, x1, y0, y1
 
 
-def scene_accurate(layout: ChipLayout, dust: np.ndarray, p: CameraParams, pads: bool = True) -> np.ndarray:
-    """Noise-free scene in grey levels (float64), before lighting."""
-    W, H = p.width, p.height
+def scene_accurate(layout: ChipLayout, dust: np.ndarray, p: CameraParams, pads: bool = True,
+                   shape: tuple[int, int] | None = None) -> np.ndarray:
+    """Noise-free scene in grey levels (float64), before lighting; ``shape`` (H, W) for a region."""
+    H, W = shape if shape is not None else (p.height, p.width)
     img = np.full((H, W), p.background, float)
     sig = float(np.sqrt(p.blur_px ** 2 + 1 / 12))
     body = p.chip_level - p.background

@@ -72,8 +72,12 @@ class SimStation:
     def layout(self, view_centre: np.ndarray) -> ChipLayout:
         return chip_layout(self.wafer, self.projector, view_centre)
 
-    def frame(self, mode: str = "accurate") -> tuple[np.ndarray, dict[str, Any]]:
-        """Render one frame at the table's true position now; returns (image, truth)."""
+    def frame(self, mode: str = "accurate", roi: tuple[int, int, int, int] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Render one frame at the table's true position now; returns (image, truth).
+
+        roi (x, y, width, height) renders only that region of the sensor, as a camera's
+        region of interest does; the truth stays in full-sensor pixel coordinates."""
         if mode not in MODES:
             raise ValueError(f"unknown render mode {mode!r}; choose one of: {', '.join(MODES)}")
         with self._lock:
@@ -82,14 +86,33 @@ class SimStation:
             lay = self.layout(centre)
             dust = dust_layout(self.wafer, self.projector, centre)
             p = self._camera
+            x0, y0, w, h = self.clip_roi(roi)
             if mode == "accurate":
-                img = expose(scene_accurate(lay, dust, p, self.wafer.spec.pads), p, self._frame_rng, self._light)
+                light = self._light[y0:y0 + h, x0:x0 + w]
+                sub, sub_dust = (lay, dust) if roi is None else (lay.shifted(-x0, -y0), _shift_dust(dust, -x0, -y0))
+                img = expose(scene_accurate(sub, sub_dust, p, self.wafer.spec.pads, (h, w)), p, self._frame_rng, light)
             else:
                 if self._fast is None:
                     self._fast = FastRenderer(p, seed=int(self._frame_rng.integers(1 << 31)))
                 img = self._fast.render(lay, dust, self.wafer.spec.pads)
+                if roi is not None:
+                    img = np.ascontiguousarray(img[y0:y0 + h, x0:x0 + w])
             self.frames += 1
-            return img, self.truth(lay, centre, t, mode)
+            truth = self.truth(lay, centre, t, mode)
+            truth["roi"] = [x0, y0, w, h]
+            return img, truth
+
+    def clip_roi(self, roi) -> tuple[int, int, int, int]:
+        """A region (x, y, width, height) clipped to the sensor; the whole sensor for None."""
+        p = self._camera
+        if roi is None:
+            return 0, 0, p.width, p.height
+        x, y, w, h = (int(round(v)) for v in roi)
+        x0, y0 = max(0, x), max(0, y)
+        x1, y1 = min(p.width, x + w), min(p.height, y + h)
+        if x1 - x0 < 1 or y1 - y0 < 1:
+            raise ValueError(f"the region {tuple(roi)} lies outside the {p.width} x {p.height} sensor")
+        return x0, y0, x1 - x0, y1 - y0
 
     def truth(self, lay: ChipLayout, centre: np.ndarray, t: float, mode: str = "accurate") -> dict[str, Any]:
         w = self.wafer
@@ -144,6 +167,13 @@ class SimStation:
                                      gamma_deg=p.gamma_deg + dg, scale_um_per_px=p.scale_um_per_px * (1 + ds)))
             return {"alpha_change_deg": da, "beta_change_deg": db, "gamma_change_deg": dg,
                     "scale_change": ds}
+
+
+def _shift_dust(dust: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    out = dust.copy()
+    out[:, 0] += dx
+    out[:, 1] += dy
+    return out
 
 
 # ---- one station per process for the plugins ---------------------------------------------
