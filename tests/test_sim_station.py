@@ -33,7 +33,7 @@ def test_different_seeds_give_different_wafers():
 def test_moving_the_table_to_a_chip_centres_it_on_the_localization_point():
     """The convention of DESIGN.md §2: the chip's table position is the displacement that centres it."""
     cfg = preset("paper")
-    cfg = cfg.with_(table=cfg.table.with_(repeatability_um=0, ringing_um=0, backlash_um=0),
+    cfg = cfg.with_(table=cfg.table.with_(repeatability_um=0, accuracy_um=0, ringing_um=0, backlash_um=0),
                     camera=cfg.camera.with_(vibration_um=0))
     st = SimStation(cfg, seed=5, clock=VirtualClock())
     _, truth = st.frame("accurate")
@@ -83,7 +83,7 @@ def test_wafer_swap_moves_alpha_and_loads_a_new_wafer(station):
 def test_paper_preset_has_the_papers_parameters():
     p = PRESETS["paper"].camera
     assert (p.alpha_deg, p.beta_deg, p.gamma_deg, p.scale_um_per_px) == (2.78, 0.18, 0.60, 6.0)
-    assert PRESETS["paper"].table.repeatability_um == 2.0
+    assert PRESETS["paper"].table.accuracy_um == 2.0
     with pytest.raises(ValueError, match="unknown preset"):
         preset("nope")
 

@@ -64,6 +64,21 @@ def test_positioning_error_statistics_match_the_repeatability():
     assert np.all(np.abs(e.mean(0)) < 0.25)
 
 
+def test_lead_error_is_repeatable_bounded_and_smooth():
+    tb = table(repeatability_um=0.0, accuracy_um=2.0, ringing_um=0.0)
+    errs = {}
+    for x in (100_000, 180_000, 100_000, 180_000, 100_003):
+        tb.move_to(x, 150_000)
+        tb.wait_idle()
+        errs.setdefault(x, []).append(tb.true_position() - np.array([x, 150_000]))
+    assert np.allclose(errs[100_000][0], errs[100_000][1])       # repeatable at the same place
+    assert not np.allclose(errs[100_000][0], errs[180_000][0])   # differs far away
+    assert np.hypot(*(errs[100_003][0] - errs[100_000][0])) < 0.01   # a 3 µm move barely sees it
+    xs = np.linspace(0, 300_000, 2001)
+    field = np.array([tb.lead_error(np.array([x, x])) for x in xs])
+    assert np.abs(field).max() <= 2.0 + 1e-9 and np.abs(field).max() > 1.0
+
+
 def test_backlash_offsets_true_position_by_direction():
     tb = table(repeatability_um=0.0, ringing_um=0.0, backlash_um=4.0)
     tb.move_to(160_000, 150_000)

@@ -34,7 +34,7 @@ PRESETS: dict[str, StationConfig] = {
         camera=CameraParams(alpha_deg=0.8, beta_deg=0.05, gamma_deg=0.05, blur_px=0.9, read_noise=1.0,
                             electrons_per_level=50.0, k1=-2e-4, lighting_gradient=(0.03, -0.02),
                             vibration_um=0.1),
-        table=TableParams(repeatability_um=1.0),
+        table=TableParams(repeatability_um=0.3, accuracy_um=1.0),
         wafer=WaferSpec(),
         description="a good modern station: telecentric lens, ±1 µm table"),
     # the paper's station (section 5): 6 µm/px, alpha 2.78°, beta 0.18°, gamma 0.60°, ±2 µm table,
@@ -45,7 +45,7 @@ PRESETS: dict[str, StationConfig] = {
                             background=60.0, chip_level=130.0, pad_level=190.0, read_noise=4.0,
                             electrons_per_level=20.0, k1=-5e-4, lighting_gradient=(0.08, 0.05),
                             vignetting=0.05, vibration_um=1.0),
-        table=TableParams(repeatability_um=2.0, backlash_um=0.5),
+        table=TableParams(repeatability_um=1.0, accuracy_um=2.0, backlash_um=0.5),
         wafer=WaferSpec(rotation_deg=0.8, deformation_um=25.0, rotation_jitter_deg=0.5, dust_per_mm2=1.0),
         description="the paper's station: alpha 2.78°, beta 0.18°, gamma 0.60°, 6 µm/px, ±2 µm table"),
 }

@@ -16,7 +16,7 @@ def single_chip_station(preset_name: str = "ideal", rotation_deg: float = 0.0, s
         wafer=cfg.wafer.with_(diameter_um=1100.0, rotation_deg=rotation_deg, rotation_jitter_deg=0.0,
                               position_jitter_um=0.0, deformation_um=0.0, dust_per_mm2=0.0,
                               notched_fraction=0.0, missing_fraction=0.0),
-        table=cfg.table.with_(repeatability_um=0.0, ringing_um=0.0),
+        table=cfg.table.with_(repeatability_um=0.0, accuracy_um=0.0, ringing_um=0.0, backlash_um=0.0),
         camera=cfg.camera.with_(vibration_um=0.0, **camera))
     return SimStation(cfg, seed=seed, clock=VirtualClock())
 

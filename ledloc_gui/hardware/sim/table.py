@@ -32,7 +32,9 @@ class TableParams:
     settle_s: float = 0.030                    # ringing dies out within this time
     ringing_um: float = 3.0                    # amplitude at the end of a full-speed move
     ringing_hz: float = 120.0
-    repeatability_um: float = 2.0              # ± bound of the positioning error (≈ 2σ)
+    repeatability_um: float = 2.0              # ± bound of the random part of the positioning error (≈ 2σ)
+    accuracy_um: float = 0.0                   # ± bound of the repeatable lead-screw error over the travel
+    lead_error_period_um: float = 20_000.0     # its longest wavelength: smooth, so short moves barely see it
     encoder_resolution_um: float = 0.1
     backlash_um: float = 0.0
     home_speed_um_s: float = 50_000.0
@@ -63,6 +65,7 @@ class SimTable:
         self.alarm: str | None = None
         self.homed = False
         self.moves = 0
+        self._lead_phase = self._rng.uniform(0, 2 * np.pi, 6)
 
     # ---- queries -------------------------------------------------------------------
     def _now(self, t: float | None) -> float:
@@ -148,7 +151,7 @@ class SimTable:
         cur_err = self.true_position(t) - self._seg.position(t)
         self._err_from = cur_err
         if draw_error and L > 0:
-            err = self._draw_error()
+            err = self._draw_error(target)
             moving_dirs = np.sign(d) * (np.abs(d) > 1e-9)
             self._last_dir = np.where(moving_dirs != 0, moving_dirs, self._last_dir)
             self._err_to = err - self._last_dir * P.backlash_um / 2
@@ -158,11 +161,25 @@ class SimTable:
         self._seg = Segment(start, u, L, t, v0, vmax, P.accel_um_s2)
         self._ring_amp = P.ringing_um * min(1.0, self._seg.vp / P.max_speed_um_s) if L > 0 else 0.0
 
-    def _draw_error(self) -> np.ndarray:
+    def _draw_error(self, target: np.ndarray | None = None) -> np.ndarray:
+        """True minus commanded position after a move to target: a fresh random part and the
+        repeatable lead-screw error at the target."""
         b = self.params.repeatability_um
-        if b <= 0:
+        rand = np.clip(self._rng.normal(0.0, b / 2, 2), -b, b) if b > 0 else np.zeros(2)
+        return rand + (self.lead_error(target) if target is not None else 0.0)
+
+    def lead_error(self, p: np.ndarray) -> np.ndarray:
+        """The repeatable error of the screws and guides at table position p (|e| <= accuracy per axis)."""
+        A = self.params.accuracy_um
+        if A <= 0:
             return np.zeros(2)
-        return np.clip(self._rng.normal(0.0, b / 2, 2), -b, b)
+        lam = self.params.lead_error_period_um
+        x, y = float(p[0]), float(p[1])
+        ph = self._lead_phase
+        k = 2 * np.pi / lam
+        ex = 0.4 * np.sin(k * x + ph[0]) + 0.35 * np.sin(2.7 * k * x + ph[1]) + 0.25 * np.sin(0.8 * k * y + ph[2])
+        ey = 0.4 * np.sin(k * y + ph[3]) + 0.35 * np.sin(2.7 * k * y + ph[4]) + 0.25 * np.sin(0.8 * k * x + ph[5])
+        return A * np.array([ex, ey])
 
     def _brake(self, t: float) -> None:
         """Replace the current segment with braking to rest from the current state."""
@@ -232,7 +249,8 @@ class SimTable:
             self.alarm = None
             tr = self.params.travel
             d = self.move_to(tr.x_max, tr.y_max, self.params.home_speed_um_s)
-            self._err_to = np.zeros(2)  # the home switch re-references the axes
+            # the home switch re-references the axes: only the repeatable screw error remains
+            self._err_to = self.lead_error(np.array([tr.x_max, tr.y_max]))
             self.homed = True
             return d
 
