@@ -66,7 +66,7 @@ class SimStage(Stage):
 
     def home(self) -> None:
         self.table.home()
-        self.table.wait_idle()
+        self.wait_idle()
 
     def unlock(self) -> None:
         self.table.unlock()
@@ -101,15 +101,16 @@ class SimStage(Stage):
         self.table.stop()
 
     def wait_idle(self, timeout_s: float | None = None) -> None:
+        """Return when the motion has ended, as a controller reports Idle; the table may still
+        ring for its settle time (the station waits that out before it grabs)."""
         tb = self.table
         clock = tb.clock
         t_end = None if timeout_s is None else clock.now() + timeout_s
-        while not (tb.is_settled() and not tb.is_moving()):
+        while tb.is_moving():
             now = clock.now()
             if t_end is not None and now >= t_end:
                 raise DeviceTimeout(f"The table did not stop within {timeout_s:.1f} s.")
-            left = tb.motion_end_time + tb.params.settle_s - now
-            step = min(max(left, 1e-4), WAIT_SLICE_S)
+            step = min(max(tb.motion_end_time - now, 1e-4), WAIT_SLICE_S)
             if t_end is not None:
                 step = min(step, max(t_end - now, 1e-4))
             clock.sleep(step)

@@ -1,0 +1,202 @@
+"""``ledloc station``: calibrate, position, measure repeatability and the error budget, headless."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from typing import Any
+
+import numpy as np
+
+from . import UserError
+from ._io import positive_int
+
+ACTIONS = ("calibrate", "position", "repeatability", "budget")
+
+
+def register(sub) -> None:
+    from ..core.calibration import MODEL_NAMES
+    from ..hardware.sim.presets import PRESETS
+
+    p = sub.add_parser(
+        "station", help="run the station: calibrate | position | repeatability | budget",
+        description="Run the station's jobs on the simulated station (the default) or on hardware. "
+                    "calibrate: the two-step flow (solve alpha, verify against the systematic error, "
+                    "solve the tilts only if needed, verify again) and save the profile for the recipe. "
+                    "position: S-order positioning of k x k chips from one image, printing the error map. "
+                    "repeatability: N still frames. budget: image and table repeatability and the "
+                    "systematic error they give. Every run is recorded in the results store. "
+                    "Each call is a fresh process: on the simulated station the same seed gives the "
+                    "same station, and profiles saved by calibrate are used by later calls.")
+    p.add_argument("action", choices=ACTIONS)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--sim", action="store_true", help="use the simulated station (default)")
+    g.add_argument("--camera", metavar="NAME", help="camera plugin (see ledloc cameras)")
+    p.add_argument("--camera-options", default="", metavar="K=V,...", help="options of the camera plugin")
+    p.add_argument("--port", metavar="URL", help="serial port of the motion controller (GRBL)")
+    p.add_argument("--baud", type=int, default=115200)
+    p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="simulated station preset")
+    p.add_argument("--seed", type=int, default=0, help="simulated station seed")
+    p.add_argument("--wafer-swap", action="store_true", help="simulated station: swap the wafer and re-zoom first")
+    p.add_argument("--recipe", metavar="NAME", help="chip type (default: the wafer's, 25mil or 35mil)")
+    p.add_argument("--chips", type=positive_int, metavar="N",
+                   help="calibrate: chips to collect (default 5); position: chips in a square grid (default 25)")
+    p.add_argument("--method", choices=("chips", "track"), default="chips",
+                   help="calibrate: centre chips of one image, or track one chip over known table steps")
+    p.add_argument("--model", default="auto", choices=[m for m in MODEL_NAMES if m not in ("common", "paper")],
+                   help="calibrate: the full model for step 2, used only if step 1 misses the budget")
+    p.add_argument("--frames", type=positive_int, default=10, help="repeatability/budget: still frames")
+    p.add_argument("--returns", type=positive_int, default=10, help="budget: out-and-back moves")
+    p.add_argument("--no-save", action="store_true", help="calibrate: do not save the profile")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run)
+
+
+def _open(args):
+    from ..core.recipes import SHIPPED, ProfileStore, Recipe
+    from ..core.results import ResultsStore
+    from ..core.settings import data_dir, parse_options
+    from ..core.station.station import Station
+    from ..hardware.devices import open_devices
+    from ..hardware.sim.clock import RealClock, VirtualClock
+
+    sim = not (args.camera or args.port)
+    if args.wafer_swap and not sim:
+        raise UserError("--wafer-swap is for the simulated station only")
+    try:
+        cam_opts = parse_options(args.camera_options)
+    except ValueError as exc:
+        raise UserError(f"--camera-options: {exc}") from None
+    clock = VirtualClock() if sim else RealClock()
+    devices = open_devices(args.camera or "sim", "grbl" if args.port else "sim", cam_opts,
+                           {"port": args.port, "baud": args.baud} if args.port else None,
+                           preset=args.preset, seed=args.seed, clock=clock, render_mode="accurate")
+    st = devices.station
+    for m in devices.messages:
+        print(f"ledloc station: {m}", file=sys.stderr)
+    if args.wafer_swap:
+        st.wafer_swap()
+    if args.recipe:
+        if args.recipe not in SHIPPED:
+            raise UserError(f"unknown recipe {args.recipe!r}; known: {', '.join(SHIPPED)}")
+        recipe = SHIPPED[args.recipe]
+    else:
+        recipe = SHIPPED[st.wafer.spec.chip.name] if st is not None else SHIPPED["25mil"]
+    if st is not None:
+        # the lens data sheet and the table data sheet of the simulated station, not its truth
+        recipe = recipe.with_(nominal_scale_um_per_px=st.config.camera.scale_um_per_px,
+                              table_accuracy_um=st.config.table.accuracy_um)
+        prof_root = data_dir() / "profiles" / f"sim-{args.preset}-{args.seed}"
+    else:
+        prof_root = data_dir() / "profiles"
+    wd = None
+    if st is not None and not st.camera.telecentric:
+        wd = st.camera.working_distance_um
+    station = Station(devices.camera, devices.stage, st.clock if st is not None else clock, recipe,
+                      ProfileStore(recipe.name, prof_root), ResultsStore(data_dir() / "results.sqlite"),
+                      working_distance_um=wd)
+    for m in station.messages:
+        print(f"ledloc station: {m}", file=sys.stderr)
+    return station, devices
+
+
+def _progress(args):
+    if args.json:
+        return lambda p: None
+    return lambda p: print(f"  {p.step}", file=sys.stderr) if p.done == 0 or p.done == p.total - 1 else None
+
+
+def run(args) -> int:
+    from ..core.calibration import CalibrationError
+    from ..core.station.positioning import ChipLost
+
+    station, devices = _open(args)
+    try:
+        out = _do(args, station, devices)
+    except (ChipLost, CalibrationError) as exc:
+        raise UserError(str(exc)) from None
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        devices.close()
+    if args.json:
+        json.dump(out, sys.stdout, indent=1, default=_json_default)
+        print()
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(type(o).__name__)
+
+
+def _do(args, station, devices) -> dict[str, Any]:
+    truth = devices.station.truth_params() if devices.station is not None else None
+    out: dict[str, Any] = {"action": args.action, "recipe": station.recipe.name}
+    if truth is not None:
+        out["truth"] = truth
+    if args.action == "calibrate":
+        res = station.calibrate(args.method, args.chips or 5, args.model, _progress(args), save=not args.no_save)
+        f = res.final
+        out.update(model=f.model, params=f.params, stderr=f.stderr, warnings=f.warnings, passed=res.passed,
+                   decisions=res.decisions, budget_um=res.budget_um,
+                   step1={"model": res.step1.model, "params": res.step1.params,
+                          "verification": res.verification1.as_dict()},
+                   verification=res.final_verification.as_dict(),
+                   profile=str(station.profiles.active_file()) if (res.passed and not args.no_save) else None)
+        if not args.json:
+            for d in res.decisions:
+                print(d)
+            print(f"alpha {f.params.get('alpha_deg', float('nan')):.4f}°, scale "
+                  f"{f.params.get('scale_um_per_px', float('nan')):.5f} µm/px ({f.model})"
+                  + (f"; truth alpha {truth['alpha_deg']:.4f}°, scale {truth['scale_um_per_px']:.5f} µm/px"
+                     if truth else ""))
+            if out["profile"]:
+                print(f"profile saved: {out['profile']}")
+    elif args.action == "position":
+        n = args.chips or 25
+        k = int(round(math.sqrt(n)))
+        if k * k != n or k < 1:
+            raise UserError(f"--chips {n}: the S-order run takes a square number of chips (k x k, e.g. 25)")
+        if not station.calibrated:
+            print("ledloc station: no calibration profile for this recipe yet; positioning with the "
+                  "nominal scale (run `ledloc station calibrate` first)", file=sys.stderr)
+        run_ = station.position_run(k, _progress(args))
+        out.update(run_.as_dict(), calibrated=station.calibrated, drift=station.drift_status().message)
+        if not args.json:
+            _print_error_map(run_, k)
+            print(station.drift_status().message)
+    elif args.action == "repeatability":
+        r = station.image_repeatability(args.frames, _progress(args))
+        out.update(r.as_dict())
+        if not args.json:
+            print(f"image repeatability over {args.frames} frames, {r.result.summary()['chips']} chips: "
+                  f"σ {r.sigma_px:.4f} px = {r.sigma_um:.3f} µm; largest range "
+                  f"{r.result.summary()['range_max_px']:.3f} px")
+    else:
+        b, img, tab = station.measure_budget(args.frames, args.returns, _progress(args))
+        out.update(budget=b.as_dict(), image=img.as_dict(), table=tab.as_dict())
+        if not args.json:
+            d = b.as_dict()
+            print(f"image   ±{d['image_um']:.2f} µm  (σ {img.sigma_px:.4f} px = {img.sigma_um:.3f} µm)")
+            print(f"table   ±{d['table_um']:.2f} µm  (σ {tab.sigma_um:.3f} µm out and back)")
+            print(f"table accuracy (data sheet) ±{d['table_accuracy_um']:.2f} µm")
+            print(f"systematic error (error budget): {d['systematic_error_um']:.2f} µm")
+    return out
+
+
+def _print_error_map(run_, k: int) -> None:
+    print(f"S-order positioning errors (µm, after the coarse move), {k} x {k} chips:")
+    e = run_.errors_um
+    grid = [["" for _ in range(k)] for _ in range(k)]
+    for j in range(k * k):
+        r, c = divmod(j, k)
+        c = c if r % 2 == 0 else k - 1 - c
+        grid[r][c] = f"({e[j, 0]:+6.2f},{e[j, 1]:+6.2f})"
+    for row in grid:
+        print("  " + "  ".join(row))
+    print(f"max {run_.max_error_um:.2f} µm, RMS {run_.rms_error_um:.2f} µm")

@@ -1,0 +1,110 @@
+"""Recipes (a chip type and its settings) and the calibration profiles kept for each.
+
+Profiles live in the user's data folder, one file per calibration, with a pointer to the
+active one; every write is atomic, so the previous good profile survives any failure.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from .calibration import CalibrationMap, load_profile, profile_dict
+from .files import write_json_atomic
+from .settings import data_dir
+
+DEFAULT_SYSTEMATIC_ERROR_UM = 6.0   # the paper's figure, used until the station has measured its own
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str
+    chip_width_um: float
+    chip_height_um: float
+    pitch_x_um: float
+    pitch_y_um: float
+    nominal_scale_um_per_px: float = 10.0
+    systematic_error_um: float | None = None      # measured error budget; None until measured
+    table_accuracy_um: float = 1.0                # from the table's data sheet
+
+    def __post_init__(self):
+        problems = []
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9 _.+-]{0,63}", self.name or ""):
+            problems.append("a name of letters, digits, spaces, '.', '_', '+' or '-' (at most 64)")
+        for k in ("chip_width_um", "chip_height_um", "pitch_x_um", "pitch_y_um", "nominal_scale_um_per_px"):
+            v = getattr(self, k)
+            if not (isinstance(v, (int, float)) and v > 0 and v == v and v < 1e6):
+                problems.append(f"{k} > 0")
+        if not problems and (self.pitch_x_um <= self.chip_width_um or self.pitch_y_um <= self.chip_height_um):
+            problems.append("a pitch larger than the chip (chips cannot overlap)")
+        if problems:
+            raise ValueError(f"recipe {self.name!r} needs " + "; ".join(problems))
+
+    @property
+    def budget_um(self) -> float:
+        return self.systematic_error_um if self.systematic_error_um else DEFAULT_SYSTEMATIC_ERROR_UM
+
+    def chip_size_px(self, scale: float | None = None) -> tuple[float, float]:
+        s = scale or self.nominal_scale_um_per_px
+        return self.chip_width_um / s, self.chip_height_um / s
+
+    def pitch_px(self, scale: float | None = None) -> tuple[float, float]:
+        s = scale or self.nominal_scale_um_per_px
+        return self.pitch_x_um / s, self.pitch_y_um / s
+
+    def with_(self, **kw) -> "Recipe":
+        return replace(self, **kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+SHIPPED = {
+    "25mil": Recipe("25mil", 635.0, 550.0, 760.0, 680.0),
+    "35mil": Recipe("35mil", 889.0, 760.0, 1020.0, 890.0),
+}
+
+
+class ProfileStore:
+    """Calibration profiles of one recipe: profiles/<recipe>/<stamp>.json and active.json."""
+
+    def __init__(self, recipe: str, root: Path | None = None):
+        self.dir = (root or data_dir() / "profiles") / recipe
+
+    @property
+    def active_path(self) -> Path:
+        return self.dir / "active.json"
+
+    def save(self, result_or_map, note: str = "", verification: dict | None = None) -> Path:
+        self.dir.mkdir(parents=True, exist_ok=True)
+        stamp = time.strftime("%Y%m%d-%H%M%S")
+        path = self.dir / f"{stamp}.json"
+        n = 1
+        while path.exists():
+            path = self.dir / f"{stamp}-{n}.json"
+            n += 1
+        d = profile_dict(result_or_map, note)
+        if verification is not None:
+            d["verification"] = verification
+        write_json_atomic(path, d)
+        write_json_atomic(self.active_path, {"active": path.name, "saved": time.time()})
+        return path
+
+    def active_file(self) -> Path | None:
+        try:
+            name = json.loads(self.active_path.read_text())["active"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        p = self.dir / name
+        return p if p.exists() else None
+
+    def load_active(self) -> CalibrationMap | None:
+        p = self.active_file()
+        return load_profile(p) if p else None
+
+    def history(self) -> list[Path]:
+        return sorted(p for p in self.dir.glob("*.json") if p.name != "active.json") if self.dir.exists() else []

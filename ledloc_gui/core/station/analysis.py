@@ -1,0 +1,121 @@
+"""Error analysis of the station (the paper's section 3): image repeatability, table
+repeatability measured by vision, and the error budget (systematic error) they give.
+
+Budget: the errors a perfect calibration still leaves after a coarse move, added as the
+paper adds them (image ±3σ, table ±3σ, plus the table's stated accuracy, i.e. the
+repeatable screw error that out-and-back moves cannot see).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..detection import RepeatabilityResult, repeatability
+from .control import CancelToken, Progress, ProgressFn, no_progress
+from .positioning import Positioner
+
+K_SIGMA = 3.0
+
+
+@dataclass
+class ImageRepeatability:
+    result: RepeatabilityResult
+    scale_um_per_px: float
+
+    @property
+    def sigma_px(self) -> float:
+        r = self.result
+        return float(np.sqrt(np.mean(np.concatenate([r.std_x, r.std_y]) ** 2))) if len(r.x) else float("nan")
+
+    @property
+    def sigma_um(self) -> float:
+        return self.sigma_px * self.scale_um_per_px
+
+    def as_dict(self) -> dict[str, Any]:
+        d = self.result.summary()
+        d.update(sigma_px=self.sigma_px, sigma_um=self.sigma_um)
+        return d
+
+
+@dataclass
+class TableRepeatability:
+    offsets_um: np.ndarray        # (N, 2) where the chip was seen after each return, µm
+    image_sigma_um: float         # the image's own spread, taken out of the table's
+    distance_um: float
+
+    @property
+    def measured_sigma_um(self) -> float:
+        return float(np.sqrt(np.mean(np.var(self.offsets_um, axis=0, ddof=1))))
+
+    @property
+    def sigma_um(self) -> float:
+        return float(np.sqrt(max(self.measured_sigma_um ** 2 - self.image_sigma_um ** 2, 0.0)))
+
+    @property
+    def range_um(self) -> float:
+        return float(np.ptp(self.offsets_um, axis=0).max())
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"returns": len(self.offsets_um), "distance_um": self.distance_um,
+                "measured_sigma_um": self.measured_sigma_um, "sigma_um": self.sigma_um, "range_um": self.range_um}
+
+
+@dataclass
+class ErrorBudget:
+    image_sigma_um: float
+    table_sigma_um: float
+    table_accuracy_um: float
+
+    @property
+    def systematic_error_um(self) -> float:
+        return K_SIGMA * self.image_sigma_um + K_SIGMA * self.table_sigma_um + self.table_accuracy_um
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"image_um": K_SIGMA * self.image_sigma_um, "table_um": K_SIGMA * self.table_sigma_um,
+                "table_accuracy_um": self.table_accuracy_um, "systematic_error_um": self.systematic_error_um,
+                "k_sigma": K_SIGMA}
+
+
+def image_repeatability(pos: Positioner, scale_um_per_px: float, frames: int = 10,
+                        progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> ImageRepeatability:
+    """N frames of a still scene; each chip's spread (the paper's Fig. 5)."""
+    if frames < 2:
+        raise ValueError("image repeatability needs at least 2 frames")
+    results = []
+    for k in range(frames):
+        if cancel:
+            cancel.check()
+        progress(Progress(f"Still frame {k + 1} of {frames}", k, frames))
+        results.append(pos.full_frame()[1])
+    match = 0.25 * min(pos.ctx.chip_size_px)
+    return ImageRepeatability(repeatability(results, scale_um_per_px, match_px=match), scale_um_per_px)
+
+
+def table_repeatability(pos: Positioner, returns: int = 10, distance_um: float = 5_000.0,
+                        image_sigma_um: float = 0.0, progress: ProgressFn = no_progress,
+                        cancel: CancelToken | None = None) -> TableRepeatability:
+    """Out and back N times (alternating directions), seeing where the chip comes back to."""
+    if returns < 2:
+        raise ValueError("table repeatability needs at least 2 returns")
+    ctx = pos.ctx
+    home = np.asarray(ctx.stage.position(), float)
+    tr = ctx.stage.travel
+    dirs = [np.array(d, float) for d in ((1, 0), (0, 1), (-1, 0), (0, -1))]
+    seen = []
+    from .positioning import Timings
+
+    tm = Timings()
+    for k in range(returns):
+        if cancel:
+            cancel.check()
+        progress(Progress(f"Out and back {k + 1} of {returns}", k, returns))
+        out = home + dirs[k % 4] * distance_um
+        if not tr.contains(*out):
+            out = home - dirs[k % 4] * distance_um
+        pos._move(*out, tm)
+        pos._move(*home, tm)
+        seen.append(pos.pixel_to_table(pos.offset_of_nearest()[None, :])[0])
+    return TableRepeatability(np.array(seen), image_sigma_um, distance_um)

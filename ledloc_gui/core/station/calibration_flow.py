@@ -1,0 +1,252 @@
+"""The two-step calibration flow (the paper's Fig. 15), on any camera and stage.
+
+1. Collect correspondences: centre a few well-spread chips from one image (or track one
+   chip while the table steps over the field) and record, for each, its pixel offset in
+   the first image and the table displacement that centred it.
+2. Solve alpha (and the scale, first order), compensate, and verify on 25 other chips in
+   S order against the systematic error.
+3. Only if the verification misses the budget, fit the full model (tilts, perspective,
+   distortion, table non-orthogonality) on every correspondence gathered so far, saying
+   why, and verify again on another 25 chips.
+
+Chips are visited nearest to the localization point first and the map is refitted after
+each, so a large rotation after a wafer swap cannot make the flow centre the wrong chip.
+Nothing is saved here: the caller saves the profile only when the flow ends well, so a
+cancel or a fault keeps the previous profile.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..calibration import CalibrationError, CalibrationResult, fit
+from .control import CancelToken, Progress, ProgressFn, no_progress
+from .positioning import ChipLost, Positioner, PositioningResult
+from .sorder import grid_chips, spread_chips
+
+
+@dataclass
+class FlowSettings:
+    nominal_scale_um_per_px: float
+    systematic_error_um: float = 6.0
+    n_chips: int = 5
+    verify_k: int = 5                      # verification on k x k chips
+    first_model: str = "similarity"        # step 1: alpha and scale
+    full_model: str = "auto"               # step 2, only if step 1 misses the budget
+    method: str = "chips"                  # "chips" (centre chips of one image) or "track" (one chip, known steps)
+    track_k: int = 5                       # track method: k x k table steps
+    margin_px: float = 60.0                # keep chosen chips this far from the image border
+    working_distance_um: float | None = None
+
+
+@dataclass
+class Verification:
+    results: list[PositioningResult]
+    errors_um: np.ndarray                  # (N, 2) positioning error after the coarse move
+    uv_px: np.ndarray                      # (N, 2) where each chip was in the image
+
+    @property
+    def max_error_um(self) -> float:
+        return float(np.hypot(*self.errors_um.T).max()) if len(self.errors_um) else float("nan")
+
+    @property
+    def rms_error_um(self) -> float:
+        return float(np.sqrt(np.mean(np.sum(self.errors_um ** 2, 1)))) if len(self.errors_um) else float("nan")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
+                "errors": self.errors_um.tolist(), "uv_px": self.uv_px.tolist(), "n": len(self.errors_um)}
+
+
+@dataclass
+class FlowResult:
+    step1: CalibrationResult
+    verification1: Verification
+    step2: CalibrationResult | None = None
+    verification2: Verification | None = None
+    uv_px: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    w_um: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    decisions: list[str] = field(default_factory=list)
+    budget_um: float = 6.0
+
+    @property
+    def final(self) -> CalibrationResult:
+        return self.step2 if self.step2 is not None else self.step1
+
+    @property
+    def final_verification(self) -> Verification:
+        return self.verification2 if self.verification2 is not None else self.verification1
+
+    @property
+    def passed(self) -> bool:
+        return self.final_verification.max_error_um <= self.budget_um
+
+
+class CalibrationFlow:
+    def __init__(self, positioner: Positioner, settings: FlowSettings, previous=None,
+                 progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
+        self.pos = positioner
+        self.s = settings
+        self.progress = progress
+        self.cancel = cancel or CancelToken()
+        self.cancel.on_cancel.append(positioner.ctx.stage.stop)
+        self._map = previous if previous is not None else self._nominal
+        self.uv: list[np.ndarray] = []
+        self.w: list[np.ndarray] = []
+
+    # the map used while collecting: the previous profile, then refits as points arrive
+    def _nominal(self, uv: np.ndarray) -> np.ndarray:
+        return self.s.nominal_scale_um_per_px * np.asarray(uv, float)
+
+    def _current(self, uv):
+        return self._map(uv) if callable(self._map) else self._map.pixel_to_table(uv)
+
+    def _refit(self) -> None:
+        if len(self.uv) >= 3:
+            try:
+                r = fit(np.array(self.uv), np.array(self.w), "similarity", robust=False, loo=False, stderr=False)
+                self._map = r.map
+            except CalibrationError:
+                pass    # keep the map we had: a degenerate set early on is no reason to stop
+
+    def _say(self, step: str, done: int, total: int) -> None:
+        self.cancel.check()
+        self.progress(Progress(step, done, total))
+
+    # ---- collection ---------------------------------------------------------------------------
+    def _image_at_origin(self):
+        ctx = self.pos.ctx
+        origin = np.asarray(ctx.stage.position(), float)
+        frame, det = self.pos.full_frame()
+        ok = np.flatnonzero(det.usable)
+        return origin, det.centres[ok] - ctx.point, ok
+
+    def collect_chips(self) -> None:
+        ctx = self.pos.ctx
+        self._say("Looking for well-spread chips", 0, self.s.n_chips)
+        origin, uv_all, _ = self._image_at_origin()
+        size = ctx.camera.sensor_size
+        idx = spread_chips(uv_all + ctx.point, self.s.n_chips, size, self.s.margin_px)
+        idx = idx[np.argsort(np.hypot(*uv_all[idx].T))]      # nearest first, refitting as we go
+        for k, i in enumerate(idx):
+            self._say(f"Centring calibration chip {k + 1} of {len(idx)}", k, len(idx))
+            r = Positioner(ctx, self._current).centre(uv_all[i], f"cal-{k + 1}", self.cancel, origin)
+            self.uv.append(uv_all[i])
+            self.w.append(centring_displacement(r))
+            self._refit()
+        ctx.stage.move_to(*origin, wait=True)
+
+    def collect_track(self) -> None:
+        """Track one chip while the table steps over the field: no reliance on the wafer's layout."""
+        ctx = self.pos.ctx
+        self._say("Centring the chip nearest the localization point", 0, 1)
+        off = self.pos.offset_of_nearest()
+        r = Positioner(ctx, self._current).centre(off, "track", self.cancel)
+        if not r.success:
+            raise ChipLost("The tracked chip could not be centred.")
+        home = np.asarray(r.final_um)
+        W, H = ctx.camera.sensor_size
+        k = self.s.track_k
+        g = np.linspace(-1, 1, k)
+        half = np.array([W / 2 - self.s.margin_px, H / 2 - self.s.margin_px])
+        nodes = np.array([(x, y) for y in g for x in g]) * half     # pixel offsets to put the chip at
+        nodes = nodes[np.argsort(np.hypot(*nodes.T))]
+        for j, uv_goal in enumerate(nodes):
+            self._say(f"Tracking the chip: step {j + 1} of {len(nodes)}", j, len(nodes))
+            d = -self._current(uv_goal[None, :])[0]        # moving by d puts the chip near uv_goal
+            self.pos._move(*(home + d), _scratch())
+            uv = self._find_near(uv_goal)
+            self.uv.append(uv)
+            self.w.append(-(np.asarray(ctx.stage.position()) - home))
+            self._refit()
+        ctx.stage.move_to(*home, wait=True)
+
+    def _find_near(self, uv_goal: np.ndarray) -> np.ndarray:
+        """The tracked chip's offset, looked for in a region around where it should be."""
+        from ..detection import roi_around
+
+        ctx = self.pos.ctx
+        W, H = ctx.camera.sensor_size
+        roi = roi_around(ctx.point + uv_goal, ctx.chip_size_px, (H, W), ctx.pitch_px)
+        frame, _ = self.pos.grab(roi)
+        det, _ = self.pos.detect_frame(frame, roi)
+        ok = np.flatnonzero(det.whole)
+        if not len(ok):
+            raise ChipLost("The tracked chip is out of view.")
+        uv = det.centres[ok] - ctx.point
+        j = int(np.argmin(np.hypot(*(uv - uv_goal).T)))
+        pitch = min(ctx.pitch_px) if ctx.pitch_px else 1.25 * max(ctx.chip_size_px)
+        if np.hypot(*(uv[j] - uv_goal)) > 0.35 * pitch:
+            raise ChipLost("The tracked chip is not where it should be; it may have moved out of view.")
+        return uv[j]
+
+    # ---- verification -------------------------------------------------------------------------
+    def verify(self, result: CalibrationResult, label: str, exclude_uv: np.ndarray | None = None,
+               field_fraction: float = 1.0) -> Verification:
+        ctx = self.pos.ctx
+        origin, uv_all, _ = self._image_at_origin()
+        exclude = set()
+        if exclude_uv is not None and len(exclude_uv):
+            d = np.linalg.norm(uv_all[:, None, :] - np.asarray(exclude_uv)[None, :, :], axis=2)
+            exclude = set(np.flatnonzero(d.min(1) < 0.5 * min(ctx.chip_size_px)).tolist())
+        idx = grid_chips(uv_all + ctx.point, self.s.verify_k, ctx.camera.sensor_size, self.s.margin_px, exclude,
+                         field_fraction)
+        positioner = Positioner(ctx, result.map.pixel_to_table)
+        out = []
+        for k, i in enumerate(idx):
+            self._say(f"{label}: chip {k + 1} of {len(idx)}", k, len(idx))
+            r = positioner.centre(uv_all[i], f"{label}-{k + 1}", self.cancel, origin)
+            out.append(r)
+            self.uv.append(uv_all[i])     # every verified chip is a fresh correspondence
+            self.w.append(centring_displacement(r))
+        ctx.stage.move_to(*origin, wait=True)
+        return Verification(out, np.array([r.positioning_error_um for r in out]), uv_all[idx])
+
+    # ---- the flow -----------------------------------------------------------------------------
+    def _fit(self, model: str) -> CalibrationResult:
+        W, H = self.pos.ctx.camera.sensor_size
+        return fit(np.array(self.uv), np.array(self.w), model, scale_um_per_px=self.s.nominal_scale_um_per_px,
+                   systematic_error_um=self.s.systematic_error_um, working_distance_um=self.s.working_distance_um,
+                   image_size=(W, H))
+
+    def run(self) -> FlowResult:
+        s = self.s
+        (self.collect_track if s.method == "track" else self.collect_chips)()
+        step1 = self._fit(s.first_model)
+        a = step1.params.get("alpha_deg", float("nan"))
+        decisions = [f"Step 1 ({step1.model}) on {len(self.uv)} chips: alpha = {a:.4f}°, "
+                     f"scale = {step1.params.get('scale_um_per_px', float('nan')):.5f} µm/px."]
+        used = np.array(self.uv)
+        v1 = self.verify(step1, "Verification", used)
+        res = FlowResult(step1, v1, budget_um=s.systematic_error_um, decisions=decisions)
+        if v1.max_error_um <= s.systematic_error_um:
+            decisions.append(f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
+                             f"{s.systematic_error_um:.2f} µm: beta and gamma are not needed.")
+        else:
+            decisions.append(f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error "
+                             f"{s.systematic_error_um:.2f} µm: solving the tilts and the rest "
+                             f"({s.full_model}) on all {len(self.uv)} correspondences.")
+            step2 = self._fit(s.full_model)
+            v2 = self.verify(step2, "Second verification", np.array(self.uv), field_fraction=0.85)
+            res.step2, res.verification2 = step2, v2
+            decisions.append(f"Step 2 ({step2.model}): verification max error {v2.max_error_um:.2f} µm, "
+                             f"RMS {v2.rms_error_um:.2f} µm.")
+        res.uv_px, res.w_um = np.array(self.uv), np.array(self.w)
+        decisions.append("PASS: within the error budget." if res.passed else
+                         "FAIL: the verification misses the error budget; check focus, lighting and the budget.")
+        return res
+
+
+def centring_displacement(r: PositioningResult) -> np.ndarray:
+    """The displacement that centres the chip: where the table went, plus the residual still
+    seen at the end (so a chip need not be centred exactly to give an exact correspondence)."""
+    return r.displacement_um + np.asarray(r.residuals_um[-1])
+
+
+def _scratch():
+    from .positioning import Timings
+
+    return Timings()

@@ -1,0 +1,87 @@
+"""Drift watch: every fine positioning is a fresh correspondence, so the station keeps
+checking its calibration during production and says when to recalibrate, before chips
+are misplaced.
+
+Each production move leaves the displacement the profile predicted and the positioning
+error seen after the coarse move. Against a calibration that still holds, those errors are noise;
+after the camera has turned or the zoom has moved they grow with the distance from the
+localization point. A small rotation-and-scale fit of the recent errors tells which.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+MIN_POINTS = 8
+MIN_SPREAD_FRACTION = 0.25    # points must reach this fraction of the half-diagonal
+
+
+@dataclass
+class DriftStatus:
+    points: int
+    alpha_drift_deg: float | None = None
+    scale_drift: float | None = None        # relative
+    edge_error_um: float | None = None      # what the drift does at the field corner
+    edge_error_sigma_um: float | None = None
+    recalibrate: bool = False
+    message: str = "Not enough production moves yet to judge the calibration."
+
+
+class DriftWatch:
+    def __init__(self, budget_um: float, image_size: tuple[int, int], scale_um_per_px: float, window: int = 40):
+        self.budget_um = float(budget_um)
+        self.half_diag_px = float(np.hypot(*image_size) / 2)
+        self.scale = float(scale_um_per_px)
+        self._p: deque = deque(maxlen=window)
+        self._e: deque = deque(maxlen=window)
+
+    def reset(self) -> None:
+        """After a recalibration the old errors say nothing about the new profile."""
+        self._p.clear()
+        self._e.clear()
+
+    def add(self, predicted_um, error_um) -> DriftStatus:
+        """predicted_um: the displacement the profile gave for the chip; error_um: the
+        positioning error of that coarse move (predicted minus needed, the paper's sign). (The fit runs in the profile's own frame, so the
+        profile's rotation does not count as drift.)"""
+        self._p.append(np.asarray(predicted_um, float).reshape(2))
+        self._e.append(np.asarray(error_um, float).reshape(2))
+        return self.status()
+
+    def status(self) -> DriftStatus:
+        n = len(self._p)
+        if n < MIN_POINTS:
+            return DriftStatus(n)
+        p = np.array(self._p)
+        e = -np.array(self._e)          # what was still needed: the true map minus the profile
+        edge = self.half_diag_px * self.scale
+        if np.hypot(*p.T).max() < MIN_SPREAD_FRACTION * edge:
+            return DriftStatus(n, message="Recent chips are all near the localization point; "
+                                          "the calibration cannot be judged from them.")
+        # e = [[a, -b], [b, a]] p + t: the true map is the profile turned by b and scaled by 1 + a
+        A = np.zeros((2 * n, 4))
+        A[0::2] = np.column_stack([p[:, 0], -p[:, 1], np.ones(n), np.zeros(n)])
+        A[1::2] = np.column_stack([p[:, 1], p[:, 0], np.zeros(n), np.ones(n)])
+        y = e.reshape(-1)
+        coef, *_ = np.linalg.lstsq(A, y, rcond=None)
+        r = y - A @ coef
+        dof = max(2 * n - 4, 1)
+        s2 = float(r @ r / dof)
+        cov = s2 * np.linalg.pinv(A.T @ A)
+        a, b = coef[0], coef[1]
+        edge_err = float(np.hypot(a, b) * edge)
+        edge_sig = float(np.sqrt(max(cov[0, 0] + cov[1, 1], 0.0)) * edge)
+        # warn when the drift alone spends half the budget at the corner, and is surely real
+        drifting = edge_err > 0.5 * self.budget_um and edge_err > 3 * edge_sig
+        st = DriftStatus(n, float(np.rad2deg(np.arctan2(b, 1 + a))), float(a), edge_err, edge_sig, drifting)
+        if drifting:
+            st.message = (f"The calibration has drifted: rotation {st.alpha_drift_deg:+.3f}°, scale "
+                          f"{st.scale_drift * 1e6:+.0f} ppm, about {edge_err:.1f} µm at the field corner "
+                          f"(budget {self.budget_um:.1f} µm). Recalibrate before chips are misplaced.")
+        else:
+            st.message = (f"Calibration holds: drift at the field corner {edge_err:.2f} ± {edge_sig:.2f} µm "
+                          f"over the last {n} chips (budget {self.budget_um:.1f} µm).")
+        return st

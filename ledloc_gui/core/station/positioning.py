@@ -1,0 +1,217 @@
+"""Centring a chip on the localization point: a coarse move by encoder, then fine
+positioning by visual feedback (grab, detect the chip nearest the localization point in a
+region of interest, map its offset through the calibration, correct) until the residual
+is within tolerance or the corrections run out.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, Callable
+
+import numpy as np
+
+from ..detection import DetectionResult, detect, roi_around
+from .control import CancelToken
+
+if TYPE_CHECKING:   # core sees devices only through these interfaces, never imports a driver
+    from ...hardware.camera import Camera, Frame
+    from ...hardware.stage import Stage
+
+
+class ChipLost(RuntimeError):
+    """No usable chip where one was expected (moved out of view, missing, or ambiguous)."""
+
+
+@dataclass
+class PositioningSettings:
+    tolerance_um: float = 1.0
+    max_corrections: int = 3
+    settle_s: float = 0.03           # wait after the controller reports the move done
+    max_offset_pitch: float = 0.35   # a nearest chip further than this (in pitches) may be a neighbour
+
+
+@dataclass
+class StationContext:
+    """What positioning needs to know about the station, all in plain numbers."""
+
+    camera: "Camera"
+    stage: "Stage"
+    clock: Any                                   # .now() and .sleep(s): the station's clock
+    chip_size_px: tuple[float, float]
+    pitch_px: tuple[float, float] | None = None
+    localization_point: tuple[float, float] | None = None   # default: the image centre
+    detect_options: dict[str, Any] = field(default_factory=dict)
+    settings: PositioningSettings = field(default_factory=PositioningSettings)
+
+    @property
+    def point(self) -> np.ndarray:
+        if self.localization_point is not None:
+            return np.asarray(self.localization_point, float)
+        w, h = self.camera.sensor_size
+        return np.array([(w - 1) / 2, (h - 1) / 2])
+
+
+@dataclass
+class Timings:
+    move_s: float = 0.0
+    settle_s: float = 0.0
+    grab_s: float = 0.0
+    detect_s: float = 0.0
+
+    def add(self, other: "Timings") -> None:
+        for k in ("move_s", "settle_s", "grab_s", "detect_s"):
+            setattr(self, k, getattr(self, k) + getattr(other, k))
+
+    @property
+    def total_s(self) -> float:
+        return self.move_s + self.settle_s + self.grab_s + self.detect_s
+
+    def as_dict(self) -> dict[str, float]:
+        return {"move_s": self.move_s, "settle_s": self.settle_s, "grab_s": self.grab_s,
+                "detect_s": self.detect_s, "total_s": self.total_s}
+
+
+@dataclass
+class PositioningResult:
+    chip: str
+    uv_px: tuple[float, float]                    # offset of the chip in the image it was chosen from
+    start_um: tuple[float, float]                 # table (encoder) before the coarse move
+    target_um: tuple[float, float]                # where the calibration sent the table
+    residuals_um: list[tuple[float, float]]       # displacement still needed after the coarse move, then after each correction
+    final_um: tuple[float, float] = (0.0, 0.0)    # table (encoder) at the end
+    success: bool = False
+    timings: Timings = field(default_factory=Timings)
+
+    @property
+    def positioning_error_um(self) -> tuple[float, float]:
+        """The error of the coarse move, in the paper's sign (eq. 2: e = predicted − true
+        displacement): minus the residual still needed after it."""
+        return (-self.residuals_um[0][0], -self.residuals_um[0][1])
+
+    @property
+    def corrections(self) -> int:
+        return len(self.residuals_um) - 1
+
+    @property
+    def final_residual_um(self) -> float:
+        return float(np.hypot(*self.residuals_um[-1]))
+
+    @property
+    def displacement_um(self) -> np.ndarray:
+        """The table displacement that centred the chip (start to end, by encoder)."""
+        return np.asarray(self.final_um) - np.asarray(self.start_um)
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"chip": self.chip, "uv_px": list(self.uv_px), "start_um": list(self.start_um),
+                "target_um": list(self.target_um), "final_um": list(self.final_um),
+                "positioning_error_um": list(self.positioning_error_um),
+                "residuals_um": [list(r) for r in self.residuals_um], "corrections": self.corrections,
+                "success": self.success, "timings": self.timings.as_dict()}
+
+
+MapFn = Callable[[np.ndarray], np.ndarray]     # (N, 2) pixel offsets -> (N, 2) table displacements µm
+
+
+class Positioner:
+    def __init__(self, ctx: StationContext, pixel_to_table: MapFn):
+        self.ctx = ctx
+        self.pixel_to_table = pixel_to_table
+        self.last_detection: DetectionResult | None = None
+
+    # ---- seeing -------------------------------------------------------------------------------
+    def grab(self, roi: tuple[int, int, int, int] | None = None) -> tuple["Frame", float]:
+        cam = self.ctx.camera
+        t0 = self.ctx.clock.now()
+        has_roi = "roi" in cam.settings()
+        if has_roi:
+            cam.set("roi", roi)
+        try:
+            f = cam.grab()
+        finally:
+            if has_roi and roi is not None:
+                cam.set("roi", None)
+        return f, self.ctx.clock.now() - t0
+
+    def detect_frame(self, frame: "Frame", roi=None) -> tuple[DetectionResult, float]:
+        """Detect on a frame; coordinates returned on the full sensor."""
+        t0 = time.perf_counter()
+        img = frame.image
+        local_roi = None
+        if roi is not None and frame.offset == (0, 0) and img.shape[:2] != (roi[3], roi[2]):
+            local_roi = roi     # the camera gave the whole sensor: let the detector crop
+        res = detect(img, self.ctx.chip_size_px, roi=local_roi, **self.ctx.detect_options)
+        if frame.offset != (0, 0):
+            res.x = res.x + frame.offset[0]
+            res.y = res.y + frame.offset[1]
+        self.last_detection = res
+        return res, time.perf_counter() - t0
+
+    def full_frame(self) -> tuple["Frame", DetectionResult]:
+        f, _ = self.grab(None)
+        res, _ = self.detect_frame(f)
+        return f, res
+
+    def offset_of_nearest(self, timings: Timings | None = None) -> np.ndarray:
+        """Pixel offset (from the localization point) of the usable chip nearest to it."""
+        ctx = self.ctx
+        p = ctx.point
+        w, h = ctx.camera.sensor_size
+        roi = roi_around(p, ctx.chip_size_px, (h, w), ctx.pitch_px)
+        frame, t_grab = self.grab(roi)
+        res, t_det = self.detect_frame(frame, roi)
+        if timings is not None:
+            timings.grab_s += t_grab
+            timings.detect_s += t_det
+        # a chipped or dusty chip still has a trustworthy centre (its fit ignores the notch);
+        # only chips cut by the border or merged with a neighbour are unfit
+        k = res.nearest(p, usable_only=False)
+        if k is None:
+            raise ChipLost("No usable chip near the localization point: the chip may be missing, damaged, "
+                           "or out of view.")
+        off = res.centres[k] - p
+        pitch = min(ctx.pitch_px) if ctx.pitch_px else 1.25 * max(ctx.chip_size_px)
+        if np.hypot(*off) > ctx.settings.max_offset_pitch * pitch:
+            raise ChipLost(f"The nearest chip is {np.hypot(*off):.0f} px from the localization point, too far "
+                           "to be sure it is the chip that was meant; check the calibration.")
+        return off
+
+    # ---- moving -------------------------------------------------------------------------------
+    def _move(self, x: float, y: float, timings: Timings) -> None:
+        clock = self.ctx.clock
+        t0 = clock.now()
+        self.ctx.stage.move_to(float(x), float(y), wait=True)
+        t1 = clock.now()
+        clock.sleep(self.ctx.settings.settle_s)
+        timings.move_s += t1 - t0
+        timings.settle_s += clock.now() - t1
+
+    def centre(self, uv_px, chip: str = "", cancel: CancelToken | None = None,
+               origin_um=None) -> PositioningResult:
+        """Centre the chip seen at pixel offset uv_px (from the localization point) in the
+        image taken with the table at origin_um (default: where the table is now)."""
+        s = self.ctx.settings
+        uv = np.asarray(uv_px, float).reshape(2)
+        start = np.asarray(self.ctx.stage.position() if origin_um is None else origin_um, float)
+        w = self.pixel_to_table(uv[None, :])[0]
+        target = start + w
+        tm = Timings()
+        res = PositioningResult(chip, (float(uv[0]), float(uv[1])), tuple(start), tuple(target), [], timings=tm)
+        self._move(*target, tm)
+        pos = target
+        while True:
+            if cancel:
+                cancel.check()
+            off = self.offset_of_nearest(tm)
+            e = self.pixel_to_table(off[None, :])[0]
+            res.residuals_um.append((float(e[0]), float(e[1])))
+            if np.hypot(*e) <= s.tolerance_um:
+                res.success = True
+                break
+            if res.corrections >= s.max_corrections:
+                break
+            pos = pos + e
+            self._move(*pos, tm)
+        res.final_um = tuple(float(v) for v in self.ctx.stage.position())
+        return res

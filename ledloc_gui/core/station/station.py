@@ -1,0 +1,182 @@
+"""The station as one object: devices, recipe, active profile, results store, drift watch.
+
+The command line and the GUI both drive the station through this; every run is recorded,
+and a profile is saved only when a calibration flow has ended with its verification.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..recipes import ProfileStore, Recipe
+from ..results import ChipRecord, ResultsStore, Run
+from .analysis import ErrorBudget, ImageRepeatability, TableRepeatability, image_repeatability, table_repeatability
+from .calibration_flow import CalibrationFlow, FlowResult, FlowSettings
+from .control import CancelToken, Cancelled, ProgressFn, no_progress
+from .drift import DriftStatus, DriftWatch
+from .positioning import Positioner, PositioningResult, PositioningSettings, StationContext
+from .sorder import grid_chips
+
+
+@dataclass
+class PositionRun:
+    results: list[PositioningResult]
+    uv_px: np.ndarray
+    errors_um: np.ndarray
+
+    @property
+    def max_error_um(self) -> float:
+        return float(np.hypot(*self.errors_um.T).max()) if len(self.errors_um) else float("nan")
+
+    @property
+    def rms_error_um(self) -> float:
+        return float(np.sqrt(np.mean(np.sum(self.errors_um ** 2, 1)))) if len(self.errors_um) else float("nan")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
+                "errors": self.errors_um.tolist(), "uv_px": self.uv_px.tolist(),
+                "chips": [r.as_dict() for r in self.results]}
+
+
+@dataclass
+class Station:
+    camera: Any
+    stage: Any
+    clock: Any
+    recipe: Recipe
+    profiles: ProfileStore
+    results: ResultsStore | None = None
+    settings: PositioningSettings = field(default_factory=PositioningSettings)
+    working_distance_um: float | None = None
+    messages: list[str] = field(default_factory=list)
+
+    def __post_init__(self):
+        self.ctx = StationContext(self.camera, self.stage, self.clock, self.recipe.chip_size_px(),
+                                  self.recipe.pitch_px(), settings=self.settings)
+        try:
+            self.profile = self.profiles.load_active()
+        except Exception as exc:   # a damaged profile is reported; the nominal map stands in
+            self.profile = None
+            self.messages.append(f"The active calibration profile could not be loaded ({exc}); "
+                                 "positioning uses the nominal scale until the station is calibrated.")
+        self.systematic_error_um = self.recipe.budget_um
+        self.drift = DriftWatch(self.systematic_error_um, self.camera.sensor_size, self.recipe.nominal_scale_um_per_px)
+
+    # ---- maps ---------------------------------------------------------------------------------
+    def pixel_to_table(self, uv: np.ndarray) -> np.ndarray:
+        if self.profile is not None:
+            return self.profile.pixel_to_table(uv)
+        return self.recipe.nominal_scale_um_per_px * np.asarray(uv, float)
+
+    @property
+    def calibrated(self) -> bool:
+        return self.profile is not None
+
+    def positioner(self) -> Positioner:
+        return Positioner(self.ctx, self.pixel_to_table)
+
+    def _record(self, run: Run) -> None:
+        if self.results is not None:
+            self.results.record(run)
+
+    # ---- jobs ---------------------------------------------------------------------------------
+    def calibrate(self, method: str = "chips", n_chips: int = 5, full_model: str = "auto",
+                  progress: ProgressFn = no_progress, cancel: CancelToken | None = None,
+                  save: bool = True, track_k: int = 5) -> FlowResult:
+        fs = FlowSettings(self.recipe.nominal_scale_um_per_px, self.systematic_error_um, n_chips=n_chips,
+                          method=method, full_model=full_model, working_distance_um=self.working_distance_um,
+                          track_k=track_k)
+        flow = CalibrationFlow(self.positioner(), fs, self.profile, progress, cancel)
+        started = time.time()
+        try:
+            res = flow.run()
+        except Cancelled:
+            self._record(Run("calibration", self.recipe.name, status="cancelled", started=started,
+                             note="cancelled; the previous profile is kept"))
+            raise
+        except Exception as exc:
+            self._record(Run("calibration", self.recipe.name, status="failed", started=started, note=str(exc)))
+            raise
+        ver = res.final_verification
+        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in ver.results]
+        self._record(Run("calibration", self.recipe.name, res.final.model, params=res.final.params,
+                         summary={"passed": res.passed, "max_error_um": ver.max_error_um,
+                                  "rms_error_um": ver.rms_error_um, "decisions": res.decisions},
+                         chips=chips, started=started, status="ok"))
+        if save and res.passed:
+            self.profiles.save(res.final, note="; ".join(res.decisions), verification=ver.as_dict())
+            self.profile = res.final.map
+            self.drift.reset()
+        return res
+
+    def position_run(self, k: int = 5, progress: ProgressFn = no_progress,
+                     cancel: CancelToken | None = None, margin_px: float = 60.0) -> PositionRun:
+        """S-order positioning of k x k chips from one image (the paper's Fig. 16)."""
+        cancel = cancel or CancelToken()
+        cancel.on_cancel.append(self.stage.stop)
+        pos = self.positioner()
+        origin = np.asarray(self.stage.position(), float)
+        _, det = pos.full_frame()
+        ok = np.flatnonzero(det.usable)
+        uv_all = det.centres[ok] - self.ctx.point
+        idx = grid_chips(uv_all + self.ctx.point, k, self.camera.sensor_size, margin_px)
+        started = time.time()
+        out: list[PositioningResult] = []
+        from .control import Progress
+
+        try:
+            for j, i in enumerate(idx):
+                cancel.check()
+                progress(Progress(f"Positioning chip {j + 1} of {len(idx)} (S order)", j, len(idx)))
+                r = pos.centre(uv_all[i], f"S{j + 1}", cancel, origin)
+                out.append(r)
+                self.drift.add(self.pixel_to_table(uv_all[i][None, :])[0], r.positioning_error_um)
+        except BaseException as exc:
+            status = "cancelled" if isinstance(exc, Cancelled) else "failed"
+            self._record(self._position_record(out, started, status, str(exc)))
+            raise
+        self.stage.move_to(*origin, wait=True)
+        run = PositionRun(out, uv_all[idx], np.array([r.positioning_error_um for r in out]))
+        self._record(self._position_record(out, started, "ok", ""))
+        return run
+
+    def _position_record(self, out, started, status, note) -> Run:
+        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um,
+                            extra={"corrections": r.corrections, "success": r.success}) for r in out]
+        errs = np.array([r.positioning_error_um for r in out]) if out else np.zeros((0, 2))
+        summary = {"chips": len(out), "max_error_um": float(np.hypot(*errs.T).max()) if len(out) else None}
+        return Run("positioning", self.recipe.name, self.profile.name if self.profile else "nominal",
+                   params=self.profile.params() if self.profile else {}, summary=summary, chips=chips,
+                   status=status, note=note, started=started)
+
+    def drift_status(self) -> DriftStatus:
+        return self.drift.status()
+
+    def image_repeatability(self, frames: int = 10, progress: ProgressFn = no_progress,
+                            cancel: CancelToken | None = None) -> ImageRepeatability:
+        res = image_repeatability(self.positioner(), self.recipe.nominal_scale_um_per_px, frames, progress, cancel)
+        self._record(Run("repeatability", self.recipe.name, summary=res.as_dict()))
+        return res
+
+    def table_repeatability(self, returns: int = 10, image_sigma_um: float = 0.0, progress: ProgressFn = no_progress,
+                            cancel: CancelToken | None = None) -> TableRepeatability:
+        cancel = cancel or CancelToken()
+        cancel.on_cancel.append(self.stage.stop)
+        res = table_repeatability(self.positioner(), returns, image_sigma_um=image_sigma_um,
+                                  progress=progress, cancel=cancel)
+        self._record(Run("repeatability", self.recipe.name, summary={"table": res.as_dict()}))
+        return res
+
+    def measure_budget(self, frames: int = 10, returns: int = 10, progress: ProgressFn = no_progress,
+                       cancel: CancelToken | None = None) -> tuple[ErrorBudget, ImageRepeatability, TableRepeatability]:
+        img = self.image_repeatability(frames, progress, cancel)
+        tab = self.table_repeatability(returns, img.sigma_um, progress, cancel)
+        b = ErrorBudget(img.sigma_um, tab.sigma_um, self.recipe.table_accuracy_um)
+        self.systematic_error_um = b.systematic_error_um
+        self.drift.budget_um = b.systematic_error_um
+        self._record(Run("budget", self.recipe.name, summary=b.as_dict()))
+        return b, img, tab

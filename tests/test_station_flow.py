@@ -1,0 +1,137 @@
+"""The station end to end on the simulated station with an instant clock: calibration flow,
+S-order runs, wafer swap and drift watch, cancel, lost chips, alarms; nothing lost."""
+
+import numpy as np
+import pytest
+
+from ledloc_gui.core.station.control import CancelToken, Cancelled
+from ledloc_gui.core.station.positioning import ChipLost
+from ledloc_gui.hardware.errors import StageAlarm
+from stationhelpers import make_station
+
+
+def test_calibration_flow_on_default_finds_alpha_and_verifies(tmp_path):
+    st, sim = make_station(tmp_path)
+    steps = []
+    res = st.calibrate(progress=lambda p: steps.append(p.step))
+    truth = sim.truth_params()
+    assert res.step1.params["alpha_deg"] == pytest.approx(truth["alpha_deg"], abs=0.01)
+    assert res.step1.params["scale_um_per_px"] == pytest.approx(truth["scale_um_per_px"], rel=5e-4)
+    assert len(res.verification1.errors_um) == 25
+    assert res.passed and res.final_verification.max_error_um <= 2.0
+    assert res.step2 is None and "not needed" in res.decisions[1]
+    assert any("Verification: chip 25 of 25" in s for s in steps)
+    assert st.profiles.active_file() is not None and st.calibrated
+    runs = st.results.runs(kind="calibration")
+    assert runs[0].status == "ok" and len(st.results.run(runs[0].id).chips) == 25
+
+
+def test_track_method_needs_no_wafer_regularity(tmp_path):
+    st, sim = make_station(tmp_path, seed=5)
+    sim.wafer.pos[:] += np.random.default_rng(0).normal(0, 40, sim.wafer.pos.shape)   # a badly stretched membrane
+    res = st.calibrate(method="track", track_k=4)
+    assert res.step1.params["alpha_deg"] == pytest.approx(sim.truth_params()["alpha_deg"], abs=0.01)
+
+
+def test_s_order_run_shows_the_papers_error_pattern_before_calibration(tmp_path):
+    st, sim = make_station(tmp_path, "ideal", alpha_deg=2.78)
+    run = st.position_run(5)
+    e, uv = run.errors_um, run.uv_px
+    # Table 1 of the paper: e_x grows from the top row to the bottom, e_y falls from left to right
+    assert e[uv[:, 1] < -150, 0].mean() < 0 < e[uv[:, 1] > 150, 0].mean()
+    assert e[uv[:, 0] < -150, 1].mean() > 0 > e[uv[:, 0] > 150, 1].mean()
+    assert all(r.success for r in run.results)
+    assert st.drift_status().recalibrate
+
+
+def test_wafer_swap_is_noticed_by_the_drift_watch_and_the_flow_recovers(tmp_path):
+    st, sim = make_station(tmp_path, seed=11)
+    st.calibrate()
+    run = st.position_run(5)
+    assert not st.drift_status().recalibrate and run.max_error_um < 2.5
+    change = sim.wafer_swap()
+    assert abs(change["alpha_change_deg"]) > 0.5
+    after = st.position_run(5)
+    status = st.drift_status()
+    assert status.recalibrate and "Recalibrate" in status.message
+    # the window still holds some chips from before the swap, so the estimate lags the change
+    assert np.sign(status.alpha_drift_deg) == np.sign(change["alpha_change_deg"])
+    assert abs(status.alpha_drift_deg) > 0.5 * abs(change["alpha_change_deg"])
+    assert after.max_error_um > 10
+    res = st.calibrate()
+    assert res.passed
+    assert res.final.params["alpha_deg"] == pytest.approx(sim.truth_params()["alpha_deg"], abs=0.01)
+    assert st.position_run(5).max_error_um < 2.5
+
+
+def _cancel_when(token, needle):
+    def progress(p):
+        if needle in p.step:
+            token.cancel()
+    return progress
+
+
+@pytest.mark.parametrize("needle", ["Looking for", "Centring calibration chip 3", "Verification: chip 7"])
+def test_cancel_in_the_middle_stops_the_table_and_keeps_the_previous_profile(tmp_path, needle):
+    st, sim = make_station(tmp_path, seed=2)
+    st.calibrate()
+    before = st.profiles.active_file().read_text()
+    token = CancelToken()
+    with pytest.raises(Cancelled):
+        st.calibrate(progress=_cancel_when(token, needle), cancel=token)
+    assert not sim.table.is_moving()
+    assert st.profiles.active_file().read_text() == before
+    assert [r.status for r in st.results.runs(kind="calibration")] == ["cancelled", "ok"]
+
+
+def test_cancel_a_positioning_run_records_what_was_done(tmp_path):
+    st, sim = make_station(tmp_path, seed=2)
+    token = CancelToken()
+    with pytest.raises(Cancelled):
+        st.position_run(5, progress=_cancel_when(token, "chip 4 of"), cancel=token)
+    run = st.results.runs(kind="positioning")[0]
+    assert run.status == "cancelled" and len(st.results.run(run.id).chips) == 3
+
+
+def test_a_chip_that_goes_missing_ends_in_a_clear_error_and_nothing_saved(tmp_path):
+    st, sim = make_station(tmp_path, seed=4)
+
+    def vanish(p):
+        if "Centring calibration chip 2" in p.step:
+            # every chip near the second target disappears (picked up, blown away)
+            sim.wafer.missing[:] = True
+
+    with pytest.raises(ChipLost, match="No usable chip"):
+        st.calibrate(progress=vanish)
+    assert st.profiles.active_file() is None
+    assert st.results.runs(kind="calibration")[0].status == "failed"
+
+
+def test_a_table_alarm_mid_run_ends_cleanly(tmp_path):
+    st, sim = make_station(tmp_path, seed=6)
+    st.calibrate()
+    before = st.profiles.active_file().read_text()
+
+    def alarm(p):
+        if "Verification: chip 3" in p.step:
+            sim.table.abort("hard limit")
+
+    with pytest.raises(StageAlarm):
+        st.calibrate(progress=alarm)
+    assert st.profiles.active_file().read_text() == before
+    assert st.results.runs(kind="calibration")[0].status == "failed"
+
+
+def test_error_budget_from_measured_repeatability(tmp_path):
+    st, sim = make_station(tmp_path, "paper", seed=1)
+    b, img, tab = st.measure_budget(frames=6, returns=6)
+    assert 0.1 < img.sigma_px < 0.5         # the paper's station: about 0.5 px repeatability (range)
+    assert 0.0 <= tab.sigma_um < 2.0
+    assert 4.0 < b.systematic_error_um < 9.0   # the paper says about 6 µm
+    assert st.systematic_error_um == b.systematic_error_um
+
+
+def test_a_chip_grid_the_field_cannot_hold_is_refused(tmp_path):
+    st, _ = make_station(tmp_path, width=300, height=240)
+    with pytest.raises(ValueError, match="usable chips"):
+        st.position_run(5)
