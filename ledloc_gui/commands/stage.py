@@ -1,0 +1,112 @@
+"""``ledloc stage``: drive the X-Y table through its GRBL controller from the command line."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+
+
+_HELP = ("Drive the X-Y table through its GRBL 1.1 controller. Without --port an in-process "
+         "simulated controller is used; each invocation is a fresh process, so the simulated "
+         "table's position does not persist between invocations (serve one with "
+         "'ledloc sim-controller --pty' and pass its device to --port for that).")
+
+
+def _um(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of µm") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number of µm")
+    return v
+
+
+def _baud(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"baud rate {text} must be positive")
+    return v
+
+
+def _speed(text: str) -> float:
+    v = _um(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"speed {text} must be positive (µm/s)")
+    return v
+
+
+def register(sub) -> None:
+    p = sub.add_parser("stage", help="move, jog, home or query the X-Y table (GRBL controller)",
+                       description=_HELP)
+    p.add_argument("--port", metavar="URL_OR_DEVICE",
+                   help="serial device (/dev/ttyUSB0, COM3, a pty) or pyserial URL; default: simulated controller")
+    p.add_argument("--baud", type=_baud, default=115200, help="baud rate (default 115200)")
+    p.add_argument("--json", action="store_true", help="print the final status as JSON")
+    acts = p.add_subparsers(dest="action", metavar="ACTION", required=True, parser_class=type(p))
+
+    def action(name: str, help_: str) -> argparse.ArgumentParser:
+        a = acts.add_parser(name, help=help_, description=help_)
+        a.add_argument("--json", action="store_true", default=argparse.SUPPRESS,
+                       help="print the final status as JSON")
+        return a
+
+    action("status", "print the state and the table position (µm)")
+    action("home", "run the homing cycle ($H)")
+    action("unlock", "clear an alarm lock ($X)")
+    m = action("move", "move to an absolute table position and wait for arrival")
+    m.add_argument("x_um", metavar="X_UM", type=_um)
+    m.add_argument("y_um", metavar="Y_UM", type=_um)
+    m.add_argument("--speed", type=_speed, metavar="UM_S", help="feed speed in µm/s (default: rapid)")
+    j = action("jog", "jog by a relative distance and wait until it ends (stops at the travel edge)")
+    j.add_argument("dx_um", metavar="DX_UM", type=_um)
+    j.add_argument("dy_um", metavar="DY_UM", type=_um)
+    j.add_argument("--speed", type=_speed, metavar="UM_S", default=20_000.0, help="jog speed in µm/s (default 20000)")
+    action("stop", "halt the table (jog cancel, or feed hold then soft reset)")
+    action("reset", "soft-reset the controller (0x18)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..hardware.grbl import GrblStage
+
+    stage = GrblStage(port=args.port or None, baud=args.baud)
+    stage.connect()
+    try:
+        try:
+            _act(stage, args)
+        except KeyboardInterrupt:
+            stage.stop()   # Ctrl-C during a move or jog halts the table, then reports
+            raise
+        st = stage.status()
+    finally:
+        stage.close()
+    if args.json:
+        print(json.dumps({"action": args.action, "port": stage.port, "state": st.state.value,
+                          "x_um": round(st.x_um, 3), "y_um": round(st.y_um, 3),
+                          "feed_um_s": round(st.feed_um_s, 3), "message": st.message}))
+    else:
+        extra = f"  ({st.message})" if st.message else ""
+        print(f"{st.state.value}  X {st.x_um:.1f} um  Y {st.y_um:.1f} um{extra}")
+    return 0
+
+
+def _act(stage, args) -> None:
+    a = args.action
+    if a == "home":
+        stage.home()
+    elif a == "unlock":
+        stage.unlock()
+    elif a == "move":
+        stage.move_to(args.x_um, args.y_um, args.speed)
+    elif a == "jog":
+        stage.jog(args.dx_um, args.dy_um, args.speed)
+        stage.wait_idle()
+    elif a == "stop":
+        stage.stop()
+    elif a == "reset":
+        stage.reset()

@@ -1,0 +1,392 @@
+"""GrblStage: the Stage interface on a GRBL 1.1 (or grblHAL) motion controller over serial.
+
+Table coordinates are µm in [x_min, x_max]; GRBL machine space is mm and negative after
+homing (home = the max corner = MPos 0): x_um = x_max + 1000 * MPos_x. Moves are sent in
+machine coordinates (G53) with 3 decimals and count as done when the controller is Idle with
+the reported position within tolerance of the target (the coarse move by encoder).
+
+Waits on motion use the clock (a simulated port hands us its station's clock, so motion in
+tests takes no real time); waits on replies are real time and short.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import serial
+
+from ..errors import DeviceDisconnected, DeviceNotFound, DeviceTimeout, StageAlarm, StageError
+from ..sim.clock import Clock, RealClock
+from ..stage import Stage, StageState, StageStatus, Travel
+from .jogging import JoggingMixin
+from .link import GrblLink
+from .protocol import CYCLE_START, FEED_HOLD, SOFT_RESET, GrblAlarm, Setting, Status, mm
+
+_STATES = {"Idle": StageState.IDLE, "Run": StageState.MOVING, "Jog": StageState.JOG, "Hold": StageState.HOLD,
+           "Door": StageState.HOLD, "Home": StageState.HOMING, "Alarm": StageState.ALARM,
+           "Check": StageState.IDLE, "Sleep": StageState.ALARM}
+DEFAULT_URL = "simgrbl://"
+
+
+def move_time(length_um: float, v_um_s: float, acc_um_s2: float) -> float:
+    """Rest-to-rest trapezoid (or triangle) duration, for timeouts."""
+    if length_um <= 0:
+        return 0.0
+    if length_um >= v_um_s ** 2 / acc_um_s2:
+        return length_um / v_um_s + v_um_s / acc_um_s2
+    return 2.0 * math.sqrt(length_um / acc_um_s2)
+
+
+def _register_url_handlers() -> None:
+    pkg = "ledloc_gui.hardware.sim"  # provides simgrbl:// (imported by pyserial only when used)
+    if pkg not in serial.protocol_handler_packages:
+        serial.protocol_handler_packages.append(pkg)
+
+
+class GrblStage(JoggingMixin, Stage):
+    def __init__(self, port: str | None = None, baud: int = 115200, *, clock: Clock | None = None,
+                 travel: Travel | None = None, tolerance_um: float = 3.0, reply_timeout_s: float = 1.0,
+                 banner_timeout_s: float = 1.0, poll_hz: float = 5.0, poll_interval_s: float = 0.1,
+                 timeout_margin_s: float = 2.0):
+        self.port = port or DEFAULT_URL
+        self.baud = int(baud)
+        self.name = f"GRBL on {self.port}"
+        self._clock_opt = clock
+        self.clock: Clock = clock or RealClock()
+        self._travel_opt = travel
+        self._travel = travel or Travel()
+        self.tolerance_um = tolerance_um
+        self.reply_timeout_s = reply_timeout_s
+        self.banner_timeout_s = banner_timeout_s
+        self.poll_hz = poll_hz
+        self.poll_interval_s = poll_interval_s
+        self.timeout_margin_s = timeout_margin_s
+        self.settings: dict[int, float] = {}
+        self.link: GrblLink | None = None
+        self._target: tuple[float, float] | None = None
+        self._budget_s = 0.0
+        self._jog_end: tuple[float, float] | None = None
+        self._jog_lock = threading.Lock()
+        self._homing = False
+        self._seen = (0, 0)          # (banner_seq, alarm_seq) already re-synced
+        self._needs_sync = False
+        self._poller: threading.Thread | None = None
+        self._stop_poll = threading.Event()
+        self._cont: tuple[threading.Thread, threading.Event] | None = None
+        self._cont_error: Exception | None = None
+
+    # ---- connection --------------------------------------------------------------------------
+    @property
+    def travel(self) -> Travel:
+        return self._travel
+
+    def connect(self) -> None:
+        if self.link is not None:
+            if self.link.dead is None:
+                return
+            self.close()  # reconnect after a disconnect: a fresh link and poller
+        _register_url_handlers()
+        try:
+            ser = serial.serial_for_url(self.port, baudrate=self.baud, timeout=0.05, write_timeout=2.0)
+        except (serial.SerialException, ValueError, OSError) as exc:
+            raise DeviceNotFound(f"Cannot open the serial port {self.port!r}: {exc}",
+                                 hint="Check the port name (e.g. /dev/ttyUSB0, COM3) and that no other program holds it.") from None
+        self.clock = self._clock_opt or getattr(ser, "clock", None) or RealClock()
+        link = self.link = GrblLink(ser, reply_timeout_s=self.reply_timeout_s, name=self.port)
+        link.start()
+        try:
+            if not link.wait_banner(0, self.banner_timeout_s):
+                link.write(SOFT_RESET)  # grblHAL and native-USB boards do not restart on open
+                if not link.wait_banner(0, self.banner_timeout_s):
+                    raise DeviceNotFound(f"No GRBL controller answered on {self.port!r}: no start-up message, "
+                                         f"not even after a soft reset.", hint="Check the port and the baud rate.")
+            self._resync(load_settings=True)
+        except BaseException:
+            link.close()
+            self.link = None
+            raise
+        if self.poll_hz > 0:
+            self._stop_poll.clear()
+            self._poller = threading.Thread(target=self._poll_loop, name=f"grbl-poll {self.port}", daemon=True)
+            self._poller.start()
+
+    def close(self) -> None:
+        self._stop_continuous(cancel=False)
+        self._stop_poll.set()
+        if self._poller is not None:
+            self._poller.join(timeout=1.0)
+            self._poller = None
+        if self.link is not None:
+            self.link.close()
+            self.link = None
+
+    def _poll_loop(self) -> None:
+        """Keep the status fresh at poll_hz (real time), one '?' outstanding at most."""
+        while not self._stop_poll.wait(1.0 / self.poll_hz):
+            link = self.link
+            if link is None or link.dead is not None:
+                return
+            if not self._homing and not link.critical:
+                try:
+                    link.poke_status()
+                except DeviceDisconnected:
+                    return
+
+    def _live(self) -> GrblLink:
+        if self.link is None:
+            raise DeviceDisconnected(f"The controller on {self.port!r} is not connected.", hint="Connect first.")
+        if self.link.dead is not None:
+            raise self.link.dead
+        return self.link
+
+    # ---- settings and re-sync -------------------------------------------------------------------
+    def _resync(self, load_settings: bool = False) -> None:
+        """After a reset, an alarm or a lost ack: realign the ack stream, read the settings if
+        asked, and read the position back before anything moves."""
+        link = self._live()
+        self._seen = (link.banner_seq, link.alarm_seq)
+        self._target = self._jog_end = None
+        if link.critical:
+            return  # it answers nothing until reset; moves are refused meanwhile
+        link.sync()
+        self._needs_sync = False
+        if load_settings or not self.settings:
+            try:
+                self._load_settings()
+            except StageError:
+                pass  # e.g. error:8 while a move runs; defaults stay until the next re-sync
+        self._fresh()
+
+    def _load_settings(self) -> None:
+        got: dict[int, float] = {}
+        for r in self._live().command("$$"):
+            if isinstance(r, Setting) and r.key.isdigit():
+                try:
+                    got[int(r.key)] = float(r.value)
+                except ValueError:
+                    continue
+        self.settings = got
+        if self._travel_opt is None and got.get(130, 0) > 0 and got.get(131, 0) > 0:
+            self._travel = Travel(0.0, got[130] * 1000.0, 0.0, got[131] * 1000.0)
+
+    def _setting(self, key: int, default: float) -> float:
+        v = self.settings.get(key, default)
+        return v if v > 0 else default
+
+    @property
+    def _inch(self) -> float:
+        return 25.4 if self.settings.get(13) == 1 else 1.0
+
+    # ---- status ---------------------------------------------------------------------------------
+    def _fresh(self) -> Status:
+        link = self._live()
+        for _ in range(3):
+            st = link.request_status()
+            if st is not None:
+                return st
+            if link.critical:
+                break
+        if link.critical:
+            raise GrblAlarm(link.alarm_code or 1, "The controller is locked")
+        raise DeviceTimeout(f"The controller on {self.port!r} did not answer a status query.",
+                            hint="Check the connection.")
+
+    def _xy(self, st: Status) -> tuple[float, float]:
+        m = st.machine_position(self.link.wco if self.link else None)
+        if m is None or len(m) < 2:
+            raise StageError("The status report carries no position.")
+        k = self._inch * 1000.0
+        return self._travel.x_max + m[0] * k, self._travel.y_max + m[1] * k
+
+    def _to_status(self, st: Status, msg: str = "") -> StageStatus:
+        x, y = self._xy(st)
+        state = _STATES.get(st.state, StageState.IDLE)
+        feed = (st.feed or 0.0) * self._inch * 1000.0 / 60.0
+        if state is StageState.ALARM and not msg and self.link and self.link.alarm_code:
+            msg = f"ALARM:{self.link.alarm_code}"
+        return StageStatus(state, x, y, feed, msg)
+
+    def status(self) -> StageStatus:
+        link = self.link
+        if link is None or link.dead is not None:
+            last = link.status if link else None
+            x, y = self._xy(last) if last else (math.nan, math.nan)
+            return StageStatus(StageState.DISCONNECTED, x, y, 0.0, str(link.dead) if link else "not connected")
+        if self._homing and link.status is not None:
+            return StageStatus(StageState.HOMING, *self._xy(link.status))
+        if link.critical and link.status is not None:
+            return StageStatus(StageState.ALARM, *self._xy(link.status), 0.0, f"ALARM:{link.alarm_code}")
+        return self._to_status(self._fresh())
+
+    # ---- guards ---------------------------------------------------------------------------------
+    def _ready(self, allow_alarm: bool = False) -> Status | None:
+        link = self._live()
+        self._stop_continuous(cancel=True)
+        if self._needs_sync or (link.banner_seq, link.alarm_seq) != self._seen:
+            self._resync()
+        if link.critical:
+            if allow_alarm:
+                return None
+            raise GrblAlarm(link.alarm_code or 1, "The controller is locked")
+        st = self._fresh()
+        if st.state == "Alarm" and not allow_alarm:
+            if link.alarm_code:
+                raise GrblAlarm(link.alarm_code, "The controller is in alarm")
+            raise StageAlarm("The controller is in alarm.", hint="Unlock ($X) or home ($H) the table first.")
+        return st
+
+    def _command(self, line: str, **kw):
+        try:
+            return self._live().command(line, **kw)
+        except DeviceTimeout:
+            self._needs_sync = True  # a late ack must not be taken for the next command's
+            raise
+
+    # ---- motion ----------------------------------------------------------------------------------
+    def _budget(self, length_um: float, speed_um_s: float) -> float:
+        """Clock time a move may take: its trapezoid time, doubled, plus a margin."""
+        acc = min(self._setting(120, 5000.0), self._setting(121, 5000.0)) * 1000.0
+        return 2.0 * move_time(length_um, max(speed_um_s, 1.0), acc) + self.timeout_margin_s
+
+    def _rapid_um_s(self) -> float:
+        return min(self._setting(110, 30000.0), self._setting(111, 30000.0)) / 0.06
+
+    def move_to(self, x_um: float, y_um: float, speed_um_s: float | None = None, wait: bool = True) -> None:
+        if not (math.isfinite(x_um) and math.isfinite(y_um)):
+            raise StageError(f"Move target ({x_um}, {y_um}) is not a number.")
+        if speed_um_s is not None and not (math.isfinite(speed_um_s) and speed_um_s > 0):
+            raise StageError(f"Move speed {speed_um_s} µm/s must be a positive number.")
+        self.check_travel(x_um, y_um)  # host-side soft limits: nothing is sent for a bad target
+        st = self._ready()
+        if st.state == "Jog":
+            self.jog_cancel()
+        elif st.state in ("Run", "Hold"):
+            self.wait_idle()
+        x0, y0 = self._xy(self._fresh())
+        tr = self._travel
+        mx, my = mm((x_um - tr.x_max) / 1000.0), mm((y_um - tr.y_max) / 1000.0)
+        # G21 every time: a G20 left in the parser by another client must not turn mm into inches
+        if speed_um_s is None:
+            line, v = f"G21 G90 G53 G0 X{mx} Y{my}", self._rapid_um_s()
+        else:
+            line, v = f"G21 G90 G53 G1 X{mx} Y{my} F{speed_um_s * 0.06:.3f}", speed_um_s
+        self._command(line)
+        self._jog_end = None
+        self._target = (tr.x_max + float(mx) * 1000.0, tr.y_max + float(my) * 1000.0)
+        self._budget_s = self._budget(math.hypot(x_um - x0, y_um - y0), v)
+        if wait:
+            self.wait_idle()
+
+    def wait_idle(self, timeout_s: float | None = None) -> None:
+        """Until Idle at the target (if a move is pending); typed errors on alarm, reset or timeout."""
+        link = self._live()
+        budget = timeout_s if timeout_s is not None else max(self._budget_s, self.timeout_margin_s)
+        seen = (link.banner_seq, link.alarm_seq)
+        clock = self.clock
+        deadline = clock.now() + budget
+        idle_since = None
+        while True:
+            if link.alarm_seq != seen[1] or link.critical:
+                self._target = None
+                raise GrblAlarm(link.alarm_code or 1, "During the move")
+            if link.banner_seq != seen[0]:
+                self._target = None
+                raise StageError("The controller was reset during the move.", hint="Check the position.")
+            st = link.request_status()
+            if st is not None:
+                if st.state == "Alarm":
+                    self._target = None
+                    raise GrblAlarm(link.alarm_code or 1, "During the move")
+                if st.state == "Idle":
+                    tgt = self._target
+                    if tgt is None:
+                        return
+                    x, y = self._xy(st)
+                    if math.hypot(x - tgt[0], y - tgt[1]) <= self.tolerance_um:
+                        self._target = None
+                        return
+                    if idle_since is None:
+                        idle_since = clock.now()
+                    elif clock.now() - idle_since > 4 * self.poll_interval_s:
+                        self._target = None
+                        raise StageError(f"The table stopped at X {x / 1000:.3f} mm, Y {y / 1000:.3f} mm, short of "
+                                         f"the target X {tgt[0] / 1000:.3f} mm, Y {tgt[1] / 1000:.3f} mm.")
+                else:
+                    idle_since = None
+            elif link.dead is not None:
+                raise link.dead
+            if clock.now() >= deadline:
+                raise DeviceTimeout(f"The table did not arrive within {budget:.1f} s "
+                                    f"(state {st.state if st else 'unknown'}).", hint="Check the table, then reset.")
+            clock.sleep(self.poll_interval_s)
+
+    def home(self) -> None:
+        self._ready(allow_alarm=True)
+        link = self._live()
+        if link.critical:
+            self.reset()
+        tr = self._travel
+        seek = self._setting(25, 500.0) / 0.06
+        budget = 2.0 * math.hypot(tr.x_max - tr.x_min, tr.y_max - tr.y_min) / seek + 2 * self.timeout_margin_s
+        self._homing = True
+        try:
+            self._command("$H", timeout_s=budget, clock=self.clock)
+        finally:
+            self._homing = False
+        self._seen = (link.banner_seq, link.alarm_seq)
+        self._target = None
+        self._fresh()
+
+    def unlock(self) -> None:
+        link = self._live()
+        if link.critical:
+            self.reset()  # a limit alarm answers nothing until reset
+        self._ready(allow_alarm=True)
+        self._command("$X")
+        link.alarm_code = None
+        self._seen = (link.banner_seq, link.alarm_seq)
+        self._fresh()
+
+    # ---- real-time control --------------------------------------------------------------------------
+    def feed_hold(self) -> None:
+        self._live().write(FEED_HOLD)
+
+    def resume(self) -> None:
+        self._live().write(CYCLE_START)
+
+    def reset(self) -> None:
+        """Soft reset (0x18): wait for the start-up message, drop stray acks, re-read the position."""
+        link = self._live()
+        self._stop_continuous(cancel=False)
+        seq = link.banner_seq
+        link.write(SOFT_RESET)
+        if not link.wait_banner(seq, self.reply_timeout_s + 1.0):
+            raise DeviceTimeout(f"The controller on {self.port!r} did not restart after a soft reset.")
+        self._resync()
+
+    def emergency_stop(self) -> None:
+        """Feed hold (decelerate, keep position), then soft reset to drop everything queued."""
+        link = self._live()
+        self._stop_continuous(cancel=False)
+        link.write(FEED_HOLD)
+        v = self._rapid_um_s()
+        acc = min(self._setting(120, 5000.0), self._setting(121, 5000.0)) * 1000.0
+        deadline = self.clock.now() + 2 * v / acc + self.timeout_margin_s
+        while self.clock.now() < deadline and not link.critical:
+            st = link.request_status()
+            if st is not None and (st.state in ("Idle", "Alarm") or (st.state == "Hold" and st.substate == 0)):
+                break
+            self.clock.sleep(self.poll_interval_s)
+        self.reset()
+
+    def stop(self) -> None:
+        link = self._live()
+        self._stop_continuous(cancel=False)
+        st = link.request_status() if not link.critical else None
+        state = st.state if st else ("Alarm" if link.critical else "Run")
+        if state == "Jog":
+            self.jog_cancel()
+        elif state in ("Run", "Hold", "Home"):
+            self.emergency_stop()
+        self._target = None

@@ -1,0 +1,422 @@
+"""The real GRBL driver against the simulated controller, through pyserial's URL handler:
+moves, jogs, homing, soft limits, and every injected fault ending in a typed error or a clean
+recovery, in bounded time, with the position never lost."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from ledloc_gui.hardware import registry
+from ledloc_gui.hardware.errors import (DeviceDisconnected, DeviceError, DeviceNotFound, DeviceTimeout, StageAlarm,
+                                        StageError, TravelLimitError)
+from ledloc_gui.hardware.grbl import GrblStage
+from ledloc_gui.hardware.grbl.protocol import GrblAlarm, GrblError
+from ledloc_gui.hardware.sim import protocol_simgrbl
+from ledloc_gui.hardware.sim.grbl_faults import Faults
+from ledloc_gui.hardware.stage import StageState
+
+FAST = dict(reply_timeout_s=0.25, banner_timeout_s=0.25)
+
+
+@pytest.fixture
+def board(station):
+    return protocol_simgrbl.board_for(station)
+
+
+@pytest.fixture
+def url(station, board):
+    u = protocol_simgrbl.url_for(station)
+    yield u
+    protocol_simgrbl.release(u)
+
+
+@pytest.fixture
+def stage(url):
+    s = GrblStage(url, **FAST)
+    s.connect()
+    yield s
+    s.close()
+
+
+def encoder(station) -> np.ndarray:
+    return np.asarray(station.table.encoder())
+
+
+def assert_in_sync(stage, station, tol=1.5):
+    """The driver's position is the table's encoder (no lost position)."""
+    st = stage.status()
+    assert (st.x_um, st.y_um) == pytest.approx(tuple(encoder(station)), abs=tol)
+
+
+# ---- moves -------------------------------------------------------------------------------------
+
+def test_connect_reads_travel_and_position(stage, station):
+    assert stage.travel.x_max == 300_000 and stage.travel.y_max == 300_000
+    assert stage.settings[130] == 300.0
+    st = stage.status()
+    assert st.state is StageState.IDLE
+    assert_in_sync(stage, station)
+    assert stage.clock is station.clock   # the simulated port hands over the station's clock
+
+
+@pytest.mark.parametrize("target", [(5_000, 7_000), (0, 0), (300_000, 300_000), (123_456.7, 250_001.2)])
+def test_moves_land_within_tolerance(stage, station, target):
+    stage.move_to(*target)
+    st = stage.status()
+    assert st.state is StageState.IDLE
+    assert (st.x_um, st.y_um) == pytest.approx(target, abs=stage.tolerance_um)
+    assert tuple(encoder(station)) == pytest.approx(target, abs=1.0)
+    assert not station.table.is_moving()
+
+
+def test_feed_move_relative_move_and_no_wait(stage, station):
+    stage.move_to(100_000, 100_000, speed_um_s=50_000)
+    stage.move_by(-2_500, 1_000)
+    assert tuple(encoder(station)) == pytest.approx((97_500, 101_000), abs=1)
+    stage.move_to(200_000, 50_000, wait=False)
+    assert station.table.is_moving()
+    stage.wait_idle()
+    assert tuple(encoder(station)) == pytest.approx((200_000, 50_000), abs=1)
+
+
+def test_gcode_sent_is_machine_space_mm_3_decimals(stage, board):
+    stage.move_to(5_000, 7_000)
+    assert "G21 G90 G53 G0 X-295.000 Y-293.000" in board.received
+
+
+def test_inch_mode_left_by_another_client_is_overridden(stage, station, board):
+    board.feed(b"G20\n")
+    board.tick()                  # parsed (its ok goes nowhere) before our commands
+    stage.move_to(100_000, 200_000)
+    stage.jog(1_000, 0, 20_000)
+    stage.wait_idle()
+    assert tuple(encoder(station)) == pytest.approx((101_000, 200_000), abs=1)
+
+
+def test_soft_limits_refused_on_the_host(stage, station, board):
+    sent = len(board.received)
+    for x, y in ((-1, 0), (0, 300_001), (1e9, 5), (float("nan"), 0)):
+        with pytest.raises(StageError):
+            stage.move_to(x, y)
+    with pytest.raises(TravelLimitError):
+        stage.move_to(300_000.5, 0)
+    assert len(board.received) == sent    # nothing was sent
+    assert_in_sync(stage, station)
+
+
+def test_timeout_when_the_table_does_not_arrive(stage, station):
+    stage.move_to(10_000, 10_000, wait=False)
+    stage.feed_hold()
+    with pytest.raises(DeviceTimeout):
+        stage.wait_idle(timeout_s=1.0)
+    stage.resume()
+    stage.wait_idle()
+    assert tuple(encoder(station)) == pytest.approx((10_000, 10_000), abs=1)
+
+
+# ---- jogging -------------------------------------------------------------------------------------
+
+def test_jog_and_cancel_stop_the_table(stage, station):
+    x0, y0 = encoder(station)
+    stage.jog(-100_000, 0, 20_000)           # would take 5 s
+    station.clock.sleep(0.5)
+    assert station.table.is_moving()
+    stage.jog_cancel()
+    assert stage.status().state is StageState.IDLE
+    assert not station.table.is_moving()
+    x1, y1 = encoder(station)
+    assert x0 - 100_000 < x1 < x0 - 5_000 and y1 == pytest.approx(y0)
+    assert_in_sync(stage, station)
+
+
+def test_jog_after_a_move_starts_from_the_table(stage, station):
+    stage.jog(10_000, 0, 50_000)
+    stage.wait_idle()
+    stage.move_to(50_000, 50_000)
+    stage.jog(1_000, 0, 50_000)
+    stage.wait_idle()
+    assert tuple(encoder(station)) == pytest.approx((51_000, 50_000), abs=1)
+
+
+def test_jog_stops_at_the_travel_edge(stage, station):
+    stage.move_to(1_000, 299_000)
+    stage.jog(-5_000, 5_000, 50_000)
+    stage.wait_idle()
+    assert tuple(encoder(station)) == pytest.approx((0, 300_000), abs=1)
+
+
+def test_cancel_waits_for_the_jog_ack(station, board, url):
+    # the ack is late; a cancel from another thread must not overtake it (GRBL would ignore it)
+    s = GrblStage(url, reply_timeout_s=2.0, banner_timeout_s=0.25)
+    s.connect()
+    try:
+        board.faults.ack_delay_s = 0.15
+        t = threading.Thread(target=s.jog, args=(-100_000, 0, 20_000))
+        t.start()
+        deadline = time.monotonic() + 5
+        while not any(ln.startswith("$J=") for ln in board.received) and time.monotonic() < deadline:
+            time.sleep(0.001)       # the jog line is in, its ok is still on the way
+        s.jog_cancel()
+        t.join(5)
+        board.faults.ack_delay_s = 0.0
+        assert not station.table.is_moving()
+        assert s.status().state is StageState.IDLE
+        assert encoder(station)[0] > 150_000 - 100_000
+    finally:
+        s.close()
+
+
+def test_continuous_jog_for_a_held_key(stage, station):
+    x0, y0 = encoder(station)
+    stage.jog_continuous(1, 0, 10_000)
+    deadline = time.monotonic() + 5
+    while encoder(station)[0] < x0 + 2_000 and time.monotonic() < deadline:
+        time.sleep(0.005)
+    stage.jog_stop()
+    assert not station.table.is_moving()
+    x1, y1 = encoder(station)
+    assert x1 > x0 + 2_000 and y1 == pytest.approx(y0)
+    assert stage.status().state is StageState.IDLE
+    assert_in_sync(stage, station)
+
+
+# ---- homing, unlock, hold, reset -------------------------------------------------------------------
+
+def test_homing_and_unlock(station):
+    board = protocol_simgrbl.board_for(station, homing_lock=True)
+    url = protocol_simgrbl.url_for(board)
+    s = GrblStage(url, **FAST)
+    try:
+        s.connect()
+        assert s.status().state is StageState.ALARM
+        with pytest.raises(StageAlarm):
+            s.move_to(1_000, 1_000)
+        s.home()
+        assert s.status().state is StageState.IDLE
+        assert tuple(encoder(station)) == pytest.approx((300_000, 300_000), abs=1)
+        s.move_to(150_000, 10_000)
+        s.reset()                        # reset while idle: no alarm
+        assert s.status().state is StageState.IDLE
+        board.faults.alarm_after_s, board.faults.alarm_code = 0.2, 1
+        with pytest.raises(GrblAlarm) as ei:
+            s.move_to(10_000, 10_000)
+        assert ei.value.code == 1 and "Hard limit" in str(ei.value)
+        s.unlock()
+        assert s.status().state is StageState.IDLE
+        assert_in_sync(s, station)
+        s.move_to(20_000, 20_000)
+        assert tuple(encoder(station)) == pytest.approx((20_000, 20_000), abs=1)
+    finally:
+        s.close()
+        protocol_simgrbl.release(url)
+
+
+def test_emergency_stop_holds_then_resets_keeping_position(stage, station):
+    stage.move_to(10_000, 10_000, wait=False)
+    station.clock.sleep(0.1)
+    stage.emergency_stop()
+    assert not station.table.is_moving()
+    st = stage.status()
+    assert st.state is StageState.IDLE      # the hold finished before the reset: no alarm
+    assert_in_sync(stage, station)
+    assert tuple(encoder(station)) != pytest.approx((10_000, 10_000), abs=1000)
+    stage.move_to(10_000, 10_000)
+
+
+def test_stop_while_jogging_and_while_moving(stage, station):
+    stage.jog(100_000, 0, 20_000)
+    station.clock.sleep(0.2)
+    stage.stop()
+    assert not station.table.is_moving() and stage.status().state is StageState.IDLE
+    stage.move_to(10_000, 10_000, wait=False)
+    station.clock.sleep(0.1)
+    stage.stop()
+    assert not station.table.is_moving()
+    assert_in_sync(stage, station)
+
+
+def test_reset_during_motion_resyncs_before_the_next_move(stage, station, board):
+    stage.move_to(10_000, 10_000, wait=False)
+    station.clock.sleep(0.1)
+    stage.reset()                                  # ALARM:3: position may be lost
+    st = stage.status()
+    assert st.state is StageState.ALARM
+    assert_in_sync(stage, station)
+    with pytest.raises(GrblAlarm) as ei:
+        stage.move_to(20_000, 20_000)
+    assert ei.value.code == 3
+    stage.unlock()
+    stage.move_to(20_000, 20_000)
+    assert tuple(encoder(station)) == pytest.approx((20_000, 20_000), abs=1)
+
+
+def test_controller_error_is_typed(stage):
+    with pytest.raises(GrblError) as ei:
+        stage._command("G5 X1")
+    assert ei.value.code == 20 and "error:20" in str(ei.value)
+
+
+# ---- connecting ------------------------------------------------------------------------------------
+
+def test_no_banner_on_open_gets_a_soft_reset(station, board):
+    url = protocol_simgrbl.url_for(station, reset=False)
+    board.faults.stray_ok_after_reset = True      # tolerated: dropped before the first command
+    s = GrblStage(url, **FAST)
+    try:
+        s.connect()
+        assert s.link.banner_seq == 1
+        s.move_to(1_000, 2_000)
+        assert tuple(encoder(station)) == pytest.approx((1_000, 2_000), abs=1)
+    finally:
+        s.close()
+        protocol_simgrbl.release(url)
+
+
+def test_silent_port_is_not_a_grbl_controller(station, board):
+    board.faults.silent = True
+    url = protocol_simgrbl.url_for(station)
+    s = GrblStage(url, **FAST)
+    with pytest.raises(DeviceNotFound, match="No GRBL controller"):
+        s.connect()
+    protocol_simgrbl.release(url)
+
+
+@pytest.mark.parametrize("port", ["/dev/does-not-exist", "simgrbl://unregistered", "nosuchscheme://x"])
+def test_unknown_port(port):
+    with pytest.raises(DeviceNotFound):
+        GrblStage(port, **FAST).connect()
+
+
+def test_loopback_port_is_not_a_grbl_controller():
+    with pytest.raises(DeviceNotFound):
+        GrblStage("loop://", **FAST).connect()
+
+
+def test_registered_as_stage_plugin(url, station):
+    assert "grbl" in registry.discover("stage")
+    res = registry.open_device("stage", "grbl", {"port": url, "baud": 115200, **FAST})
+    try:
+        assert not res.fell_back and isinstance(res.device, GrblStage)
+        assert_in_sync(res.device, station)
+    finally:
+        res.device.close()
+
+
+# ---- injected faults -------------------------------------------------------------------------------
+
+def test_garbled_ack_times_out_then_recovers(stage, station, board):
+    board.faults.garble_next_acks = 1
+    with pytest.raises(DeviceTimeout):
+        stage.move_to(50_000, 50_000)
+    stage.move_to(60_000, 60_000)                 # realigned: next command works
+    assert tuple(encoder(station)) == pytest.approx((60_000, 60_000), abs=1)
+
+
+def test_late_ack_is_not_taken_for_the_next_command(stage, station, board):
+    board.faults.ack_delay_s = 0.3                # just longer than the reply timeout
+    with pytest.raises(DeviceTimeout):
+        stage.move_to(50_000, 50_000)
+    board.faults.ack_delay_s = 0.0
+    stage.move_to(70_000, 80_000)
+    assert tuple(encoder(station)) == pytest.approx((70_000, 80_000), abs=1)
+    assert_in_sync(stage, station)
+
+
+def test_late_error_is_not_taken_for_the_resync_ack(stage, board):
+    board.faults.ack_delay_s = 0.3
+    with pytest.raises(DeviceTimeout):
+        stage._command("G5")              # its error:20 arrives after the timeout
+    board.faults.ack_delay_s = 0.0
+    stage.link.sync()                     # '$G' answers [GC:...] then ok: the late error is older
+    assert stage._command("G21") == []
+
+
+def test_dropped_ack(stage, station, board):
+    board.faults.drop_next_acks = 1
+    with pytest.raises(DeviceTimeout):
+        stage.move_to(40_000, 40_000)
+    stage.move_to(40_000, 40_000)
+    assert_in_sync(stage, station)
+
+
+def test_spontaneous_alarm_mid_move(stage, station, board):
+    board.faults.alarm_after_s = 0.1
+    t0 = time.monotonic()
+    with pytest.raises(GrblAlarm) as ei:
+        stage.move_to(1_000, 1_000)
+    assert time.monotonic() - t0 < 30   # a guard against hangs, not a speed check
+    assert ei.value.code == 1
+    assert stage.status().state is StageState.ALARM
+    stage.unlock()                                # resets first: ALARM:1 answers nothing before
+    assert_in_sync(stage, station)
+
+
+def test_disconnect_mid_move_then_reconnect(stage, station, board):
+    board.faults.disconnect_after_s = 0.1
+    with pytest.raises(DeviceDisconnected):
+        stage.move_to(1_000, 1_000)
+    assert stage.status().state is StageState.DISCONNECTED
+    with pytest.raises(DeviceDisconnected):
+        stage.move_to(2_000, 2_000)
+    station.clock.sleep(1.0)                      # the board kept running the planned move
+    stage.connect()                               # the open restarts it (ALARM:3 if still moving)
+    assert_in_sync(stage, station)
+    if stage.status().state is StageState.ALARM:
+        stage.unlock()
+    stage.move_to(2_000, 2_000)
+    assert tuple(encoder(station)) == pytest.approx((2_000, 2_000), abs=1)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_random_noise_on_the_line_never_hangs_or_loses_position(station, board, url, seed):
+    board.faults.reseed(seed)
+    s = GrblStage(url, **FAST)
+    s.connect()
+    try:
+        board.faults.drop_rate, board.faults.garble_rate = 0.003, 0.003  # ~1 reply in 3 damaged
+        board.faults.rx_drop_rate = 0.005                                 # and some commands
+        rng = np.random.default_rng(seed)
+        t0 = time.monotonic()
+        outcomes = []
+        for _ in range(6):
+            x, y = rng.uniform(0, 300_000, 2)
+            try:
+                s.move_to(float(x), float(y))
+                outcomes.append("ok")
+            except DeviceError as exc:     # only typed errors
+                outcomes.append(type(exc).__name__)
+        assert time.monotonic() - t0 < 60   # a guard against hangs, not a speed check
+        board.faults.drop_rate = board.faults.garble_rate = board.faults.rx_drop_rate = 0.0
+        if s.link is None or s.link.dead is not None:
+            s.connect()
+        for _ in range(3):                  # a clean line recovers within a few calls
+            try:
+                s.move_to(12_345, 23_456)
+                break
+            except DeviceError:
+                continue
+        assert tuple(encoder(station)) == pytest.approx((12_345, 23_456), abs=1)
+        assert_in_sync(s, station)
+    finally:
+        s.close()
+
+
+@pytest.mark.parametrize("setting", [b"$13=1\n", b"$10=0\n", b"$10=3\n"])
+def test_report_settings_inches_wpos_buffer(station, board, setting):
+    board.feed(setting)           # reports in inches / as WPos / with the buffer field
+    board.tick()
+    url = protocol_simgrbl.url_for(station)
+    s = GrblStage(url, **FAST)
+    try:
+        s.connect()
+        assert_in_sync(s, station)
+        s.move_to(123_456, 78_901)
+        assert tuple(encoder(station)) == pytest.approx((123_456, 78_901), abs=1)
+        assert_in_sync(s, station, tol=3.0)   # inch reports carry 4 decimals: 2.5 µm
+    finally:
+        s.close()
+        protocol_simgrbl.release(url)

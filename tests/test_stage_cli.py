@@ -1,0 +1,223 @@
+"""``ledloc stage`` and ``ledloc sim-controller --pty``: the command-line contracts, bad input
+as one clear line, and any serial client talking to the pseudo-terminal as to a GRBL board."""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+import threading
+
+import pytest
+import serial
+
+from ledloc_gui.cli import main
+from ledloc_gui.commands.sim_controller import open_pty, serve
+from ledloc_gui.hardware.sim import protocol_simgrbl
+from ledloc_gui.hardware.sim.grbl_controller import BANNER, SimGrblController
+from ledloc_gui.hardware.sim.station import SimStation
+
+
+def run(capsys, *argv) -> tuple[int, str, str]:
+    try:
+        rc = main(list(argv))
+    except SystemExit as exc:   # argparse errors exit 2 after printing one line
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def one_clean_line(err: str) -> None:
+    assert err.count("\n") == 1 and "Traceback" not in err, err
+
+
+@pytest.fixture
+def url(station):
+    u = protocol_simgrbl.url_for(station)
+    yield u
+    protocol_simgrbl.release(u)
+
+
+# ---- default (in-process simulated controller) --------------------------------------------------
+
+def test_status_json_on_the_default_simulated_controller(capsys):
+    rc, out, _ = run(capsys, "stage", "status", "--json")
+    assert rc == 0
+    d = json.loads(out)
+    assert {"state", "x_um", "y_um"} <= set(d)
+    assert d["state"] == "idle" and d["x_um"] == pytest.approx(150_000) and d["y_um"] == pytest.approx(150_000)
+
+
+def test_move_returns_on_arrival(capsys):
+    rc, out, _ = run(capsys, "stage", "--json", "move", "5000", "7000")
+    assert rc == 0
+    d = json.loads(out)
+    assert (d["state"], d["x_um"], d["y_um"]) == ("idle", 5000.0, 7000.0)
+
+
+def test_help_says_the_simulated_table_does_not_persist(capsys):
+    with pytest.raises(SystemExit):
+        main(["stage", "--help"])
+    out = capsys.readouterr().out
+    assert "does not persist" in " ".join(out.split())
+
+
+# ---- every action on a registered simulated station ----------------------------------------------
+
+def test_actions(capsys, url, station):
+    rc, out, _ = run(capsys, "stage", "--port", url, "jog", "1000", "-2000", "--json")
+    assert rc == 0 and json.loads(out)["x_um"] == pytest.approx(151_000) and json.loads(out)["y_um"] == pytest.approx(148_000)
+    rc, out, _ = run(capsys, "stage", "--port", url, "home", "--json")
+    assert rc == 0 and (json.loads(out)["x_um"], json.loads(out)["y_um"]) == (300_000, 300_000)
+    rc, out, _ = run(capsys, "stage", "--port", url, "move", "1000", "2000", "--speed", "100000")
+    assert rc == 0 and out.startswith("idle") and "X 1000.0 um" in out
+    for action in ("stop", "reset", "unlock", "status"):
+        rc, out, _ = run(capsys, "stage", "--port", url, action, "--json")
+        assert rc == 0 and json.loads(out)["state"] == "idle", action
+    assert tuple(station.table.encoder()) == pytest.approx((1000, 2000), abs=1)
+
+
+# ---- bad input: one line, non-zero exit, no traceback ----------------------------------------------
+
+@pytest.mark.parametrize("argv", [
+    ("stage", "move", "abc", "7000"),
+    ("stage", "move", "5000", "nan"),
+    ("stage", "jog", "1", "2", "--speed", "-5"),
+    ("stage", "--baud", "fast", "status"),
+    ("stage", "--baud", "0", "status"),
+    ("stage",),
+    ("stage", "fly"),
+])
+def test_bad_arguments(capsys, argv):
+    rc, _, err = run(capsys, *argv)
+    assert rc == 2
+    one_clean_line(err)
+
+
+def test_move_past_travel(capsys, url, station):
+    before = tuple(station.table.encoder())
+    rc, _, err = run(capsys, "stage", "--port", url, "move", "5000", "300001")
+    assert rc == 1 and "outside the table's travel" in err
+    one_clean_line(err)
+    assert tuple(station.table.encoder()) == before
+
+
+def test_unknown_port(capsys):
+    rc, _, err = run(capsys, "stage", "--port", "/dev/no-such-port", "status")
+    assert rc == 1 and "Cannot open the serial port" in err
+    one_clean_line(err)
+
+
+def test_port_that_is_not_a_grbl_controller(capsys):
+    master, slave = os.openpty()      # a terminal nobody answers on
+    try:
+        rc, _, err = run(capsys, "stage", "--port", os.ttyname(slave), "status")
+    finally:
+        os.close(master)
+        os.close(slave)
+    assert rc == 1 and "No GRBL controller" in err
+    one_clean_line(err)
+
+
+@pytest.mark.parametrize("argv", [("sim-controller",), ("sim-controller", "--pty", "--preset", "nosuch")])
+def test_sim_controller_bad_input(capsys, argv):
+    rc, out, err = run(capsys, *argv)
+    assert rc == 2 and out == ""
+    one_clean_line(err)
+
+
+# ---- the pseudo-terminal server ----------------------------------------------------------------------
+
+@contextlib.contextmanager
+def pty_server(reset_on_open: bool):
+    """The server loop in a thread (fast to start), on a real-time station: a real serial
+    port hands the driver no simulated clock."""
+    station = SimStation("default", seed=3)
+    ctl = SimGrblController(station)
+    master, path = open_pty()
+    stop = threading.Event()
+    t = threading.Thread(target=serve, args=(ctl, master, stop, reset_on_open), daemon=True)
+    t.start()
+    try:
+        yield path, station
+    finally:
+        stop.set()
+        t.join(2)
+        os.close(master)
+
+
+@pytest.fixture(params=[True, False], ids=["reset-on-open", "no-reset-on-open"])
+def pty_board(request):
+    with pty_server(request.param) as got:
+        yield got
+
+
+def test_pty_clients_may_open_and_close_many_times(pty_board):
+    path, _ = pty_board
+    for _ in range(3):
+        with serial.Serial(path, 115200, timeout=0.3) as s:
+            s.readlines()            # the start-up message on open, if the board restarts then
+            s.timeout = 1.0
+            s.write(b"\x18")
+            assert s.readline() == b"\r\n" and s.readline() == (BANNER + "\r\n").encode()
+            s.write(b"?")
+            assert s.readline().startswith(b"<Idle|MPos:")
+
+
+def test_pty_driven_by_the_stage_command(capsys):
+    with pty_server(reset_on_open=True) as (path, station):
+        _move_then_status(capsys, path, station)
+
+
+def _move_then_status(capsys, path, station):
+    rc, out, err = run(capsys, "stage", "--port", path, "move", "5000", "7000")
+    assert rc == 0, err
+    rc, out, _ = run(capsys, "stage", "--port", path, "status", "--json")
+    d = json.loads(out)
+    assert (d["x_um"], d["y_um"]) == (5000.0, 7000.0)
+    assert tuple(station.table.encoder()) == pytest.approx((5000, 7000), abs=1)
+
+
+def _first_line(proc, timeout_s: float) -> str:
+    r, _, _ = select.select([proc.stdout], [], [], timeout_s)
+    assert r, "the server printed nothing"
+    return proc.stdout.readline().decode()
+
+
+def test_sim_controller_command_end_to_end(capsys):
+    """As any serial client would: soft reset, status, a jog; then two ``ledloc stage`` runs."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    cli = [sys.executable, "-m", "ledloc_gui.cli"]
+    proc = subprocess.Popen(cli + ["sim-controller", "--pty"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    try:
+        line = _first_line(proc, 30)
+        path = line.strip()
+        assert line == path + "\n" and os.path.exists(path)
+        with serial.Serial(path, 115200, timeout=0.5) as s:
+            s.readlines()                # the start-up message the open caused
+            s.timeout = 2.0
+            s.write(b"\x18")
+            assert s.readline() == b"\r\n" and s.readline() == (BANNER + "\r\n").encode()
+            s.write(b"?")
+            assert s.readline().startswith(b"<Idle|MPos:")
+            s.write(b"$J=G91 X1 F600\n")
+            assert s.readline() == b"ok\r\n"
+        mv = subprocess.run(cli + ["stage", "--port", path, "move", "5000", "7000"],
+                            capture_output=True, timeout=60, env=env)
+        assert mv.returncode == 0, mv.stderr
+        assert main(["stage", "--port", path, "status", "--json"]) == 0   # in-process: faster, same code
+        d = json.loads(capsys.readouterr().out)
+        assert (d["x_um"], d["y_um"]) == (5000.0, 7000.0)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        try:
+            rc = proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            rc = proc.wait(5)
+    assert rc == 0
+    assert b"Traceback" not in proc.stderr.read()
