@@ -114,10 +114,18 @@ class PositioningResult:
 MapFn = Callable[[np.ndarray], np.ndarray]     # (N, 2) pixel offsets -> (N, 2) table displacements µm
 
 
+def anchored(fn: MapFn) -> MapFn:
+    """A map held to w(0) = 0: a chip already on the localization point needs no move, by
+    definition, so a fitted offset (noise of the fit) must not pull fine positioning off it."""
+    def m(uv):
+        return fn(uv) - fn(np.zeros((1, 2)))
+    return m
+
+
 class Positioner:
     def __init__(self, ctx: StationContext, pixel_to_table: MapFn):
         self.ctx = ctx
-        self.pixel_to_table = pixel_to_table
+        self.pixel_to_table = anchored(pixel_to_table)
         self.last_detection: DetectionResult | None = None
 
     # ---- seeing -------------------------------------------------------------------------------
