@@ -8,6 +8,7 @@ from PySide6 import QtCore
 from ledloc_gui.core.settings import Settings
 from ledloc_gui.gui.main_window import MainWindow
 from ledloc_gui.hardware.devices import open_devices
+from ledloc_gui.hardware.sim.protocol_simgrbl import board_for
 from ledloc_gui.hardware.stage import StageState
 
 Key = QtCore.Qt.Key
@@ -101,11 +102,16 @@ def test_go_to_refuses_targets_outside_the_travel(window, qtbot):
 
 
 def test_an_alarm_is_shown_in_plain_words_and_cleared_by_homing(window, qtbot):
-    window.devices.station.table.abort("reset during motion")
-    qtbot.waitUntil(lambda: "ALARM" in window.stage_panel.state_label.text(), timeout=3000)
+    # the simulated controller raises a hard-limit alarm in the middle of the next move
+    board = board_for(window.devices.station)
+    board.faults.alarm_after_s = 0.05
+    x0, y0 = table_xy(window)
+    window.stage.controller.move_to(x0 + 50_000, y0)
+    qtbot.waitUntil(lambda: "ALARM" in window.stage_panel.state_label.text(), timeout=5000)
     assert "Home it" in window.stage_panel.message.text()
     window.stage_panel.jog_step(1, 0)
-    qtbot.waitUntil(lambda: "in alarm" in window.stage_panel.message.text(), timeout=3000)
+    qtbot.waitUntil(lambda: "alarm" in window.stage_panel.message.text().lower()
+                    and "Jog" in window.stage_panel.message.text(), timeout=3000)
     qtbot.mouseClick(window.stage_panel.home_button, QtCore.Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: "Idle" in window.stage_panel.state_label.text(), timeout=10000)
 

@@ -120,7 +120,7 @@ class StagePanel(QtWidgets.QWidget):
         self.resume_button = QtWidgets.QPushButton("Resume")
         self.home_button.clicked.connect(adapter.controller.home)
         self.unlock_button.clicked.connect(adapter.controller.unlock)
-        self.hold_button.clicked.connect(lambda: adapter.controller.call("hold", "hold"))
+        self.hold_button.clicked.connect(lambda: adapter.controller.call("hold", "feed_hold"))
         self.resume_button.clicked.connect(lambda: adapter.controller.call("resume", "resume"))
         for i, b in enumerate((self.home_button, self.unlock_button, self.hold_button, self.resume_button)):
             mach.addWidget(b, i // 2, i % 2)

@@ -43,6 +43,28 @@ def open_devices(camera: str = "sim", stage: str = "sim", camera_options: dict[s
     sim_cam = {"station": station, "mode": render_mode}
     sim_stage = {"station": station}
     cam = registry.open_device("camera", camera, sim_cam if camera == "sim" else camera_options, sim_cam)
-    stg = registry.open_device("stage", stage, sim_stage if stage == "sim" else stage_options, sim_stage)
+    if stage == "sim":
+        stg = _simulated_controller(station)
+    else:
+        stg = registry.open_device("stage", stage, stage_options, sim_stage)
     uses_sim = cam.name == "sim" or stg.name == "sim"
     return Devices(cam.device, stg.device, station if uses_sim else None, cam.messages + stg.messages)
+
+
+def _simulated_controller(station: SimStation) -> registry.OpenResult:
+    """The simulated table behind our simulated GRBL controller, driven by the real GRBL
+    driver over a pyserial URL, so the station runs the same code as on hardware."""
+    try:
+        from .grbl.driver import GrblStage
+        from .sim.protocol_simgrbl import url_for
+
+        dev = GrblStage(url_for(station))
+        dev.connect()
+        return registry.OpenResult(dev, "sim")
+    except Exception as exc:   # fall back to the table without the serial layer, and say so
+        from .sim.stage import SimStage
+
+        dev = SimStage(station)
+        dev.connect()
+        return registry.OpenResult(dev, "sim", True, [f"The simulated GRBL controller did not start ({exc}); "
+                                                      "using the simulated table directly."])

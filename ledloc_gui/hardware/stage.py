@@ -93,6 +93,17 @@ class Stage(abc.ABC):
     def stop(self) -> None:
         """Halt the table at once (decelerate to rest); the remaining move is dropped."""
 
+    def feed_hold(self) -> None:
+        """Pause the motion (decelerate to rest, keep the rest of the move for resume())."""
+        from .errors import StageError
+
+        raise StageError(f"The {self.name} has no feed hold.")
+
+    def resume(self) -> None:
+        from .errors import StageError
+
+        raise StageError(f"The {self.name} cannot resume.")
+
     def check_travel(self, x_um: float, y_um: float) -> None:
         from .errors import TravelLimitError
 

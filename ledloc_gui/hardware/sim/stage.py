@@ -100,6 +100,12 @@ class SimStage(Stage):
     def stop(self) -> None:
         self.table.stop()
 
+    def feed_hold(self) -> None:
+        self.table.hold()
+
+    def resume(self) -> None:
+        self.table.resume()
+
     def wait_idle(self, timeout_s: float | None = None) -> None:
         """Return when the motion has ended, as a controller reports Idle; the table may still
         ring for its settle time (the station waits that out before it grabs)."""
