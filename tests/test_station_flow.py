@@ -129,6 +129,8 @@ def test_error_budget_from_measured_repeatability(tmp_path):
     assert 0.0 <= tab.sigma_um < 2.0
     assert 4.0 < b.systematic_error_um < 9.0   # the paper says about 6 µm
     assert st.systematic_error_um == b.systematic_error_um
+    again, _ = make_station(tmp_path, "paper", seed=1)
+    assert again.systematic_error_um == pytest.approx(b.systematic_error_um), "the measured budget is kept"
 
 
 def test_a_chip_grid_the_field_cannot_hold_is_refused(tmp_path):

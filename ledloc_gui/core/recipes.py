@@ -106,5 +106,22 @@ class ProfileStore:
         p = self.active_file()
         return load_profile(p) if p else None
 
+    @property
+    def budget_path(self) -> Path:
+        return self.dir / "budget.json"
+
+    def save_budget(self, budget: dict) -> None:
+        """The error budget measured on this station for this recipe (the systematic error)."""
+        self.dir.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(self.budget_path, {**budget, "saved": time.time()})
+
+    def load_budget(self) -> float | None:
+        try:
+            v = float(json.loads(self.budget_path.read_text())["systematic_error_um"])
+        except (OSError, ValueError, KeyError, TypeError):
+            return None
+        return v if v > 0 else None
+
     def history(self) -> list[Path]:
-        return sorted(p for p in self.dir.glob("*.json") if p.name != "active.json") if self.dir.exists() else []
+        return sorted(p for p in self.dir.glob("*.json")
+                      if p.name not in ("active.json", "budget.json")) if self.dir.exists() else []

@@ -63,7 +63,9 @@ class Station:
             self.profile = None
             self.messages.append(f"The active calibration profile could not be loaded ({exc}); "
                                  "positioning uses the nominal scale until the station is calibrated.")
-        self.systematic_error_um = self.recipe.budget_um
+        measured = self.profiles.load_budget()
+        self.systematic_error_um = measured or self.recipe.budget_um
+        self.budget_measured = measured is not None
         self.drift = DriftWatch(self.systematic_error_um, self.camera.sensor_size, self.recipe.nominal_scale_um_per_px)
 
     # ---- maps ---------------------------------------------------------------------------------
@@ -177,6 +179,8 @@ class Station:
         tab = self.table_repeatability(returns, img.sigma_um, progress, cancel)
         b = ErrorBudget(img.sigma_um, tab.sigma_um, self.recipe.table_accuracy_um)
         self.systematic_error_um = b.systematic_error_um
+        self.budget_measured = True
         self.drift.budget_um = b.systematic_error_um
+        self.profiles.save_budget(b.as_dict())
         self._record(Run("budget", self.recipe.name, summary=b.as_dict()))
         return b, img, tab
