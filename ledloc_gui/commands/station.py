@@ -54,12 +54,10 @@ def register(sub) -> None:
 
 
 def _open(args):
-    from ..core.recipes import SHIPPED, ProfileStore, Recipe
-    from ..core.results import ResultsStore
-    from ..core.settings import data_dir, parse_options
-    from ..core.station.station import Station
+    from ..core.settings import parse_options
     from ..hardware.devices import open_devices
     from ..hardware.sim.clock import RealClock, VirtualClock
+    from ..station_setup import build_station
 
     sim = not (args.camera or args.port)
     if args.wafer_swap and not sim:
@@ -72,30 +70,15 @@ def _open(args):
     devices = open_devices(args.camera or "sim", "grbl" if args.port else "sim", cam_opts,
                            {"port": args.port, "baud": args.baud} if args.port else None,
                            preset=args.preset, seed=args.seed, clock=clock, render_mode="accurate")
-    st = devices.station
     for m in devices.messages:
         print(f"ledloc station: {m}", file=sys.stderr)
     if args.wafer_swap:
-        st.wafer_swap()
-    if args.recipe:
-        if args.recipe not in SHIPPED:
-            raise UserError(f"unknown recipe {args.recipe!r}; known: {', '.join(SHIPPED)}")
-        recipe = SHIPPED[args.recipe]
-    else:
-        recipe = SHIPPED[st.wafer.spec.chip.name] if st is not None else SHIPPED["25mil"]
-    if st is not None:
-        # the lens data sheet and the table data sheet of the simulated station, not its truth
-        recipe = recipe.with_(nominal_scale_um_per_px=st.config.camera.scale_um_per_px,
-                              table_accuracy_um=st.config.table.accuracy_um)
-        prof_root = data_dir() / "profiles" / f"sim-{args.preset}-{args.seed}"
-    else:
-        prof_root = data_dir() / "profiles"
-    wd = None
-    if st is not None and not st.camera.telecentric:
-        wd = st.camera.working_distance_um
-    station = Station(devices.camera, devices.stage, st.clock if st is not None else clock, recipe,
-                      ProfileStore(recipe.name, prof_root), ResultsStore(data_dir() / "results.sqlite"),
-                      working_distance_um=wd)
+        devices.station.wafer_swap()
+    try:
+        station = build_station(devices, args.recipe)
+    except ValueError as exc:
+        devices.close()
+        raise UserError(str(exc)) from None
     for m in station.messages:
         print(f"ledloc station: {m}", file=sys.stderr)
     return station, devices

@@ -63,10 +63,28 @@ class Station:
             self.profile = None
             self.messages.append(f"The active calibration profile could not be loaded ({exc}); "
                                  "positioning uses the nominal scale until the station is calibrated.")
+        if self.profile is not None and not self._profile_fits():
+            self.profile = None
         measured = self.profiles.load_budget()
         self.systematic_error_um = measured or self.recipe.budget_um
         self.budget_measured = measured is not None
         self.drift = DriftWatch(self.systematic_error_um, self.camera.sensor_size, self.recipe.nominal_scale_um_per_px)
+
+    def _profile_fits(self) -> bool:
+        """A profile made for another lens or zoom would send the table far off: refuse it."""
+        try:
+            w = self.profile.pixel_to_table(np.array([[0.0, 0.0], [100.0, 0.0], [0.0, 100.0]]))
+        except Exception as exc:
+            self.messages.append(f"The active calibration profile cannot be used ({exc}); recalibrate.")
+            return False
+        scale = float(np.mean([np.hypot(*(w[1] - w[0])), np.hypot(*(w[2] - w[0]))])) / 100.0
+        nominal = self.recipe.nominal_scale_um_per_px
+        if not 0.8 <= scale / nominal <= 1.25:
+            self.messages.append(
+                f"The active calibration profile does not fit this camera: it says {scale:.3f} µm/px where the "
+                f"recipe's lens gives {nominal:.3f} µm/px. It is not used; calibrate the station again.")
+            return False
+        return True
 
     # ---- maps ---------------------------------------------------------------------------------
     def pixel_to_table(self, uv: np.ndarray) -> np.ndarray:

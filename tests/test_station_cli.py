@@ -1,0 +1,59 @@
+"""``ledloc station`` on the simulated station: JSON contracts and clear refusals."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ledloc_gui.cli import main
+
+
+def run_json(capsys, *args):
+    rc = main(["station", *args, "--json"])
+    out = capsys.readouterr()
+    return rc, (json.loads(out.out) if out.out.strip() else None), out.err
+
+
+def test_calibrate_then_position(capsys):
+    rc, cal, _ = run_json(capsys, "--seed", "2", "calibrate")
+    assert rc == 0
+    assert cal["params"]["alpha_deg"] == pytest.approx(cal["truth"]["alpha_deg"], abs=0.01)
+    for key in ("max_error_um", "rms_error_um", "errors"):
+        assert key in cal["verification"]
+    assert len(cal["verification"]["errors"]) == 25 and cal["passed"] and cal["profile"]
+    assert set(cal["truth"]) >= {"alpha_deg", "beta_deg", "gamma_deg", "scale_um_per_px"}
+    rc, pos, _ = run_json(capsys, "--seed", "2", "position", "--chips", "9")
+    assert rc == 0 and pos["calibrated"] and len(pos["errors"]) == 9
+    assert pos["max_error_um"] < 3.0
+
+
+def test_position_prints_the_error_map(capsys):
+    assert main(["station", "--seed", "3", "position", "--chips", "4"]) == 0
+    out = capsys.readouterr()
+    assert "S-order positioning errors" in out.out and out.out.count("(") >= 4
+    assert "no calibration profile" in out.err
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--recipe", "10mil", "position"], "unknown recipe '10mil'"),
+    (["position", "--chips", "24"], "square number"),
+    (["position", "--chips", "400"], "usable chips"),
+    (["--camera", "sim", "--wafer-swap", "position"], "simulated station only"),
+])
+def test_bad_input_gets_one_clear_line(capsys, args, needle):
+    rc = main(["station", *args])
+    err = capsys.readouterr().err
+    assert rc == 2 and needle in err and "Traceback" not in err
+
+
+def test_a_profile_for_another_lens_is_refused(capsys, tmp_path, monkeypatch):
+    from ledloc_gui.core.calibration import fit
+    from ledloc_gui.core.recipes import ProfileStore
+    from ledloc_gui.core.settings import data_dir
+
+    uv = np.array([[0, 0], [100, 0], [0, 100], [100, 100]], float)
+    res = fit(uv, uv * 25.0, "similarity")          # 25 µm/px: a different zoom
+    ProfileStore("25mil", data_dir() / "profiles" / "sim-default-0").save(res)
+    rc, pos, err = run_json(capsys, "position", "--chips", "4")
+    assert rc == 0 and not pos["calibrated"]
+    assert "does not fit this camera" in err
