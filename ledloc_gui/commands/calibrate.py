@@ -1,0 +1,126 @@
+"""`ledloc calibrate PAIRS.csv`: fit a calibration model to correspondences.
+
+PAIRS.csv has the header u_px,v_px,x_um,y_um: the chip's pixel offset from the
+localization point (v down) and the table displacement that centred it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+
+import numpy as np
+
+from ..core.calibration import MODEL_NAMES
+from . import UserError
+
+PAIR_COLUMNS = ("u_px", "v_px", "x_um", "y_um")
+QUERY_COLUMNS = ("u_px", "v_px")
+
+
+def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
+    """Rows of the named columns as floats; lines starting with # are comments."""
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            lines = [ln for ln in f if ln.strip() and not ln.lstrip().startswith("#")]
+    except OSError as exc:
+        raise UserError(f"cannot read {what} {path!r}: {exc.strerror or exc}") from None
+    except UnicodeDecodeError:
+        raise UserError(f"{what} {path!r} is not a text CSV file") from None
+    if not lines:
+        raise UserError(f"{what} {path!r} is empty; expected the header {','.join(columns)}")
+    reader = csv.reader(lines)
+    header = [h.strip() for h in next(reader)]
+    missing = [c for c in columns if c not in header]
+    if missing:
+        raise UserError(f"{what} {path!r} lacks the column(s) {', '.join(missing)} "
+                        f"(found: {','.join(header) or 'nothing'}; expected the header {','.join(columns)})")
+    idx = [header.index(c) for c in columns]
+    rows = []
+    for n, rec in enumerate(reader, start=2):
+        if not any(x.strip() for x in rec):
+            continue
+        vals = []
+        for c, i in zip(columns, idx):
+            text = rec[i].strip() if i < len(rec) else ""
+            try:
+                v = float(text)
+            except ValueError:
+                raise UserError(f"{what} {path!r} line {n}: {c} is {text!r}, not a number") from None
+            if not math.isfinite(v):
+                raise UserError(f"{what} {path!r} line {n}: {c} is {text!r}, not a finite number")
+            vals.append(v)
+        rows.append(vals)
+    if not rows:
+        raise UserError(f"{what} {path!r} has a header but no data rows")
+    return np.array(rows, float)
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
+    return v
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        w, h = (int(x) for x in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT, e.g. 1280x1024") from None
+    if w <= 0 or h <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: width and height must be positive")
+    return w, h
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("calibrate", help="fit the pixel-to-table calibration to correspondences",
+                              description=__doc__)
+    p.add_argument("pairs", metavar="PAIRS.csv", help="header u_px,v_px,x_um,y_um")
+    p.add_argument("--model", default="auto", choices=MODEL_NAMES, help="default: auto")
+    p.add_argument("--scale-um-per-px", type=_positive, metavar="S",
+                   help="nominal pixel scale (needed by common and paper)")
+    p.add_argument("--systematic-error-um", type=_positive, metavar="E",
+                   help="error budget; auto picks the simplest model whose leave-one-out RMS fits it")
+    p.add_argument("--working-distance-um", type=_positive, metavar="D",
+                   help="entocentric lens: tilts read from perspective (physical, homography)")
+    p.add_argument("--image-size", type=_size, metavar="WxH",
+                   help="sensor size in px, for the field edge and the distortion radius")
+    p.add_argument("--radial", action="store_true", help="physical: fit radial distortion k1")
+    p.add_argument("--predict", metavar="QUERY.csv", help="header u_px,v_px: print the table moves")
+    p.add_argument("--save-profile", metavar="PROFILE.json", help="write the calibration profile")
+    p.add_argument("--json", action="store_true", help="machine-readable output")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..core.calibration import CalibrationError, fit, result_dict, save_profile
+    from ..core.calibration.report import result_text
+
+    data = read_table(args.pairs, PAIR_COLUMNS, "PAIRS.csv")
+    query = read_table(args.predict, QUERY_COLUMNS, "QUERY.csv") if args.predict else None
+    if args.model in ("common", "paper") and args.scale_um_per_px is None:
+        raise UserError(f"the {args.model} model needs the nominal scale: give --scale-um-per-px")
+    try:
+        res = fit(data[:, :2], data[:, 2:], args.model, scale_um_per_px=args.scale_um_per_px,
+                  systematic_error_um=args.systematic_error_um,
+                  working_distance_um=args.working_distance_um, radial=args.radial,
+                  image_size=args.image_size)
+    except CalibrationError as exc:
+        raise UserError(str(exc)) from None
+    pred = res.map.pixel_to_table(query) if query is not None else None
+    if args.save_profile:
+        try:
+            save_profile(args.save_profile, res)
+        except OSError as exc:
+            raise UserError(f"cannot write the profile {args.save_profile!r}: {exc.strerror or exc}") from None
+    if args.json:
+        print(json.dumps(result_dict(res, pred), indent=1, ensure_ascii=False))
+    else:
+        print(result_text(res, pred))
+    return 0

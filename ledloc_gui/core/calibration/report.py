@@ -1,0 +1,52 @@
+"""What a fit says, as the JSON of `ledloc calibrate --json` and as text for a person."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .profile import _clean
+
+
+def result_dict(res, predictions=None) -> dict:
+    d = {"model": res.model, "params": _clean(res.params), "stderr": _clean(res.stderr),
+         "residual_rms_um": res.residual_rms_um, "residual_max_um": res.residual_max_um,
+         "loo_rms_um": res.loo_rms_um, "sigma_um": res.sigma_um, "n_points": res.n_points,
+         "residuals": _clean(np.round(res.residuals, 6)), "outliers": list(res.outliers),
+         "warnings": list(res.warnings), "diagnostics": _clean(res.extra)}
+    if res.selection is not None:
+        d["selection"] = _clean(res.selection)
+    if predictions is not None:
+        d["predictions"] = _clean(np.asarray(predictions, float))
+    return _clean(d)
+
+
+def _fmt(v, e=None) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, float):
+        txt = f"{v:.6g}"
+        return txt + (f" ± {e:.2g}" if e is not None else "")
+    return str(v)
+
+
+def result_text(res, predictions=None) -> str:
+    lines = [f"model: {res.model}  ({res.n_points} points, {len(res.outliers)} outliers)"]
+    if res.selection:
+        lines.append(f"  chosen by auto: {res.selection['reason']}")
+    for k, v in res.params.items():
+        lines.append(f"  {k:28s} {_fmt(v, res.stderr.get(k))}")
+    loo = "—" if res.loo_rms_um is None else f"{res.loo_rms_um:.3f}"
+    lines.append(f"residual RMS {res.residual_rms_um:.3f} µm, max {res.residual_max_um:.3f} µm, "
+                 f"leave-one-out RMS {loo} µm")
+    lines.append("residuals (x, y) µm:")
+    for i, (rx, ry) in enumerate(res.residuals):
+        mark = "  outlier" if i in res.outliers else ""
+        lines.append(f"  {i + 1:4d} {rx:9.3f} {ry:9.3f}{mark}")
+    for w in res.warnings:
+        lines.append(f"warning: {w}")
+    if predictions is not None:
+        lines.append("predictions (x_um, y_um):")
+        lines += [f"  {x:.3f} {y:.3f}" for x, y in np.asarray(predictions)]
+    return "\n".join(lines)
