@@ -8,10 +8,15 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 
 class LiveView(pg.GraphicsLayoutWidget):
-    """Shows frames row-major with fixed levels; zoom and pan with the mouse."""
+    """Shows frames row-major with fixed levels; zoom and pan with the mouse.
+
+    chipClicked(x, y, double) reports a left click in image pixel coordinates."""
+
+    chipClicked = QtCore.Signal(float, float, bool)
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
+        self.scene().sigMouseClicked.connect(self._clicked)
         self.setBackground("#1e1e1e")
         self.view = self.addViewBox(lockAspect=True, invertY=True, enableMenu=False)
         self.image = pg.ImageItem(axisOrder="row-major")
@@ -30,6 +35,12 @@ class LiveView(pg.GraphicsLayoutWidget):
         self._shape: tuple[int, ...] | None = None
         self._levels = (0, 255)
         self.um_per_px: float | None = None
+
+    def _clicked(self, ev) -> None:
+        if ev.button() != QtCore.Qt.MouseButton.LeftButton:
+            return
+        p = self.view.mapSceneToView(ev.scenePos())
+        self.chipClicked.emit(float(p.x()), float(p.y()), bool(ev.double()))
 
     def set_localization_point(self, x: float, y: float) -> None:
         self._vline.setPos(x)

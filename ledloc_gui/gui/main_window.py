@@ -7,11 +7,15 @@ from PySide6 import QtCore, QtGui, QtWidgets
 from .. import __version__
 from ..core.settings import Settings
 from ..hardware.acquisition import FrameGrabber
+from ..core.station.live import LiveDetector
 from ..hardware.devices import Devices, open_devices
+from ..station_setup import build_station
 from .keyjog import KeyJogFilter
 from .error_plots import ErrorComparison
 from .hardware_dialog import HardwareDialog
 from .live_view import LiveView
+from .overlay import ChipOverlay
+from .station_actions import StationActions
 from .stage_adapter import StageAdapter
 from .stage_panel import StagePanel, stop_button
 
@@ -28,6 +32,11 @@ class MainWindow(QtWidgets.QMainWindow):
 
         self.live = LiveView(self)
         self.setCentralWidget(self.live)
+        self.overlay = ChipOverlay(self.live.view)
+        self.actions_ = StationActions(self)
+        self.live.chipClicked.connect(self._chip_clicked)
+        self.station = None
+        self.live_detector: LiveDetector | None = None
         self.stage_dock = self._dock("Stage", "stageDock", QtWidgets.QWidget(),
                                      QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
         self.log = QtWidgets.QPlainTextEdit()
@@ -72,6 +81,18 @@ class MainWindow(QtWidgets.QMainWindow):
         self.stage.status.connect(self._show_stage_status)
         self.grabber = FrameGrabber(devices.camera)
         self.grabber.start()
+        try:
+            self.station = build_station(devices, self.settings.data["hardware"].get("recipe") or None)
+            for m in self.station.messages:
+                self.report(m)
+        except Exception as exc:   # the live view still works without a station
+            self.station = None
+            self.report(f"The station could not be set up: {exc}")
+        self.live_detector = LiveDetector(self.grabber.latest, self.station.ctx.chip_size_px if self.station else None)
+        self.live_detector.set_enabled(self.overlay_action.isChecked())
+        self.live_detector.start()
+        self._last_det = -1
+        self.update_station_status()
         self._last_index = -1
         self._timer.start(VIEW_INTERVAL_MS)
         self._status_timer.start(250)
@@ -83,8 +104,13 @@ class MainWindow(QtWidgets.QMainWindow):
         """Stop the table, join the device threads, close the devices."""
         self._timer.stop()
         self._status_timer.stop()
-        self.stage.shutdown(1.0)
-        self.grabber.stop(1.0)
+        self.actions_.shutdown(1.0)
+        self.stage.shutdown(0.5)
+        if self.live_detector is not None:
+            self.live_detector.stop(0.5)
+        self.grabber.stop(0.5)
+        if self.station is not None and self.station.results is not None:
+            self.station.results.close()
         self.devices.close()
 
     def switch_devices(self, devices: Devices) -> None:
@@ -135,7 +161,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.stop_action = QtGui.QAction("STOP", self)
         self.stop_action.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Escape))
         self.stop_action.setShortcutContext(QtCore.Qt.ShortcutContext.ApplicationShortcut)
-        self.stop_action.triggered.connect(lambda: self.stage.controller.stop_now())
+        self.stop_action.triggered.connect(self.stop_all)
         st_menu.addAction(self.stop_action)
         home = st_menu.addAction("&Home")
         home.setShortcut(QtGui.QKeySequence("Ctrl+H"))
@@ -143,11 +169,23 @@ class MainWindow(QtWidgets.QMainWindow):
         unlock = st_menu.addAction("&Unlock")
         unlock.setShortcut(QtGui.QKeySequence("Ctrl+U"))
         st_menu.addSeparator()
+        centre = st_menu.addAction("&Centre selected chip")
+        centre.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Return))
+        centre.triggered.connect(self.centre_selected)
+        srun = st_menu.addAction("&S-order positioning run (25 chips)")
+        srun.setShortcut(QtGui.QKeySequence("Ctrl+R"))
+        srun.triggered.connect(lambda: self.actions_.s_order_run(5))
+        st_menu.addSeparator()
         hw = st_menu.addAction("Hardware &settings…")
         hw.triggered.connect(self.open_hardware_dialog)
         unlock.triggered.connect(lambda: self.stage.controller.unlock())
 
         view_menu = mb.addMenu("&View")
+        self.overlay_action = view_menu.addAction("Chip &overlay")
+        self.overlay_action.setCheckable(True)
+        self.overlay_action.setChecked(True)
+        self.overlay_action.setShortcut(QtGui.QKeySequence("O"))
+        self.overlay_action.toggled.connect(self._overlay_toggled)
         fit = view_menu.addAction("&Fit image")
         fit.setShortcut(QtGui.QKeySequence("Ctrl+0"))
         fit.triggered.connect(lambda: self.live.view.autoRange(padding=0.0))
@@ -163,19 +201,35 @@ class MainWindow(QtWidgets.QMainWindow):
         tb.setObjectName("stationToolbar")
         tb.setMovable(False)
         self.toolbar_stop = stop_button(tb)
-        self.toolbar_stop.clicked.connect(lambda: self.stage.controller.stop_now())
+        self.toolbar_stop.clicked.connect(self.stop_all)
         tb.addWidget(self.toolbar_stop)
         tb.addSeparator()
         tb.addAction(home)
         tb.addAction(unlock)
         tb.addAction(fit)
+        tb.addAction(self.overlay_action)
+        tb.addAction(srun)
+        self.progress_bar = QtWidgets.QProgressBar()
+        self.progress_bar.setMaximumWidth(220)
+        self.progress_bar.setVisible(False)
+        self.progress_label = QtWidgets.QLabel("")
+        tb.addSeparator()
+        tb.addWidget(self.progress_label)
+        tb.addWidget(self.progress_bar)
+        cancel = QtGui.QAction("Cancel job", self)
+        cancel.triggered.connect(lambda: self.actions_.cancel())
+        tb.addAction(cancel)
 
     def _build_status_bar(self) -> None:
         sb = self.statusBar()
         self.connection_label = QtWidgets.QLabel("")
         self.position_label = QtWidgets.QLabel("X — mm  Y — mm")
         self.fps_label = QtWidgets.QLabel("camera — fps")
-        for lab in (self.connection_label, self.position_label, self.fps_label):
+        self.detect_label = QtWidgets.QLabel("detection —")
+        self.calibration_label = QtWidgets.QLabel("")
+        self.drift_label = QtWidgets.QLabel("")
+        for lab in (self.connection_label, self.position_label, self.fps_label, self.detect_label,
+                    self.calibration_label, self.drift_label):
             lab.setContentsMargins(6, 0, 6, 0)
             sb.addPermanentWidget(lab)
 
@@ -208,11 +262,66 @@ class MainWindow(QtWidgets.QMainWindow):
     # ---- live view ------------------------------------------------------------------------------
     def _pull_frame(self) -> None:
         f = self.grabber.latest()
-        if f is None or f.index == self._last_index:
+        if f is not None and f.index != self._last_index and f.offset == (0, 0):
+            self._last_index = f.index
+            self.live.show_frame(f.image)
+            self.frames_shown += 1
+        r = self.live_detector.latest() if self.live_detector is not None else None
+        if r is not None and r.frame_index != self._last_det and self.overlay.visible:
+            self._last_det = r.frame_index
+            self.overlay.show(r.result)
+            self.detect_label.setText(f"detection {1000 * r.seconds:.1f} ms, {len(r.result)} chips")
+
+    def _overlay_toggled(self, on: bool) -> None:
+        self.overlay.set_visible(on)
+        if self.live_detector is not None:
+            self.live_detector.set_enabled(on)
+
+    def _chip_clicked(self, x: float, y: float, double: bool) -> None:
+        k = self.overlay.select_at(x, y)
+        if double and k is not None:
+            c = self.overlay.selected_chip()
+            self.actions_.centre_at(c["x"], c["y"])
+
+    def centre_selected(self) -> None:
+        c = self.overlay.selected_chip()
+        if c is None:
+            self.report("Select a chip first (click it in the live view).")
             return
-        self._last_index = f.index
-        self.live.show_frame(f.image)
-        self.frames_shown += 1
+        self.actions_.centre_at(c["x"], c["y"])
+
+    def stop_all(self) -> None:
+        """STOP: halt the table at once and cancel whatever job is running."""
+        self.actions_.cancel()
+        self.stage.controller.stop_now()
+
+    def show_progress(self, step: str, fraction: float) -> None:
+        running = bool(step) and fraction < 1.0
+        self.progress_bar.setVisible(running)
+        self.progress_label.setText(step if running else "")
+        self.progress_bar.setValue(int(100 * fraction))
+
+    def update_station_status(self) -> None:
+        st = self.station
+        if st is None:
+            self.calibration_label.setText("no station")
+            return
+        if st.calibrated:
+            f = st.profiles.active_file()
+            age = ""
+            if f is not None:
+                mins = (QtCore.QDateTime.currentSecsSinceEpoch() - int(f.stat().st_mtime)) / 60
+                age = f", {mins:.0f} min old" if mins < 120 else f", {mins / 60:.1f} h old"
+            self.calibration_label.setText(f"calibrated: {st.profile.name}{age}")
+            self.calibration_label.setStyleSheet("")
+        else:
+            self.calibration_label.setText("NOT calibrated (nominal scale)")
+            self.calibration_label.setStyleSheet("color: #ef6c00; font-weight: bold;")
+        d = st.drift_status()
+        self.drift_label.setText("RECALIBRATE: calibration drifted" if d.recalibrate else "")
+        self.drift_label.setStyleSheet("color: #c62828; font-weight: bold;" if d.recalibrate else "")
+        if d.recalibrate:
+            self.report(d.message)
 
     def _update_status(self) -> None:
         self.fps_label.setText(f"camera {self.grabber.fps():.0f} fps")

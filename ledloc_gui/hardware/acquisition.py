@@ -23,6 +23,9 @@ class FrameGrabber:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._times: deque[float] = deque(maxlen=30)
+        self._grab_lock = threading.Lock()     # held while grabbing: pause() waits for it
+        self._running = threading.Event()
+        self._running.set()
         self.error: str | None = None
         self.frames = 0
 
@@ -37,8 +40,13 @@ class FrameGrabber:
 
     def _run(self) -> None:
         while not self._stop.is_set():
+            if not self._running.wait(0.1):
+                continue
             try:
-                f = self.camera.grab()
+                with self._grab_lock:
+                    if not self._running.is_set():
+                        continue
+                    f = self.camera.grab()
             except DeviceError as exc:
                 # keep the last good frame on screen; say what went wrong; try again shortly
                 self.error = str(exc)
@@ -49,6 +57,20 @@ class FrameGrabber:
                 self.frames += 1
                 self._times.append(time.monotonic())
             self.error = None
+
+    def pause(self) -> None:
+        """Stop grabbing (returns once the grab in progress is done), e.g. while a station job
+        uses the camera with its own region of interest; the last frame stays available."""
+        self._running.clear()
+        with self._grab_lock:
+            pass
+
+    def resume(self) -> None:
+        self._running.set()
+
+    @property
+    def paused(self) -> bool:
+        return not self._running.is_set()
 
     def latest(self) -> Frame | None:
         with self._lock:

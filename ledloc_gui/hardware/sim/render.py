@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 from scipy.special import ndtr
 
-from .layout import ChipLayout
+from .layout import N_PAD, P_PAD, ChipLayout
 from .optics import CameraParams
 
 DUST_CONTRAST = 80.0   # grey levels of a full-strength speck
@@ -138,9 +138,9 @@ def expose(scene: np.ndarray, p: CameraParams, rng: np.random.Generator, light: 
 
 
 class FastRenderer:
-    """Video-rate approximation for the live view (not for measurements)."""
-
-    SHIFT = 4  # 1/16 px vertex precision
+    """Video-rate rendering for the live view: one accurate chip image (with its pads) made
+    once, then placed for every chip by an affine warp (its rotation, size and sub-pixel
+    position); notches and dust are drawn on top, noise comes from a precomputed bank."""
 
     def __init__(self, p: CameraParams, seed: int = 0):
         self.p = p
@@ -151,32 +151,80 @@ class FastRenderer:
                                 (p.height + 2 * m, p.width + 2 * m)).astype(np.float32)
         self._m = m
         self._rng = rng
-        self._canvas = np.empty((p.height, p.width), np.uint8)
         self._f = np.empty((p.height, p.width), np.float32)
+        self._template: tuple | None = None
+
+    def _chip_template(self, layout: ChipLayout, pads: bool):
+        """An accurate image of one unrotated chip (above the background), centred in its patch."""
+        hw, hh = float(np.median(layout.half_w)), float(np.median(layout.half_h))
+        t = self._template
+        # each chip is scaled to its own size by the warp; re-render only for a new zoom or chip type
+        if t is not None and t[0][2] == pads and abs(t[3] / hw - 1) < 0.02 and abs(t[4] / hh - 1) < 0.02:
+            return t
+        key = (hw, hh, pads)
+        sig = float(np.sqrt(self.p.blur_px ** 2 + 1 / 12))
+        R = int(np.ceil(np.hypot(hw, hh) + 4 * sig + 2))
+        one = ChipLayout(np.zeros(1, int), np.array([[R, R]], float), np.zeros(1), np.array([hw]), np.array([hh]),
+                         np.zeros((1, 4, 2)), np.ones(1), np.ones(1, bool), np.array([[-1, 0, 0, 0]], float),
+                         np.array([[R + P_PAD[0] * 2 * hw, R + P_PAD[1] * 2 * hh, P_PAD[2] * 2 * min(hw, hh)]]),
+                         self._square(R + N_PAD[0] * 2 * hw, R + N_PAD[1] * 2 * hh, N_PAD[2] * 2 * min(hw, hh)))
+        t = scene_accurate(one, np.zeros((0, 4)), self.p, pads, (2 * R + 1, 2 * R + 1)) - self.p.background
+        self._template = (key, t.astype(np.float32), R, hw, hh)
+        return self._template
+
+    @staticmethod
+    def _square(x, y, h):
+        return np.array([[[x - h, y - h], [x + h, y - h], [x + h, y + h], [x - h, y + h]]], float)
 
     def render(self, layout: ChipLayout, dust: np.ndarray, pads: bool = True) -> np.ndarray:
-        p, c = self.p, self._canvas
-        c[:] = int(round(p.background))
-        k = 1 << self.SHIFT
+        p, f = self.p, self._f
+        f[:] = np.float32(p.background)
+        H, W = f.shape
         if len(layout):
-            polys = [np.rint(q * k).astype(np.int32) for q in layout.corners]
-            cv2.fillPoly(c, polys, int(round(p.chip_level)), cv2.LINE_AA, self.SHIFT)
-            if pads:
-                cv2.fillPoly(c, [np.rint(q * k).astype(np.int32) for q in layout.n_pad],
-                             int(round(p.pad_level)), cv2.LINE_AA, self.SHIFT)
-                for x, y, r in layout.p_pad:
-                    cv2.circle(c, (int(x * k), int(y * k)), int(r * k), int(round(p.pad_level)),
-                               -1, cv2.LINE_AA, self.SHIFT)
-        for x, y, r, s in dust:
-            lvl = int(np.clip(p.background + s * DUST_CONTRAST, 0, 255))
-            cv2.circle(c, (int(x * k), int(y * k)), max(int(r * k), k), lvl, -1, cv2.LINE_AA, self.SHIFT)
-        if p.blur_px > 0.3:
-            cv2.GaussianBlur(c, (0, 0), p.blur_px, dst=c)
-        f = self._f
-        np.multiply(c, self.light, out=f, casting="unsafe")
+            _, tpl, R, hw0, hh0 = self._chip_template(layout, pads)
+            cx, cy = layout.centre[:, 0], layout.centre[:, 1]
+            # each chip's region: its outline's bounding box plus the blur's reach
+            m = 4 * np.sqrt(p.blur_px ** 2 + 1 / 12) + 2
+            X0 = np.maximum(np.floor(layout.corners[..., 0].min(1) - m).astype(int), 0)
+            Y0 = np.maximum(np.floor(layout.corners[..., 1].min(1) - m).astype(int), 0)
+            X1 = np.minimum(np.ceil(layout.corners[..., 0].max(1) + m).astype(int) + 1, W)
+            Y1 = np.minimum(np.ceil(layout.corners[..., 1].max(1) + m).astype(int) + 1, H)
+            c, s = np.cos(layout.phi), np.sin(layout.phi)
+            kx, ky = layout.half_w / hw0, layout.half_h / hh0
+            # forward affine template -> region: rotation times the chip's own size, then the shift
+            Ms = np.empty((len(layout), 2, 3))
+            Ms[:, 0, 0], Ms[:, 0, 1] = c * kx, -s * ky
+            Ms[:, 1, 0], Ms[:, 1, 1] = s * kx, c * ky
+            Ms[:, 0, 2] = cx - X0 - (Ms[:, 0, 0] + Ms[:, 0, 1]) * R
+            Ms[:, 1, 2] = cy - Y0 - (Ms[:, 1, 0] + Ms[:, 1, 1]) * R
+            for i in np.flatnonzero((X0 < X1) & (Y0 < Y1)):
+                x0, x1, y0, y1 = X0[i], X1[i], Y0[i], Y1[i]
+                roi = f[y0:y1, x0:x1]
+                roi += cv2.warpAffine(tpl, Ms[i], (roi.shape[1], roi.shape[0]), flags=cv2.INTER_LINEAR)
+            self._notches(layout)
+        for x, y, r, k in dust:
+            cv2.circle(f, (int(round(x)), int(round(y))), max(int(round(r)), 1),
+                       float(p.background + k * DUST_CONTRAST), -1, cv2.LINE_8)
+        np.multiply(f, self.light, out=f)
         m = self._m
         ox, oy = self._rng.integers(0, 2 * m, 2)
         cv2.add(f, self._bank[oy:oy + p.height, ox:ox + p.width], dst=f)
         if p.bit_depth == 8:
             return cv2.convertScaleAbs(f)
         return np.clip(f * 256, 0, 65535).astype(np.uint16)
+
+    def _notches(self, layout: ChipLayout) -> None:
+        f, p = self._f, self.p
+        for i in np.flatnonzero(layout.notch[:, 0] >= 0):
+            side, off, depth, wn = layout.notch[i]
+            a, b = layout.half_w[i], layout.half_h[i]
+            if side in (0, 1):
+                xs = (a - depth, a + 1) if side == 0 else (-a - 1, -a + depth)
+                ys = (off * 2 * b - wn / 2, off * 2 * b + wn / 2)
+            else:
+                xs = (off * 2 * a - wn / 2, off * 2 * a + wn / 2)
+                ys = (b - depth, b + 1) if side == 2 else (-b - 1, -b + depth)
+            c, s = np.cos(layout.phi[i]), np.sin(layout.phi[i])
+            q = np.array([[x, y] for x, y in ((xs[0], ys[0]), (xs[1], ys[0]), (xs[1], ys[1]), (xs[0], ys[1]))])
+            q = q @ np.array([[c, s], [-s, c]]) + layout.centre[i]
+            cv2.fillPoly(f, [np.rint(q).astype(np.int32)], float(p.background), cv2.LINE_8)

@@ -1,0 +1,150 @@
+"""The chip overlay on the live view: outlines, centres and ids of every chip, the selected
+chip highlighted with its numbers. A handful of items for any number of chips: outlines are
+connected-pairs curves (one per kind), ids are painted by one item."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from ..core.detection import PARTIAL, TOUCHING, DetectionResult, flag_names
+
+COLOURS = {"ok": "#00e676", "partial": "#9e9e9e", "flagged": "#ff9100", "selected": "#ff1744"}
+
+
+def outline_segments(res: DetectionResult, sel: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x, y for connect='pairs': the four sides of each selected chip (8 points a chip)."""
+    if not len(sel):
+        return np.zeros(0), np.zeros(0)
+    th = np.deg2rad(res.angle_deg[sel])
+    c, s = np.cos(th), np.sin(th)
+    hw, hh = res.width[sel] / 2, res.height[sel] / 2
+    cx, cy = res.x[sel], res.y[sel]
+    corners = []
+    for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+        corners.append(np.stack([cx + sx * hw * c - sy * hh * s, cy + sx * hw * s + sy * hh * c], 1))
+    q = np.stack(corners, 1)                         # (n, 4, 2)
+    seg = np.stack([q, np.roll(q, -1, axis=1)], 2)   # (n, 4, 2 ends, 2)
+    pts = seg.reshape(-1, 2)
+    return pts[:, 0], pts[:, 1]
+
+
+def reading_order(res: DetectionResult) -> np.ndarray:
+    """Chip ids in reading order (rows top to bottom, left to right), stable while the table is still."""
+    if not len(res):
+        return np.zeros(0, int)
+    h = float(np.nanmedian(res.height)) if np.isfinite(res.height).any() else 50.0
+    rows = np.floor((res.y - np.nanmin(res.y)) / max(h * 0.8, 1.0) + 0.5)
+    return np.lexsort((res.x, rows))
+
+
+class ChipLabels(QtWidgets.QGraphicsObject):
+    """All chip ids in one item, drawn at a fixed screen size whatever the zoom."""
+
+    def __init__(self):
+        super().__init__()
+        self._pts = np.zeros((0, 2))
+        self._text: list[str] = []
+        self._rect = QtCore.QRectF()
+        self.font = QtGui.QFont()
+        self.font.setPointSize(8)
+
+    def set_labels(self, pts: np.ndarray, texts: list[str]) -> None:
+        self.prepareGeometryChange()
+        self._pts, self._text = pts, texts
+        if len(pts):
+            lo, hi = pts.min(0), pts.max(0)
+            self._rect = QtCore.QRectF(lo[0] - 50, lo[1] - 50, hi[0] - lo[0] + 100, hi[1] - lo[1] + 100)
+        else:
+            self._rect = QtCore.QRectF()
+        self.update()
+
+    def boundingRect(self) -> QtCore.QRectF:
+        return self._rect
+
+    def paint(self, p: QtGui.QPainter, *args) -> None:
+        if not self._text:
+            return
+        tr = p.transform()
+        p.resetTransform()
+        p.setFont(self.font)
+        p.setPen(QtGui.QColor("#ffffff"))
+        for (x, y), t in zip(self._pts, self._text):
+            q = tr.map(QtCore.QPointF(float(x), float(y)))
+            p.drawText(q + QtCore.QPointF(4, -4), t)
+
+
+class ChipOverlay:
+    def __init__(self, view: pg.ViewBox):
+        self.view = view
+        self.curves = {k: pg.PlotCurveItem(pen=pg.mkPen(COLOURS[k], width=1.5 if k != "selected" else 2.5),
+                                           connect="pairs") for k in ("ok", "partial", "flagged", "selected")}
+        self.centres = pg.ScatterPlotItem(size=5, pen=None, brush=pg.mkBrush(COLOURS["ok"]), symbol="+")
+        self.labels = ChipLabels()
+        self.info = pg.TextItem(color="#ffffff", fill=pg.mkBrush(0, 0, 0, 170), anchor=(0, 0))
+        for it in (*self.curves.values(), self.centres, self.labels, self.info):
+            view.addItem(it)
+            it.setZValue(10)
+        self.result: DetectionResult | None = None
+        self.ids = np.zeros(0, int)          # ids[k] = chip id of detection k
+        self.selected: int | None = None     # index into the current result
+        self.visible = True
+
+    def set_visible(self, on: bool) -> None:
+        self.visible = on
+        for it in (*self.curves.values(), self.centres, self.labels, self.info):
+            it.setVisible(on)
+
+    def show(self, res: DetectionResult) -> None:
+        prev = None
+        if self.result is not None and self.selected is not None and self.selected < len(self.result):
+            prev = (self.result.x[self.selected], self.result.y[self.selected])
+        self.result = res
+        order = reading_order(res)
+        self.ids = np.empty(len(res), int)
+        self.ids[order] = np.arange(1, len(res) + 1)
+        partial = (res.flags & (PARTIAL | TOUCHING)) != 0
+        flagged = (res.flags != 0) & ~partial
+        ok = res.flags == 0
+        for key, m in (("ok", ok), ("partial", partial), ("flagged", flagged)):
+            self.curves[key].setData(*outline_segments(res, np.flatnonzero(m)))
+        self.centres.setData(res.x[~partial], res.y[~partial])
+        self.labels.set_labels(res.centres, [str(i) for i in self.ids])
+        # keep the selection on the same chip as the frames go by
+        self.selected = None if prev is None else self.nearest(*prev, max_px=0.3 * float(np.nanmedian(res.width)))
+        self._show_selection()
+
+    def nearest(self, x: float, y: float, max_px: float | None = None) -> int | None:
+        res = self.result
+        if res is None or not len(res):
+            return None
+        d = np.hypot(res.x - x, res.y - y)
+        k = int(np.argmin(d))
+        lim = max_px if max_px is not None else 0.6 * float(np.nanmax([res.width[k], res.height[k]]))
+        return k if d[k] <= lim else None
+
+    def select_at(self, x: float, y: float) -> int | None:
+        self.selected = self.nearest(x, y)
+        self._show_selection()
+        return self.selected
+
+    def selected_chip(self) -> dict | None:
+        if self.result is None or self.selected is None:
+            return None
+        k = self.selected
+        r = self.result
+        return {"id": int(self.ids[k]), "x": float(r.x[k]), "y": float(r.y[k]), "angle_deg": float(r.angle_deg[k]),
+                "width": float(r.width[k]), "height": float(r.height[k]), "flags": flag_names(int(r.flags[k]))}
+
+    def _show_selection(self) -> None:
+        c = self.selected_chip()
+        if c is None:
+            self.curves["selected"].setData([], [])
+            self.info.setText("")
+            return
+        self.curves["selected"].setData(*outline_segments(self.result, np.array([self.selected])))
+        flags = ", ".join(c["flags"]) or "no flags"
+        self.info.setText(f"chip {c['id']}\nx {c['x']:.3f} px, y {c['y']:.3f} px\nangle {c['angle_deg']:.3f}°\n"
+                          f"{c['width']:.2f} × {c['height']:.2f} px\n{flags}")
+        self.info.setPos(c["x"] + c["width"] / 2 + 6, c["y"] - c["height"] / 2)

@@ -1,0 +1,94 @@
+"""What the operator asks of the station from the window: centre a chip, run S-order
+positioning. Each runs as a Job; the live view pauses its own grabbing meanwhile so the job
+has the camera (and its region of interest) to itself."""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6 import QtCore, QtWidgets
+
+from .jobs import Job
+
+
+class StationActions(QtCore.QObject):
+    def __init__(self, window):
+        super().__init__(window)
+        self.w = window
+        self.job: Job | None = None
+        self.last_centring = None
+        self.runs: list = []            # S-order runs, newest last
+
+    @property
+    def busy(self) -> bool:
+        return self.job is not None and self.job.running
+
+    def _start(self, name: str, fn, done) -> bool:
+        if self.busy:
+            self.w.report(f"{self.job.name} is still running; wait for it or press STOP.")
+            return False
+        if self.w.station is None:
+            self.w.report("The station is not ready (see the messages).")
+            return False
+        self.w.grabber.pause()
+        job = Job(name, fn, self)
+        job.progress.connect(self.w.show_progress)
+        job.finished.connect(done)
+        job.failed.connect(self.w.report)
+        job.cancelled.connect(lambda: self.w.report(f"{name} cancelled; the table was stopped."))
+        for sig in (job.finished, job.failed, job.cancelled):
+            sig.connect(self._ended)
+        self.job = job
+        self.w.show_progress(name, 0.0)
+        job.start()
+        return True
+
+    def _ended(self, *_):
+        self.w.grabber.resume()
+        self.w.show_progress("", 1.0)
+
+    def cancel(self) -> None:
+        if self.busy:
+            self.job.cancel()
+
+    def shutdown(self, timeout_s: float = 1.5) -> bool:
+        if self.job is None:
+            return True
+        self.job.cancel()
+        return self.job.join(timeout_s)
+
+    # ---- actions --------------------------------------------------------------------------------
+    def centre_at(self, x: float, y: float) -> bool:
+        """Centre the chip at image pixel (x, y): coarse move plus fine positioning."""
+        st = self.w.station
+        uv = np.array([x, y]) - st.ctx.point
+        return self._start("Centring", lambda progress, cancel: st.positioner().centre(uv, "selected", cancel),
+                           self._centred)
+
+    def _centred(self, r) -> None:
+        self.last_centring = r
+        e = r.positioning_error_um
+        verdict = "centred" if r.success else "NOT centred"
+        self.w.report(f"Chip {verdict}: error after the coarse move ({e[0]:+.2f}, {e[1]:+.2f}) µm, "
+                      f"{r.corrections} correction(s), final residual {r.final_residual_um:.2f} µm, "
+                      f"{1000 * r.timings.total_s:.0f} ms.")
+        self.w.update_station_status()
+
+    def s_order_run(self, k: int = 5) -> bool:
+        st = self.w.station
+        return self._start(f"S-order positioning ({k} x {k} chips)",
+                           lambda progress, cancel: st.position_run(k, progress, cancel), self._ran)
+
+    def _ran(self, run) -> None:
+        self.runs.append(run)
+        before = self.runs[-2] if len(self.runs) > 1 else run
+        after = run if len(self.runs) > 1 else None
+        w, h = self.w.devices.camera.sensor_size
+        pt = self.w.station.ctx.point
+        self.w.errors.set_runs(before.uv_px + pt, before.errors_um,
+                               None if after is None else after.uv_px + pt,
+                               None if after is None else after.errors_um,
+                               field_px=float(w), budget_um=self.w.station.systematic_error_um)
+        self.w.errors_dock.raise_()
+        self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
+                      f"over {len(run.results)} chips.")
+        self.w.update_station_status()
