@@ -38,6 +38,10 @@ class Job(QtCore.QObject):
         except Cancelled:
             self.cancelled.emit()
         except Exception as exc:
+            if self.token.cancelled:
+                # the stop that cancel sent ended the move in progress: that is the cancel, not a fault
+                self.cancelled.emit()
+                return
             from ..hardware.errors import DeviceError
 
             msg = str(exc) if isinstance(exc, (DeviceError, ValueError, RuntimeError)) else \

@@ -1,0 +1,76 @@
+"""The live overlay, chip selection, double-click centring and S-order runs, as an operator uses them."""
+
+import numpy as np
+import pytest
+from PySide6 import QtCore
+
+from ledloc_gui.core.settings import Settings
+from ledloc_gui.gui.main_window import MainWindow
+from ledloc_gui.hardware.devices import open_devices
+
+
+@pytest.fixture
+def window(qtbot):
+    win = MainWindow(open_devices(preset="default", seed=4), Settings.load())
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitUntil(lambda: win.overlay.result is not None and len(win.overlay.result) > 50, timeout=20000)
+    yield win
+    win.shutdown()
+
+
+def widget_point(win, x, y):
+    scene = win.live.view.mapViewToScene(QtCore.QPointF(x, y))
+    return win.live.mapFromScene(scene)
+
+
+def test_overlay_outlines_every_chip_in_view(window):
+    res = window.overlay.result
+    truth = window.devices.camera.grab().meta["truth"]
+    assert abs(int(res.whole.sum()) - len(truth["chips"])) <= 3
+    x, _ = window.overlay.curves["ok"].getData()
+    assert len(x) == 8 * int((res.flags == 0).sum())
+    assert sorted(window.overlay.ids.tolist()) == list(range(1, len(res) + 1))
+
+
+def test_click_selects_and_double_click_centres_the_chip(window, qtbot):
+    res = window.overlay.result
+    p = window.station.ctx.point
+    # a chip well away from the localization point
+    k = int(np.argmax(np.where(res.flags == 0, np.hypot(res.x - p[0], res.y - p[1]), -1)))
+    cx, cy = float(res.x[k]), float(res.y[k])
+    qtbot.mouseClick(window.live.viewport(), QtCore.Qt.MouseButton.LeftButton, pos=widget_point(window, cx, cy))
+    chip = window.overlay.selected_chip()
+    assert chip is not None and abs(chip["x"] - cx) < 1 and abs(chip["y"] - cy) < 1
+    assert f"chip {chip['id']}" in window.overlay.info.textItem.toPlainText()
+    # the double click as the view reports it (QTest's synthetic double click does not reach
+    # pyqtgraph's click handling offscreen; the single click above went the real way)
+    window.live.chipClicked.emit(cx, cy, True)
+    qtbot.waitUntil(lambda: window.actions_.last_centring is not None, timeout=20000)
+    r = window.actions_.last_centring
+    assert r.success and r.final_residual_um <= window.station.settings.tolerance_um
+    # the truth: that chip now sits on the localization point
+    sim = window.devices.station
+    t = sim.table.true_position()
+    near = sim.wafer.chips_near(t, 400)
+    assert np.hypot(*(sim.wafer.pos[near] - t).T).min() < 2.0
+    assert "Chip centred" in window.log.toPlainText()
+    qtbot.waitUntil(lambda: not window.grabber.paused, timeout=3000)
+
+
+def test_an_s_order_run_fills_the_error_plots(window, qtbot):
+    assert window.actions_.s_order_run(3)
+    qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
+    assert len(window.errors.before.arrows.getData()[0]) == 9 * 6
+    assert "over 9 chips" in window.errors.summary.text()
+    assert "S-order run: max error" in window.log.toPlainText()
+
+
+def test_stop_cancels_a_running_job_and_halts_the_table(window, qtbot):
+    assert window.actions_.s_order_run(5)
+    qtbot.waitUntil(lambda: window.devices.stage.status().state.value == "moving", timeout=20000)
+    qtbot.mouseClick(window.toolbar_stop, QtCore.Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: not window.actions_.busy, timeout=10000)
+    assert window.actions_.runs == []
+    assert "cancelled" in window.log.toPlainText()
+    qtbot.waitUntil(lambda: window.devices.stage.status().state.value == "idle", timeout=5000)
