@@ -74,3 +74,28 @@ def test_stop_cancels_a_running_job_and_halts_the_table(window, qtbot):
     assert window.actions_.runs == []
     assert "cancelled" in window.log.toPlainText()
     qtbot.waitUntil(lambda: window.devices.stage.status().state.value == "idle", timeout=5000)
+
+
+def test_inspection_table_follows_the_overlay_both_ways_and_exports(window, qtbot, tmp_path):
+    window.inspection_dock.raise_()
+    qtbot.waitUntil(lambda: window.inspection.model.rowCount() > 50, timeout=10000)
+    model = window.inspection.model
+    assert model.rowCount() == len(window.overlay.result)
+    # table -> overlay
+    window.inspection.table.selectRow(10)
+    chip = window.overlay.selected_chip()
+    assert chip is not None and chip["id"] == model.rows[10][0]
+    # overlay -> table
+    res = window.overlay.result
+    window._chip_clicked(float(res.x[3]), float(res.y[3]), False)
+    row = window.inspection.table.selectionModel().selectedRows()[0].row()
+    assert model.rows[row][0] == window.overlay.ids[3]
+    # table positions: the chip's centre plus the encoder position, in µm
+    st = window.stage.last_status
+    k = window.inspection._index_of_row[row]
+    uv = res.centres[k] - window.station.ctx.point
+    assert model.rows[row][3] == pytest.approx(st.x_um + window.station.pixel_to_table(uv[None])[0][0], abs=0.5)
+    out = tmp_path / "chips.csv"
+    window.inspection.export_csv(str(out))
+    lines = out.read_text().splitlines()
+    assert lines[0].startswith("id,x_px,y_px,table_x_um") and len(lines) == model.rowCount() + 1

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from .. import __version__
@@ -14,6 +15,7 @@ from .keyjog import KeyJogFilter
 from .error_plots import ErrorComparison
 from .hardware_dialog import HardwareDialog
 from .live_view import LiveView
+from .inspection import InspectionPanel
 from .overlay import ChipOverlay
 from .station_actions import StationActions
 from .stage_adapter import StageAdapter
@@ -46,7 +48,12 @@ class MainWindow(QtWidgets.QMainWindow):
         self.errors = ErrorComparison()
         self.errors_dock = self._dock("Error plots", "errorPlotsDock", self.errors,
                                       QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
+        self.inspection = InspectionPanel()
+        self.inspection_dock = self._dock("Inspection", "inspectionDock", self.inspection,
+                                          QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
+        self.inspection.chipSelected.connect(self._chip_chosen_in_table)
         self.tabifyDockWidget(self.log_dock, self.errors_dock)
+        self.tabifyDockWidget(self.log_dock, self.inspection_dock)
         self.log_dock.raise_()
         self.resizeDocks([self.log_dock], [140], QtCore.Qt.Orientation.Vertical)
         self.resizeDocks([self.stage_dock], [300], QtCore.Qt.Orientation.Horizontal)
@@ -190,7 +197,7 @@ class MainWindow(QtWidgets.QMainWindow):
         fit.setShortcut(QtGui.QKeySequence("Ctrl+0"))
         fit.triggered.connect(lambda: self.live.view.autoRange(padding=0.0))
         view_menu.addSeparator()
-        for d in (self.stage_dock, self.log_dock, self.errors_dock):
+        for d in (self.stage_dock, self.log_dock, self.errors_dock, self.inspection_dock):
             view_menu.addAction(d.toggleViewAction())
 
         help_menu = mb.addMenu("&Help")
@@ -271,6 +278,27 @@ class MainWindow(QtWidgets.QMainWindow):
             self._last_det = r.frame_index
             self.overlay.show(r.result)
             self.detect_label.setText(f"detection {1000 * r.seconds:.1f} ms, {len(r.result)} chips")
+            self._refresh_inspection()
+
+    def _refresh_inspection(self, force: bool = False) -> None:
+        """The chip table follows the overlay, at most a few times a second and only when shown."""
+        now = QtCore.QDateTime.currentMSecsSinceEpoch()
+        if not force and (self.inspection_dock.isHidden() or not self.inspection.isVisible()
+                          or now - getattr(self, "_inspected_at", 0) < 400):
+            return
+        self._inspected_at = now
+        res = self.overlay.result
+        if res is None:
+            return
+        table = None
+        if self.station is not None and self.stage.last_status is not None:
+            st = self.stage.last_status
+            table = np.array([st.x_um, st.y_um]) + self.station.pixel_to_table(res.centres - self.station.ctx.point)
+        self.inspection.show_chips(res, self.overlay.ids, table, self.overlay.selected)
+
+    def _chip_chosen_in_table(self, k: int) -> None:
+        self.overlay.selected = k
+        self.overlay._show_selection()
 
     def _overlay_toggled(self, on: bool) -> None:
         self.overlay.set_visible(on)
@@ -279,6 +307,7 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def _chip_clicked(self, x: float, y: float, double: bool) -> None:
         k = self.overlay.select_at(x, y)
+        self.inspection.select_index(k)
         if double and k is not None:
             c = self.overlay.selected_chip()
             self.actions_.centre_at(c["x"], c["y"])

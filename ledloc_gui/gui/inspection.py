@@ -1,0 +1,125 @@
+"""The inspection panel: a table of the chips in view, in step with the overlay both ways,
+exported to CSV. Table positions are where each chip would be centred (encoder position
+plus the calibrated displacement)."""
+
+from __future__ import annotations
+
+import csv
+import io
+
+import numpy as np
+from PySide6 import QtCore, QtWidgets
+
+from ..core.detection import DetectionResult, flag_names
+from ..core.files import write_atomic
+
+COLUMNS = ("id", "x (px)", "y (px)", "X (µm)", "Y (µm)", "angle (°)", "width (px)", "height (px)", "flags")
+CSV_COLUMNS = ("id", "x_px", "y_px", "table_x_um", "table_y_um", "angle_deg", "width_px", "height_px", "flags")
+
+
+class ChipTableModel(QtCore.QAbstractTableModel):
+    def __init__(self):
+        super().__init__()
+        self.rows: list[tuple] = []
+
+    def set_rows(self, rows: list[tuple]) -> None:
+        self.beginResetModel()
+        self.rows = rows
+        self.endResetModel()
+
+    def rowCount(self, parent=QtCore.QModelIndex()) -> int:
+        return 0 if parent.isValid() else len(self.rows)
+
+    def columnCount(self, parent=QtCore.QModelIndex()) -> int:
+        return len(COLUMNS)
+
+    def headerData(self, section, orientation, role=QtCore.Qt.ItemDataRole.DisplayRole):
+        if role == QtCore.Qt.ItemDataRole.DisplayRole and orientation == QtCore.Qt.Orientation.Horizontal:
+            return COLUMNS[section]
+        return None
+
+    def data(self, index, role=QtCore.Qt.ItemDataRole.DisplayRole):
+        if role != QtCore.Qt.ItemDataRole.DisplayRole:
+            return None
+        v = self.rows[index.row()][index.column()]
+        if isinstance(v, float):
+            return "—" if not np.isfinite(v) else (f"{v:.1f}" if index.column() in (3, 4) else f"{v:.3f}")
+        return str(v)
+
+
+class InspectionPanel(QtWidgets.QWidget):
+    chipSelected = QtCore.Signal(int)      # detection index chosen in the table
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        lay = QtWidgets.QVBoxLayout(self)
+        self.model = ChipTableModel()
+        self.table = QtWidgets.QTableView()
+        self.table.setModel(self.model)
+        self.table.setSelectionBehavior(QtWidgets.QAbstractItemView.SelectionBehavior.SelectRows)
+        self.table.setSelectionMode(QtWidgets.QAbstractItemView.SelectionMode.SingleSelection)
+        self.table.verticalHeader().setVisible(False)
+        self.table.selectionModel().currentRowChanged.connect(self._row_changed)
+        lay.addWidget(self.table)
+        row = QtWidgets.QHBoxLayout()
+        self.count_label = QtWidgets.QLabel("no chips")
+        self.export_button = QtWidgets.QPushButton("Export CSV…")
+        self.export_button.clicked.connect(self._export_dialog)
+        row.addWidget(self.count_label)
+        row.addStretch(1)
+        row.addWidget(self.export_button)
+        lay.addLayout(row)
+        self._index_of_row: list[int] = []
+        self._syncing = False
+
+    def show_chips(self, res: DetectionResult, ids: np.ndarray, table_um: np.ndarray | None,
+                   selected: int | None) -> None:
+        order = np.argsort(ids) if len(ids) else np.zeros(0, int)
+        rows = []
+        for k in order:
+            X, Y = (table_um[k] if table_um is not None else (np.nan, np.nan))
+            rows.append((int(ids[k]), float(res.x[k]), float(res.y[k]), float(X), float(Y), float(res.angle_deg[k]),
+                         float(res.width[k]), float(res.height[k]), ", ".join(flag_names(int(res.flags[k])))))
+        self._index_of_row = [int(k) for k in order]
+        self._syncing = True
+        try:
+            self.model.set_rows(rows)
+            self.select_index(selected)
+        finally:
+            self._syncing = False
+        n_ok = int((res.flags == 0).sum())
+        self.count_label.setText(f"{len(rows)} chips in view, {n_ok} without flags")
+
+    def select_index(self, k: int | None) -> None:
+        if k is None or k not in self._index_of_row:
+            self.table.clearSelection()
+            return
+        r = self._index_of_row.index(k)
+        was = self._syncing
+        self._syncing = True
+        self.table.selectRow(r)
+        self.table.scrollTo(self.model.index(r, 0))
+        self._syncing = was
+
+    def _row_changed(self, cur, _prev) -> None:
+        if not self._syncing and cur.isValid():
+            self.chipSelected.emit(self._index_of_row[cur.row()])
+
+    def csv_text(self) -> str:
+        out = io.StringIO()
+        w = csv.writer(out, lineterminator="\n")
+        w.writerow(CSV_COLUMNS)
+        for r in self.model.rows:
+            w.writerow([r[0], *(f"{v:.4f}" if np.isfinite(v) else "" for v in r[1:8]), r[8]])
+        return out.getvalue()
+
+    def export_csv(self, path: str) -> None:
+        write_atomic(path, self.csv_text().encode("utf-8"))
+
+    def _export_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export chips", "chips.csv", "CSV files (*.csv)")
+        if path:
+            try:
+                self.export_csv(path)
+            except OSError as exc:
+                QtWidgets.QMessageBox.warning(self, "Export failed", f"Could not write {path}: {exc}")
