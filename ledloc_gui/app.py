@@ -35,6 +35,14 @@ def main(argv: list[str] | None = None) -> int:
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication(sys.argv[:1])
     app.setApplicationName("ledloc")
     app.setOrganizationName("ledloc")
+    app.setDesktopFileName("ledloc")     # Wayland matches the window to the menu entry by this
+    from pathlib import Path
+
+    from PySide6 import QtGui
+
+    icon = Path(__file__).resolve().parent.parent / "resources" / "ledloc.svg"   # a checkout or the bundle
+    if icon.exists():
+        app.setWindowIcon(QtGui.QIcon(str(icon)))
     settings = Settings.load()
     hw = settings.data["hardware"]
     sim = args.sim or (hw["camera"] == "sim" and hw["stage"] == "sim")
