@@ -21,7 +21,7 @@ from .station_actions import StationActions
 from .stage_adapter import StageAdapter
 from .stage_panel import StagePanel, stop_button
 
-VIEW_INTERVAL_MS = 30
+VIEW_INTERVAL_MS = 15   # poll twice per frame of a 30-60 fps camera; stale frames are skipped
 
 
 class MainWindow(QtWidgets.QMainWindow):

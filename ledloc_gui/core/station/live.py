@@ -19,9 +19,14 @@ class LiveResult:
 
 
 class LiveDetector:
-    def __init__(self, source: Callable[[], Any], chip_size_px: tuple[float, float] | None):
+    """max_rate_hz keeps detection from starving the view of the processor: an overlay that
+    follows at ten results a second reads as live, while the image runs at the camera's rate."""
+
+    def __init__(self, source: Callable[[], Any], chip_size_px: tuple[float, float] | None,
+                 max_rate_hz: float = 10.0):
         self.source = source          # returns the newest Frame or None
         self.chip_size_px = chip_size_px
+        self.min_interval_s = 1.0 / max_rate_hz if max_rate_hz > 0 else 0.0
         self._latest: LiveResult | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
@@ -52,6 +57,7 @@ class LiveDetector:
                 continue
             last = f.index
             t0 = time.perf_counter()
+            self._next = t0 + self.min_interval_s
             try:
                 res = detect(f.image, self.chip_size_px)
                 self.error = None
@@ -60,6 +66,9 @@ class LiveDetector:
                 continue
             with self._lock:
                 self._latest = LiveResult(f.index, res, time.perf_counter() - t0)
+            wait = self._next - time.perf_counter()
+            if wait > 0:
+                self._stop.wait(wait)
 
     def latest(self) -> LiveResult | None:
         with self._lock:

@@ -53,14 +53,16 @@ class SimCamera(Camera):
             raise CameraError("The simulated camera is not open.", hint="Open it before grabbing.")
         st = self.station
         clock = st.clock
-        # the sensor delivers on its own frame clock; wait for the next slot plus the exposure
-        wait = self._next_t - clock.now()
-        if wait > 0:
-            clock.sleep(wait)
         p = st.camera
-        clock.sleep(p.exposure_ms / 1000.0)
+        period = 1.0 / p.frame_rate
+        # the sensor delivers on its own frame clock: each frame ends its exposure on a slot;
+        # a grab waits for the next slot that is at least one exposure away
+        now = clock.now()
+        slot = max(self._next_t, now + p.exposure_ms / 1000.0)
+        if slot > now:
+            clock.sleep(slot - now)
         img, truth = st.frame(self.mode, self.roi)
-        self._next_t = clock.now() + 1.0 / p.frame_rate
+        self._next_t = slot + period
         self._index += 1
         x0, y0 = truth["roi"][:2]
         return Frame(img, truth["time_s"], p.exposure_ms, p.gain, self._index, {"truth": truth}, (x0, y0))

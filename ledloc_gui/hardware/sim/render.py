@@ -137,6 +137,12 @@ def expose(scene: np.ndarray, p: CameraParams, rng: np.random.Generator, light: 
     return out.astype(np.uint8 if p.bit_depth == 8 else np.uint16)
 
 
+def _shift(dust: np.ndarray, d: float) -> np.ndarray:
+    out = dust.copy()
+    out[:, :2] += d
+    return out
+
+
 class FastRenderer:
     """Video-rate rendering for the live view: one accurate chip image (with its pads) made
     once, then placed for every chip by an affine warp (its rotation, size and sub-pixel
@@ -176,10 +182,47 @@ class FastRenderer:
     def _square(x, y, h):
         return np.array([[[x - h, y - h], [x + h, y - h], [x + h, y + h], [x - h, y + h]]], float)
 
+    CACHE_MARGIN = 4            # px rendered around the frame so a small shift brings nothing blank in
+    CACHE_MAX_SHIFT = 2.0       # px: a larger move renders afresh
+
     def render(self, layout: ChipLayout, dust: np.ndarray, pads: bool = True) -> np.ndarray:
         p, f = self.p, self._f
-        f[:] = np.float32(p.background)
-        H, W = f.shape
+        M = self.CACHE_MARGIN
+        shift = self._cached_shift(layout)
+        if shift is None:
+            scene = self._scene(layout.shifted(M, M), _shift(dust, M), pads)
+            self._cache = (layout.index.copy(), layout.centre.copy(), scene)
+            shift = np.zeros(2)
+        scene = self._cache[2]
+        # still table (vibration, creep): the cached scene moved as a whole, exact for a pure shift
+        A = np.array([[1.0, 0.0, M - shift[0]], [0.0, 1.0, M - shift[1]]])
+        cv2.warpAffine(scene, A, (p.width, p.height), dst=f, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                       borderMode=cv2.BORDER_REPLICATE)
+        np.multiply(f, self.light, out=f)
+        m = self._m
+        ox, oy = self._rng.integers(0, 2 * m, 2)
+        cv2.add(f, self._bank[oy:oy + p.height, ox:ox + p.width], dst=f)
+        if p.bit_depth == 8:
+            return cv2.convertScaleAbs(f)
+        return np.clip(f * 256, 0, 65535).astype(np.uint16)
+
+    def _cached_shift(self, layout: ChipLayout) -> np.ndarray | None:
+        """How far the view moved since the cached scene, if it moved as a whole and little."""
+        c = getattr(self, "_cache", None)
+        if c is None or len(c[0]) != len(layout) or not np.array_equal(c[0], layout.index) or not len(layout):
+            return None
+        d = layout.centre - c[1]
+        shift = d.mean(0)
+        if np.hypot(*shift) > self.CACHE_MAX_SHIFT or np.abs(d - shift).max() > 1e-3:
+            return None
+        return shift
+
+    def _scene(self, layout: ChipLayout, dust: np.ndarray, pads: bool) -> np.ndarray:
+        """Background plus every chip (template warps), notches and dust, on a canvas with margins."""
+        p = self.p
+        M = self.CACHE_MARGIN
+        H, W = p.height + 2 * M, p.width + 2 * M
+        f = np.full((H, W), np.float32(p.background), np.float32)
         if len(layout):
             _, tpl, R, hw0, hh0 = self._chip_template(layout, pads)
             cx, cy = layout.centre[:, 0], layout.centre[:, 1]
@@ -201,20 +244,14 @@ class FastRenderer:
                 x0, x1, y0, y1 = X0[i], X1[i], Y0[i], Y1[i]
                 roi = f[y0:y1, x0:x1]
                 roi += cv2.warpAffine(tpl, Ms[i], (roi.shape[1], roi.shape[0]), flags=cv2.INTER_LINEAR)
-            self._notches(layout)
+            self._notches(layout, f)
         for x, y, r, k in dust:
             cv2.circle(f, (int(round(x)), int(round(y))), max(int(round(r)), 1),
                        float(p.background + k * DUST_CONTRAST), -1, cv2.LINE_8)
-        np.multiply(f, self.light, out=f)
-        m = self._m
-        ox, oy = self._rng.integers(0, 2 * m, 2)
-        cv2.add(f, self._bank[oy:oy + p.height, ox:ox + p.width], dst=f)
-        if p.bit_depth == 8:
-            return cv2.convertScaleAbs(f)
-        return np.clip(f * 256, 0, 65535).astype(np.uint16)
+        return f
 
-    def _notches(self, layout: ChipLayout) -> None:
-        f, p = self._f, self.p
+    def _notches(self, layout: ChipLayout, f: np.ndarray) -> None:
+        p = self.p
         for i in np.flatnonzero(layout.notch[:, 0] >= 0):
             side, off, depth, wn = layout.notch[i]
             a, b = layout.half_w[i], layout.half_h[i]

@@ -1,0 +1,131 @@
+"""The operator's window under load: live-view frame rate with the overlay and detection on,
+and the worst stall of the GUI thread while detection, polling and a positioning run go on.
+
+Run:  QT_QPA_PLATFORM=offscreen python benchmarks/bench_gui.py [--seconds S]
+
+The frame rate is printed beside a baseline measured in the same run (the live view with
+the overlay and detection off). The stall probe is a 5 ms timer: any late tick is time the
+event loop could not run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+os.environ.setdefault("LEDLOC_CONFIG_DIR", tempfile.mkdtemp(prefix="ledloc-bench-cfg-"))
+os.environ.setdefault("LEDLOC_DATA_DIR", tempfile.mkdtemp(prefix="ledloc-bench-data-"))
+
+import numpy as np
+from PySide6 import QtCore, QtWidgets
+
+from ledloc_gui.core.settings import Settings
+from ledloc_gui.gui.main_window import MainWindow
+from ledloc_gui.hardware.devices import open_devices
+
+PROBE_MS = 5
+
+
+class StallProbe(QtCore.QObject):
+    def __init__(self):
+        super().__init__()
+        self.gaps: list[float] = []
+        self._t = time.perf_counter()
+        self.timer = QtCore.QTimer(self)
+        self.timer.setTimerType(QtCore.Qt.TimerType.PreciseTimer)
+        self.timer.timeout.connect(self._tick)
+        self.timer.start(PROBE_MS)
+
+    def _tick(self):
+        t = time.perf_counter()
+        self.gaps.append((t - self._t) * 1000 - PROBE_MS)
+        self._t = t
+
+    def reset(self):
+        self.gaps = []
+        self._t = time.perf_counter()
+
+
+def run_for(app, seconds: float) -> None:
+    end = time.perf_counter() + seconds
+    while time.perf_counter() < end:
+        app.processEvents(QtCore.QEventLoop.ProcessEventsFlag.AllEvents, 5)
+        time.sleep(0.001)
+
+
+def measure(app, win, seconds: float) -> tuple[float, float]:
+    f0, d0 = win.frames_shown, win._last_det
+    g0 = win.grabber.frames
+    t0 = time.perf_counter()
+    run_for(app, seconds)
+    dt = time.perf_counter() - t0
+    return (win.frames_shown - f0) / dt, (win.grabber.frames - g0) / dt
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=6.0)
+    args = ap.parse_args()
+    app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
+    win = MainWindow(open_devices(preset="default", seed=1), Settings.load())
+    win.resize(1400, 900)
+    win.show()
+    run_for(app, 2.0)                                  # warm up: first frames, template, detector
+    probe = StallProbe()
+
+    win.overlay_action.setChecked(False)
+    run_for(app, 0.5)
+    base_fps, base_cam = measure(app, win, args.seconds)
+    win.overlay_action.setChecked(True)
+    run_for(app, 1.0)
+    n0 = len(win.overlay.ids)
+    probe.reset()
+    det_count = [0]
+    last = [None]
+
+    def count_det():
+        r = win.live_detector.latest()
+        if r is not None and r.frame_index != last[0]:
+            last[0] = r.frame_index
+            det_count[0] += 1
+
+    dt_timer = QtCore.QTimer()
+    dt_timer.timeout.connect(count_det)
+    dt_timer.start(5)
+    fps, cam = measure(app, win, args.seconds)
+    det_fps = det_count[0] / args.seconds
+    gaps_live = np.array(probe.gaps)
+
+    win.errors_dock.raise_()          # the plots' first paint is a one-off cost, not a stall of the run
+    run_for(app, 0.5)
+    probe.reset()
+    win.actions_.s_order_run(5)
+    t0 = time.perf_counter()
+    while win.actions_.busy and time.perf_counter() - t0 < 120:
+        run_for(app, 0.2)
+    run_for(app, 0.5)                 # the results reach the plots after the job
+    gaps_job = np.array(probe.gaps)
+    win.close()
+
+    print("Live view, 1280 x 1024 simulated camera (fast mode), window 1400 x 900")
+    print(f"{'condition':<36} {'shown fps':>10} {'camera fps':>11} {'vs baseline':>12}")
+    print(f"{'overlay and detection off (baseline)':<36} {base_fps:10.1f} {base_cam:11.1f} {1.0:11.2f}x")
+    print(f"{'overlay and detection on':<36} {fps:10.1f} {cam:11.1f} {fps / base_fps:11.2f}x")
+    print(f"live detection: {det_fps:.1f} results/s, {n0} chips per frame")
+    print(f"target: >= 30 frames/s shown with the overlay on -> {'met' if fps >= 30 else 'NOT met'}")
+    print()
+    print(f"GUI thread stalls (a {PROBE_MS} ms timer's lateness)")
+    print(f"{'while':<44} {'median ms':>10} {'99th ms':>8} {'worst ms':>9}")
+    for name, g in (("live view, overlay, detection, polling", gaps_live),
+                    ("the same plus an S-order positioning run", gaps_job)):
+        if len(g):
+            print(f"{name:<44} {np.median(g):10.2f} {np.percentile(g, 99):8.2f} {g.max():9.2f}")
+    worst = max(gaps_live.max() if len(gaps_live) else 0, gaps_job.max() if len(gaps_job) else 0)
+    print(f"target: never blocked more than 50 ms -> {'met' if worst <= 50 else 'NOT met'} (worst {worst:.1f} ms)")
+
+
+if __name__ == "__main__":
+    main()
