@@ -1,5 +1,7 @@
 """Plugin discovery, the contract every plugin keeps, and the visible fallback to the simulator."""
 
+import contextlib
+
 import numpy as np
 import pytest
 
@@ -36,6 +38,20 @@ def _contract_options(factory):
     return getattr(factory, "contract_options", dict)()
 
 
+@contextlib.contextmanager
+def _contract_setup(factory):
+    """A plugin may say why it cannot run here (``contract_skip_reason()``) and may bring up
+    what it needs for the test (``contract_context()``, yielding its options)."""
+    reason = getattr(factory, "contract_skip_reason", lambda: None)()
+    if reason:
+        pytest.skip(reason)
+    if hasattr(factory, "contract_context"):
+        with factory.contract_context() as options:
+            yield options
+    else:
+        yield _contract_options(factory)
+
+
 def test_project_registers_its_own_devices_as_entry_points():
     assert registry.discover("camera")["sim"].load() is SimCamera
     assert registry.discover("stage")["sim"].load() is SimStage
@@ -44,7 +60,11 @@ def test_project_registers_its_own_devices_as_entry_points():
 @pytest.mark.parametrize("name", sorted(registry.discover("camera")))
 def test_camera_plugin_contract(name):
     factory = registry.load_factory("camera", name)
-    cam = factory(**_contract_options(factory))
+    with _contract_setup(factory) as options:
+        _check_camera_contract(factory(**options))
+
+
+def _check_camera_contract(cam):
     assert isinstance(cam, Camera)
     with cam:
         assert cam.is_open

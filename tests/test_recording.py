@@ -1,0 +1,129 @@
+"""Recording from a camera into a folder the image-folder camera replays, table positions included."""
+
+import threading
+
+import numpy as np
+import pytest
+
+from ledloc_gui.hardware.acquisition import FrameGrabber
+from ledloc_gui.hardware.camera import Frame
+from ledloc_gui.hardware.cameras.folder_camera import FolderCamera
+from ledloc_gui.hardware.cameras.recording import (INDEX_NAME, INFO_NAME, Recorder, RecordingError, read_index,
+                                                   record_sequence, save_frame)
+from ledloc_gui.hardware.sim.camera import SimCamera
+from ledloc_gui.hardware.sim.stage import SimStage
+
+
+@pytest.fixture
+def sim(station):
+    cam, stage = SimCamera(station=station), SimStage(station=station)
+    cam.open()
+    stage.connect()
+    yield cam, stage
+    cam.close()
+    stage.close()
+
+
+def frame(img, i=1, t=0.0):
+    return Frame(np.asarray(img), t, 2.0, 1.5, i)
+
+
+def test_a_sequence_records_frames_times_and_table_positions_and_replays(sim, tmp_path):
+    cam, stage = sim
+    positions = []
+
+    def step(n, f):                          # move the table between frames, as a scan would
+        x, y = stage.position()
+        positions.append((x, y))
+        stage.move_to(x + 500.0, y)
+
+    paths = record_sequence(cam, tmp_path / "rec", 3, stage=stage, progress=step)
+    assert [p.name for p in paths] == ["frame_000000.png", "frame_000001.png", "frame_000002.png"]
+    assert (tmp_path / "rec" / INFO_NAME).exists()
+    index = read_index(tmp_path / "rec")
+    assert [index[p.name]["table_um"] for p in paths] == [pytest.approx(p, abs=0.01) for p in positions]
+    with FolderCamera(path=str(tmp_path / "rec"), rate=0, loop=False) as replay:
+        got = [replay.grab() for _ in range(3)]
+    rec_t = [index[p.name]["timestamp_s"] for p in paths]
+    assert [g.timestamp for g in got] == pytest.approx([t - rec_t[0] for t in rec_t], abs=1e-5)
+    assert [g.meta["table_um"] for g in got] == [pytest.approx(p, abs=0.01) for p in positions]
+    assert got[0].exposure_ms == pytest.approx(cam.settings()["exposure_ms"])
+    assert got[1].meta["table_um"][0] - got[0].meta["table_um"][0] == pytest.approx(500.0, abs=0.01)
+
+
+def test_16_bit_frames_come_back_bit_for_bit(tmp_path):
+    img = (np.arange(20 * 30, dtype=np.uint32).reshape(20, 30) * 97 % 65536).astype(np.uint16)
+    save_frame(frame(img), tmp_path / "r")
+    with FolderCamera(path=str(tmp_path / "r"), rate=0) as cam:
+        back = cam.grab()
+    assert back.image.dtype == np.uint16 and np.array_equal(back.image, img)
+    assert back.gain == 1.5 and "table_um" not in back.meta
+
+
+def test_tiff_recordings_replay_too(tmp_path):
+    rec = Recorder(tmp_path / "r", fmt="tiff")
+    rec.add(frame(np.full((4, 5), 9, np.uint8)), table_um=(1.0, 2.0))
+    assert rec.paths[0].suffix == ".tif"
+    with FolderCamera(path=str(tmp_path / "r"), rate=0) as cam:
+        f = cam.grab()
+    assert f.image[0, 0] == 9 and f.meta["table_um"] == (1.0, 2.0)
+
+
+def test_saving_the_current_frame_appends_but_a_new_recording_never_mixes(tmp_path):
+    save_frame(frame(np.zeros((4, 4), np.uint8)), tmp_path / "r")
+    p = save_frame(frame(np.ones((4, 4), np.uint8)), tmp_path / "r", table_um=(3.0, 4.0))
+    assert p.name == "frame_000001.png" and len(read_index(tmp_path / "r")) == 2
+    with pytest.raises(RecordingError, match="already holds a recording of 2 frames"):
+        Recorder(tmp_path / "r")
+
+
+def test_recording_from_a_running_grabber_takes_each_frame_once(sim, tmp_path):
+    cam, stage = sim
+    grabber = FrameGrabber(cam)
+    grabber.start()
+    try:
+        record_sequence(grabber, tmp_path / "r", 4, stage=stage)
+    finally:
+        grabber.stop()
+    with open(tmp_path / "r" / INDEX_NAME) as fh:
+        rows = fh.read().splitlines()[1:]
+    indices = [int(r.split(",")[1]) for r in rows]
+    assert len(indices) == 4 and len(set(indices)) == 4 and indices == sorted(indices)
+
+
+def test_a_set_stop_event_ends_the_recording_early(sim, tmp_path):
+    cam, _ = sim
+    stop = threading.Event()
+    paths = record_sequence(cam, tmp_path / "r", 10, stop=stop, progress=lambda n, f: n == 2 and stop.set())
+    assert len(paths) == 2
+
+
+def test_a_folder_that_cannot_be_written_is_a_plain_error(tmp_path):
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(RecordingError, match="cannot be created"):
+        Recorder(tmp_path / "file" / "sub")
+    with pytest.raises(ValueError, match="format"):
+        Recorder(tmp_path / "r", fmt="jpeg")
+    with pytest.raises(ValueError, match="at least one"):
+        record_sequence(SimCamera(), tmp_path / "r", 0)
+
+
+def test_a_damaged_index_loses_only_the_metadata(tmp_path):
+    save_frame(frame(np.full((3, 3), 5, np.uint8)), tmp_path / "r", table_um=(1.0, 1.0))
+    (tmp_path / "r" / INDEX_NAME).write_text("file,index\nframe_000000.png,not-a-number\n")
+    with FolderCamera(path=str(tmp_path / "r"), rate=0) as cam:
+        f = cam.grab()
+    assert f.image[0, 0] == 5 and "table_um" not in f.meta
+
+
+def test_detection_on_a_replayed_recording_matches_the_live_frame(station, tmp_path):
+    from ledloc_gui.core.detection import detect
+
+    cam = SimCamera(station=station, mode="accurate")
+    with cam:
+        live = cam.grab()
+    save_frame(live, tmp_path / "r")
+    with FolderCamera(path=str(tmp_path / "r"), rate=0) as replay:
+        again = replay.grab()
+    chips = detect(live.image).chips()
+    assert len(chips) > 10 and detect(again.image).chips() == chips
