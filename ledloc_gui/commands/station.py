@@ -155,6 +155,9 @@ def _do(args, station, devices) -> dict[str, Any]:
             print(station.drift_status().message)
     elif args.action == "repeatability":
         r = station.image_repeatability(args.frames, _progress(args))
+        if not len(r.result.x):
+            raise UserError(f"no chip was found in all {args.frames} still frames; check the camera, its focus "
+                            "and lighting, and that the recipe's chip size matches the lens")
         out.update(r.as_dict())
         if not args.json:
             print(f"image repeatability over {args.frames} frames, {r.result.summary()['chips']} chips: "
