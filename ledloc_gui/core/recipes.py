@@ -30,6 +30,8 @@ class Recipe:
     nominal_scale_um_per_px: float = 10.0
     systematic_error_um: float | None = None      # measured error budget; None until measured
     table_accuracy_um: float = 1.0                # from the table's data sheet
+    exposure_ms: float | None = None              # lighting: camera settings for this chip type
+    gain: float | None = None
 
     def __post_init__(self):
         problems = []
@@ -61,6 +63,27 @@ class Recipe:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: Any) -> "Recipe":
+        """A recipe from its dict; raises ValueError saying what is wrong or missing."""
+        if not isinstance(d, dict):
+            raise ValueError("a recipe must be an object of named values")
+        known = {f for f in cls.__dataclass_fields__}
+        missing = [k for k in ("name", "chip_width_um", "chip_height_um", "pitch_x_um", "pitch_y_um") if k not in d]
+        if missing:
+            raise ValueError(f"the recipe lacks {', '.join(missing)}")
+        kw = {}
+        for k, v in d.items():
+            if k not in known:
+                continue
+            if k == "name":
+                if not isinstance(v, str):
+                    raise ValueError("the recipe name must be text")
+            elif v is not None and (isinstance(v, bool) or not isinstance(v, (int, float))):
+                raise ValueError(f"{k} must be a number, not {v!r}")
+            kw[k] = float(v) if isinstance(v, int) and k != "name" else v
+        return cls(**kw)
 
 
 SHIPPED = {
