@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from ..core.calibration import MODEL_NAMES
+from ..core.model_names import MODEL_NAMES
 from . import UserError
 
 PAIR_COLUMNS = ("u_px", "v_px", "x_um", "y_um")

@@ -16,7 +16,7 @@ ACTIONS = ("calibrate", "position", "repeatability", "budget")
 
 
 def register(sub) -> None:
-    from ..core.calibration import MODEL_NAMES
+    from ..core.model_names import MODEL_NAMES
     from ..hardware.sim.presets import PRESETS
 
     p = sub.add_parser(

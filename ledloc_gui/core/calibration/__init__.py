@@ -4,32 +4,17 @@ that brings it onto the localization point (DESIGN.md sections 2 and 3).
     res = fit(uv, w, "physical", working_distance_um=50_000)
     res.map.pixel_to_table(uv) / res.map.table_to_pixel(w)
     save_profile(path, res); load_profile(path) -> CalibrationMap
-
-The names load on first use, so a command that only needs MODEL_NAMES does not pay for scipy.
 """
 
-from importlib import import_module
+from .family import MODEL_NAMES, CalibrationMap, make_model
+from .fit import CalibrationResult, check_pairs, fit
+from .models import CalibrationError
+from .paper import DEFAULT_SYSTEMATIC_ERROR_UM
+from .profile import load_profile, profile_dict, save_profile
+from .report import result_dict
+from .bounds import alpha_bound_rigid_deg, parameter_bounds, prediction_floor_um
 
-MODEL_NAMES = ("common", "paper", "similarity", "affine", "homography", "physical", "auto")
-
-_WHERE = {
-    "CalibrationMap": ".family", "make_model": ".family",
-    "CalibrationResult": ".fit", "check_pairs": ".fit", "fit": ".fit",
-    "CalibrationError": ".models",
-    "DEFAULT_SYSTEMATIC_ERROR_UM": ".paper",
-    "load_profile": ".profile", "profile_dict": ".profile", "save_profile": ".profile",
-    "result_dict": ".report",
-    "alpha_bound_rigid_deg": ".bounds", "parameter_bounds": ".bounds", "prediction_floor_um": ".bounds",
-}
-
-__all__ = ["MODEL_NAMES", *_WHERE]
-
-
-def __getattr__(name: str):
-    try:
-        mod = _WHERE[name]
-    except KeyError:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}") from None
-    value = getattr(import_module(mod, __name__), name)
-    globals()[name] = value
-    return value
+__all__ = ["fit", "CalibrationResult", "CalibrationMap", "CalibrationError", "MODEL_NAMES",
+           "make_model", "check_pairs", "save_profile", "load_profile", "profile_dict",
+           "result_dict", "DEFAULT_SYSTEMATIC_ERROR_UM", "parameter_bounds", "prediction_floor_um",
+           "alpha_bound_rigid_deg"]

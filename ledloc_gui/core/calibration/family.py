@@ -8,7 +8,7 @@ from .models import Affine, CalibrationError, Common, Homography, Model, Similar
 from .paper import Paper
 from .physical import Physical
 
-from . import MODEL_NAMES  # noqa: E402  (one list of names, kept in the package)
+from ..model_names import MODEL_NAMES  # noqa: F401  (one list of names for the package and the commands)
 
 
 def make_model(name: str, *, scale_um_per_px=None, systematic_error_um=None,
