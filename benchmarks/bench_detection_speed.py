@@ -1,0 +1,87 @@
+"""Speed of the sub-pixel chip detector against the plain OpenCV baseline, in the same run.
+
+    /work/venv/bin/python benchmarks/bench_detection_speed.py [--quick]
+
+Baseline: Gaussian blur, Otsu, findContours, minAreaRect per contour (what a plain OpenCV
+pipeline does, at about 0.4 px). Timings interleave the two (the machine is shared and
+noisy) and report medians; the ratio is what the target is about (≤ 1.5 x).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import bench_detection_accuracy as scenes  # noqa: E402
+
+from ledloc_gui.core.detection import detect, detect_near  # noqa: E402
+from ledloc_gui.hardware.sim.wafer import CHIP_TYPES  # noqa: E402
+
+
+def baseline(img):
+    b = cv2.GaussianBlur(img, (0, 0), 1.0)
+    _, bw = cv2.threshold(b, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    cs, _ = cv2.findContours(bw, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    return [cv2.minAreaRect(c) for c in cs if len(c) > 4]
+
+
+def interleaved(fns, reps):
+    """(median, min) wall seconds of each function, calls interleaved round-robin. The minimum
+    is the figure least disturbed by other work on a shared machine."""
+    for f in fns:
+        f()
+    ts = [[] for _ in fns]
+    for _ in range(reps):
+        for k, f in enumerate(fns):
+            t = time.perf_counter()
+            f()
+            ts[k].append(time.perf_counter() - t)
+    return [(float(np.median(v)), float(np.min(v))) for v in ts]
+
+
+def scene(width, height, chip, seed=3):
+    st = scenes.station(seed, width, height, wafer=dict(chip=CHIP_TYPES[chip], dust_per_mm2=0.3,
+                                                       rotation_jitter_deg=0.3))
+    img, truth = st.frame("accurate")
+    c = CHIP_TYPES[chip]
+    return img, truth, (c.width_um / scenes.SCALE, c.height_um / scenes.SCALE), (c.pitch_x_um / scenes.SCALE,
+                                                                          c.pitch_y_um / scenes.SCALE)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    args = ap.parse_args(argv)
+    reps = 15 if args.quick else 60
+    cases = [("1280x1024, 35 mil", 1280, 1024, "35mil"), ("1280x1024, 25 mil", 1280, 1024, "25mil"),
+             ("2448x2048, 35 mil", 2448, 2048, "35mil")]
+    print(f"cv2 {cv2.__version__}, threads {cv2.getNumThreads()}, {reps} interleaved repetitions; "
+          f"ms as median / minimum; ratios to the baseline of the same run")
+    print(f"{'frame':<20} {'chips':>5} {'baseline':>13} {'full':>13} {'ratio':>11} {'no size':>13} "
+          f"{'ratio':>11} {'ROI':>11}  targets: full <= 1.5 x baseline, ROI <= 2 ms")
+    for name, w, h, chip in cases:
+        img, truth, size, pitch = scene(w, h, chip)
+        r = detect(img, size)
+        centre = ((w - 1) / 2, (h - 1) / 2)
+        tb, tf, tn, tr = interleaved([lambda: baseline(img), lambda: detect(img, size), lambda: detect(img),
+                                      lambda: detect_near(img, centre, size, pitch_px=pitch,
+                                                          blur_px=r.blur_px, gradient=r.gradient)], reps)
+        def ms(t):
+            return f"{t[0] * 1e3:6.2f}/{t[1] * 1e3:6.2f}"
+
+        def ratio(t):
+            return f"{t[0] / tb[0]:5.2f}/{t[1] / tb[1]:5.2f}"
+
+        print(f"{name:<20} {int(r.whole.sum()):>5} {ms(tb):>13} {ms(tf):>13} {ratio(tf):>11} {ms(tn):>13} "
+              f"{ratio(tn):>11} {tr[0] * 1e3:5.2f}/{tr[1] * 1e3:5.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

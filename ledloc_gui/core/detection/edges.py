@@ -1,0 +1,273 @@
+"""Fine stage: sub-pixel edges along the normals of every side of every chip, all at once,
+from the profiles of profiles.py.
+
+Pass 1 (every fifth profile, wide window around the seed): chip levels, lighting
+gradient, noise and edge blur, and one edge per profile by the area method (exact for any
+symmetric blur); the caller fits robust lines to them.
+Pass 2 (every profile, narrow window around the pass-1 rectangle): one matched-filter
+(Gauss–Newton) step per profile against the blurred-step model, weighing each pixel by
+the edge slope there, which reaches the Cramér–Rao bound; profiles near a corner are
+modelled with the neighbouring side's fall-off so the fit can use nearly the whole side.
+Sides within a few degrees of their axis are read in bundles of four columns summed on one
+window (every later step then handles a quarter of the profiles); steeper sides are read
+column by column and pooled in fours before the line fit. Neither loses information on a
+straight side.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ndtr
+
+from .fit import median
+from .profiles import Profiles, _pool
+
+SQRT2PI = float(np.sqrt(2 * np.pi))
+NOISE_FLOOR = 0.005    # of the contrast: a noise-free (synthetic) image still gets a sane residual scale
+
+
+def _side_stats(vals: np.ndarray, w: np.ndarray):
+    """Weighted mean and mean square over the (k, m, P) values of each side."""
+    wsum = w.sum((0, 2)) * (vals.shape[0] // w.shape[0])
+    vw = vals * w
+    s1 = vw.sum((0, 2))
+    s2 = (vw * vals).sum((0, 2))
+    wd = np.maximum(wsum, 1e-9)
+    return s1 / wd, s2 / wd, wsum
+
+
+def _chip_median(side_vals: np.ndarray, count: np.ndarray, n: int) -> np.ndarray:
+    """Median over each chip's sides that have samples (a side off the frame has none)."""
+    v = side_vals.reshape(n, 4)
+    have = (count > 0).reshape(n, 4)
+    if have.all():
+        vs = np.sort(v, 1)
+        return 0.5 * (vs[:, 1] + vs[:, 2])
+    with np.errstate(all="ignore"):
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            return np.nan_to_num(np.nanmedian(np.where(have, v, np.nan), 1))
+
+
+def _light(pr: Profiles, g: np.ndarray) -> np.ndarray | None:
+    """Lighting at each profile's edge relative to its chip's centre, 1 + g·(p − c), or None
+    when the level changes by less than 1e-5 over a chip (not worth a pass)."""
+    gs = np.repeat(g, 4, 0)
+    if np.abs(gs).max(initial=0.0) * max(pr.half_len.max(initial=0.0), 1.0) <= 1e-5:
+        return None
+    # p − c = (side middle − c) + tc·(1, b0) in (t, q); exp(x) ≈ 1 + x for these tiny x
+    g_along = np.where(pr.col, gs[:, 0] + gs[:, 1] * pr.b0, gs[:, 1] + gs[:, 0] * pr.b0)
+    f0 = 1.0 + gs[:, 0] * pr.off_x + gs[:, 1] * pr.off_y
+    return f0.astype(np.float32)[:, None] + g_along.astype(np.float32)[:, None] * pr.tc
+
+
+def _gradients(g, n: int) -> np.ndarray:
+    """(n, 2) per-chip gradients from None, one (2,) gradient for the frame, or (n, 2)."""
+    if g is None:
+        return np.zeros((n, 2))
+    g = np.asarray(g, float)
+    return np.broadcast_to(g, (n, 2)) if g.ndim == 1 else g
+
+
+def fit_light_gradient(level: np.ndarray, cx, cy) -> np.ndarray:
+    """Lighting gradient (of log level, 1/px) at each chip from the chip levels over the frame.
+
+    A quadratic in (x, y) fitted robustly to log(level) of all chips: the lever arm is the
+    whole frame, and what is the same on every chip (pads, the chip's own pattern) cannot
+    pose as a gradient. Returns (n, 2); zeros when there are too few chips to tell.
+    """
+    n = len(level)
+    ok = np.isfinite(level) & (level > 0)
+    if ok.sum() < 12:
+        return np.zeros((n, 2))
+    sc = max(np.ptp(cx), np.ptp(cy), 1.0)
+    x, y = (cx - cx.mean()) / sc, (cy - cy.mean()) / sc
+    X = np.column_stack([np.ones(n), x, y, x * x, x * y, y * y])
+    if ok.sum() < 30:
+        X = X[:, :3]                    # too few chips for curvature
+    lg = np.log(np.where(ok, level, 1.0))
+    keep = ok.copy()
+    for _ in range(3):                  # chips that differ (defects, dust) do not bend the field
+        c = np.linalg.lstsq(X[keep], lg[keep], rcond=None)[0]
+        r = lg - X @ c
+        keep = ok & (np.abs(r) < 4 * (1.4826 * median(np.abs(r[keep])) + 1e-9))
+    gx = c[1] + (2 * c[3] * x + c[4] * y if len(c) > 3 else 0.0)
+    gy = c[2] + (c[4] * x + 2 * c[5] * y if len(c) > 3 else 0.0)
+    return np.column_stack([np.broadcast_to(gx, (n,)), np.broadcast_to(gy, (n,))]) / sc
+
+
+@dataclass
+class Pass1:
+    r: np.ndarray          # (m, P) float32 edge offset from the seed line, along q
+    info: np.ndarray       # (m, P) 1 for a usable point, 0 otherwise
+    level_b: np.ndarray    # (n,) per chip, at the chip centre's lighting
+    level_c: np.ndarray
+    noise: float
+    blur: float            # edge σ (PSF and pixel), px
+    gradient: np.ndarray   # (n, 2) lighting gradient of log level at each chip, 1/px
+
+
+def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gradient: bool = True) -> Pass1:
+    """Levels, noise and blur, and one edge per profile by the area method."""
+    K, L, S = pr.K, pr.L, pr.S
+    vw = pr.valid.astype(np.float32)
+    w_end = vw[None] if pr.smask is None else pr.smask[:2] * vw[None]
+    w_in = vw[None] if pr.smask is None else pr.smask[L - 2:] * vw[None]
+    inner, _, nin = _side_stats(S[L - 2:], w_in)
+    outer, outer2, nout = _side_stats(S[:2], w_end)
+    # per chip: the median of its four sides (a speck of dust spoils one side, not the chip)
+    lb, lc = _chip_median(outer, nout, n), _chip_median(inner, nin, n)
+    if gradient is not None:
+        g = _gradients(gradient, n)
+    elif fit_gradient:
+        # the brighter of background and chip carries the lighting best (dark field: the chips)
+        g = fit_light_gradient(lb if median(lb) > 0.5 * median(lc) else lc, cx, cy)
+    else:
+        g = np.zeros((n, 2))
+    var_out = np.maximum(outer2 - outer * outer, 0.0)
+    noise = float(np.sqrt(median(var_out[nout > 1]))) if (nout > 1).any() else 0.0
+    B = np.repeat(lb, 4).astype(np.float32)[:, None]
+    A = np.repeat(np.maximum(lc - lb, 1e-6), 4).astype(np.float32)[:, None]
+    f = _light(pr, g)
+    if f is not None:
+        B, A = B * f, A * f
+    Sf = S if pr.smask is None else np.where(pr.smask, S, B[None])
+    # area method: the normalised samples sum to L − ½ − e (e in sample index units)
+    e = (np.float32(L - 0.5) + L * B / A) - Sf.sum(0) / A
+    r = pr.frac + pr.dirq.astype(np.float32)[:, None] * (e - np.float32(K))
+    info = (pr.valid & (np.abs(e - K) < K - 1.0)).astype(np.float32)
+    # blur from the transition width over a sample of sides: Σ n(1 − n)·h = s/√π, and noise
+    # adds (σ/A)² per sample
+    m = min(len(pr.h), 160)
+    nrm = (Sf[:, :m] - B[None, :m]) / A[None, :m]
+    width = (nrm * (1.0 - nrm)).sum(0) - L * (noise / A[:m]) ** 2
+    sel = (info[:m] > 0) & (np.abs(e[:m] - K) < K - 2.5)
+    blur = float(np.sqrt(np.pi) * median((width * pr.h[:m, None])[sel])) if sel.any() else blur_guess
+    if not np.isfinite(blur) or blur <= 0.3:
+        blur = blur_guess
+    return Pass1(r, info, lb, lc, noise, blur, g)
+
+
+@dataclass
+class Pass2:
+    """Edge points of pass 2, one per group of GROUP neighbouring profiles, as offsets from the
+    side lines it started from."""
+
+    r: np.ndarray          # (m, G) float32 edge offset from the start line, along q
+    info: np.ndarray       # (m, G) float32 inverse variance along q (0: no point)
+    t: np.ndarray          # (m, G) float32 side-axis coordinate (from the side's middle)
+    n: np.ndarray          # (m, G) profiles in the group
+
+
+def _matched_sums(S: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int):
+    """Σφᵢ·Sᵢ, Σφᵢ and Σφᵢ² per profile for φᵢ = exp(−(e0 + (i − K)·hc)²), without building
+    φ per sample: φᵢ = exp(−e0²)·xʲ·cⱼ with x = exp(−2·e0·hc), cⱼ = exp(−(j·hc)²), j = i − K,
+    so each sum is a polynomial in x, evaluated by Horner's rule on (sides, slots) arrays."""
+    f32 = np.float32
+    L = 2 * K + 1
+    x = np.exp(f32(-2.0) * e0 * hc)
+    x2 = x * x
+    cj = [np.exp(-(f32(i - K) * hc) ** 2) for i in range(L)]      # (m, 1) each
+    acc_s = cj[L - 1] * S[L - 1]
+    acc_1 = np.broadcast_to(cj[L - 1], x.shape).copy()
+    acc_2 = np.broadcast_to(cj[L - 1] ** 2, x.shape).copy()
+    for i in range(L - 2, -1, -1):
+        acc_s *= x
+        acc_s += cj[i] * S[i]
+        acc_1 *= x
+        acc_1 += cj[i]
+        acc_2 *= x2
+        acc_2 += cj[i] ** 2
+    scale = np.exp(-e0 * e0 + f32(2 * K) * e0 * hc)                # exp(−e0²)·x^−K
+    return acc_s * scale, acc_1 * scale, acc_2 * (scale * scale)
+
+
+GROUP = 4   # profiles pooled into one edge point: the line fit then handles a quarter of the points
+
+
+def pass2(pr: Profiles, p1: Pass1, corner_margin: float) -> Pass2:
+    """One matched-filter step per profile from the given side lines, pooled in groups.
+
+    The model of a profile is B + A·g·Φ(u), u the inward distance over the blur σ, g the
+    fall-off near the side's ends (the chip is a product of blurred steps). With the start
+    line within a few hundredths of a pixel, one Gauss–Newton step is the maximum-likelihood
+    edge; Σφ·Φ ≈ ½·Σφ over the window, so only exp() is evaluated per sample. Pooling GROUP
+    neighbouring profiles with their information as weights loses nothing on a straight side
+    (the slope information lost is ~3/L² of it), and a notch still shows as outlying groups.
+    """
+    f32 = np.float32
+    s, K, h, dirq = p1.blur, pr.K, pr.h, pr.dirq
+    c = 1.0 / (s * np.sqrt(2.0))                      # u/√2, so that φ = exp(−(u/√2)²)
+    hc = (h * c).astype(f32)[:, None]
+    # u/√2 of the middle sample; sample i sits at e0 + (i − K)·hc
+    e0 = (pr.frac * (dirq * h * c).astype(f32)[:, None])
+    num, sphi, den = _matched_sums(pr.S, e0, hc, K)
+    corr = None
+    if pr.smask is not None:
+        # profiles cut by the frame: sum over the samples inside only, and since the window is
+        # no longer symmetric about the edge, keep the exact Σφ·(Φ − ½) term of the model
+        cut = pr.valid & ~pr.smask.all(0)
+        j = np.nonzero(cut)
+        hcj = np.broadcast_to(hc, cut.shape)[j]
+        u = hcj[None] * (np.arange(pr.L, dtype=f32) - f32(K))[:, None] + e0[j][None]
+        msk = pr.smask[:, j[0], j[1]]
+        phi = np.exp(-u * u) * msk
+        num[j] = (phi * pr.S[:, j[0], j[1]]).sum(0)
+        sphi[j] = phi.sum(0)
+        den[j] = (phi * phi).sum(0)
+        corr = np.zeros(cut.shape, f32)
+        corr[j] = (phi * (ndtr(u * f32(np.sqrt(2.0))) - f32(0.5))).sum(0)
+    # levels at each profile: lighting gradient and the fall-off near the corners
+    Ac = np.repeat(np.maximum(p1.level_c - p1.level_b, 1e-6), 4).astype(f32)[:, None]
+    Bc = np.repeat(p1.level_b, 4).astype(f32)[:, None]
+    f = _light(pr, p1.gradient)
+    if f is not None:
+        Ac, Bc = Ac * f, Bc * f
+    noise = max(p1.noise, NOISE_FLOOR * median(p1.level_c - p1.level_b))
+    kinfo = (h * h / (2 * np.pi * noise ** 2 * s * s)).astype(f32)[:, None]
+    if pr.nsum is not None:
+        # bundles: n columns summed; the fall-off near the corners taken column by column
+        hl = pr.half_len.astype(f32)[:, None]
+        d_end = hl - np.abs(pr.tc_cols) / h.astype(f32)[:, None]
+        near = (d_end < 4.0 * s) & pr.valid_cols
+        gsum = pr.nsum
+        if near.any():
+            lack = np.zeros(d_end.shape, f32)
+            lack[near] = 1.0 - ndtr(d_end[near] / s)
+            gsum = pr.nsum - _pool(lack.reshape(len(h), pr.nsum.shape[1], -1))
+        Ac, Bc = Ac * gsum, Bc * pr.nsum
+        num -= (Bc + f32(0.5) * Ac) * sphi
+        if corr is not None:
+            num -= Ac * corr
+        ok = pr.valid & (Ac > 0)
+        Acd = np.where(ok, Ac, f32(1.0))
+        r = num / (Acd * den) * (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
+        info = np.where(ok, Ac * Ac * den * kinfo / np.maximum(pr.nsum, 1), f32(0.0))
+        return Pass2(np.where(ok, r, f32(0.0)), info, pr.tc, pr.nsum)
+    d_end = pr.half_len.astype(f32)[:, None] - np.abs(pr.tc) / h.astype(f32)[:, None]
+    near = (d_end < 4.0 * s) & pr.valid
+    if near.any():
+        gc = np.ones(pr.tc.shape, f32)
+        gc[near] = ndtr(d_end[near] / s)
+        Ac = Ac * gc
+    num -= (Bc + f32(0.5) * Ac) * sphi
+    if corr is not None:
+        num -= Ac * corr
+    # pool: δ = Σ A·num' / Σ A²·den (the information-weighted mean of the profiles' δ)
+    m, P = num.shape
+    G = -(-P // GROUP)
+    pad = G * GROUP - P
+    Aw = Ac * pr.valid
+    a2d = Aw * Aw * den
+    parts = [Aw * num, a2d, a2d * pr.tc, pr.valid.astype(f32)]
+    if pad:                              # build_profiles(slots_multiple=GROUP) avoids this copy
+        parts = [np.pad(x, ((0, 0), (0, pad))) for x in parts]
+    s1, s2, st, cnt = (_pool(x.reshape(m, G, GROUP)) for x in parts)
+    ok = s2 > 0
+    s2d = np.where(ok, s2, f32(1.0))
+    r = s1 / s2d * (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
+    return Pass2(np.where(ok, r, f32(0.0)), s2 * kinfo, st / s2d, cnt)

@@ -1,0 +1,148 @@
+"""Robust line fits for all sides of all chips at once, and the rectangle made of them.
+
+Points live in a padded (sides, slots) layout: side s has its profiles in some slots,
+information 0 marks an empty slot or a point that is not usable. Each side is a line
+q = a + b·t in its own profile frame (t along the side, q along the profiles). Tukey's
+biweight drops notches, dust and pads; all sums are per-row dot products (einsum), so the
+cost is a handful of passes over the points whatever the number of chips.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+TUKEY_C = 4.685
+
+
+@dataclass
+class Lines:
+    a: np.ndarray          # (m,) q at t = 0
+    b: np.ndarray          # (m,) slope dq/dt
+    w: np.ndarray          # (m, P) final weights (robust × information; 0 = rejected or empty)
+    k: np.ndarray          # (m,) residual scale factor (1 = noise only)
+    sw: np.ndarray         # (m,) Σw
+    tbar: np.ndarray       # (m,) weighted mean t
+    stt: np.ndarray        # (m,) Σw·(t − t̄)²
+
+
+def median(x) -> float:
+    """Median of a 1-D array (lower middle for even sizes) without np.median's overhead,
+    which dominates on the small arrays of one frame."""
+    x = np.asarray(x).ravel()
+    if not x.size:
+        return float("nan")
+    k = (x.size - 1) // 2
+    return float(np.partition(x, k)[k])
+
+
+def _dot(a, b):
+    return np.einsum("ij,ij->i", a, b)
+
+
+def _wls(w, t, q, tt):
+    """Weighted least-squares line of every row."""
+    sw = w.sum(1)
+    swt, swq, swtt, swtq = _dot(w, t), _dot(w, q), _dot(w, tt), _dot(w * t, q)
+    ok = sw > 0
+    swd = np.where(ok, sw, 1.0)
+    tm, qm = swt / swd, swq / swd
+    stt = swtt - swd * tm * tm
+    stq = swtq - swd * tm * qm
+    good = stt > 1e-9 * np.maximum(swtt, 1e-30)
+    b = np.where(good, stq / np.where(good, stt, 1.0), 0.0)
+    return qm - b * tm, b, sw, tm, np.where(good, stt, 0.0)
+
+
+def _row_median(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """Lower median per row over the valid entries (rows with none give 0)."""
+    xs = np.sort(np.where(valid, x, np.inf), 1)
+    n = valid.sum(1)
+    k = np.maximum((n - 1) // 2, 0)
+    return np.where(n > 0, np.take_along_axis(xs, k[:, None], 1)[:, 0], 0.0)
+
+
+def robust_line(t, q, info, a0, b0, iters: int = 3, median_start: bool = True) -> Lines:
+    """Tukey IRLS line fit per row.
+
+    info: inverse variance of each point (0 = no point). Residuals are scaled by the point's
+    own standard deviation times a per-row factor k ≥ 1 (re-estimated from the accepted
+    points: model errors widen the acceptance instead of rejecting everything). With
+    median_start the offset and scale start from the row median and MAD (a notch cannot
+    pull them); otherwise the start line must already be close (a refinement) and one
+    robust scale for all rows, from a subsample, starts the iteration.
+    """
+    valid = info > 0
+    sdinv = np.sqrt(info)                       # 1/σ of each point, 0 where none
+    tt = t * t
+    a, b = a0, b0
+    r = q - (a[:, None] + b[:, None] * t)
+    if median_start:
+        a = a + _row_median(r, valid)
+        r = q - (a[:, None] + b[:, None] * t)
+        k = np.maximum(1.4826 * _row_median(np.abs(r * sdinv), valid), 1.0)
+    else:
+        zs = np.abs(r[:, ::5] * sdinv[:, ::5])[valid[:, ::5]]
+        k = np.full(len(a), max(1.4826 * median(zs), 1.0) if zs.size else 1.0)
+    c2 = 1.0 / (TUKEY_C * TUKEY_C)
+    for it in range(iters):
+        z2 = r * sdinv
+        z2 *= z2
+        u = z2 * (-c2 / (k * k))[:, None]
+        u += 1.0
+        np.maximum(u, 0.0, out=u)
+        u *= u
+        w = u * info
+        a, b, sw, tm, stt = _wls(w, t, q, tt)
+        # χ² per point of the accepted ones, weighted alike (k = 1 for pure noise)
+        k = np.maximum(np.sqrt(_dot(u, z2) / np.maximum(u.sum(1), 1e-12)), 1.0)
+        if it < iters - 1:
+            r = q - (a[:, None] + b[:, None] * t)
+    return Lines(a, b, w, k, sw, tm, stt)
+
+
+def wrap_half_turn(a: np.ndarray) -> np.ndarray:
+    """Angle wrapped to (−π/2, π/2]."""
+    return np.pi / 2 - np.mod(np.pi / 2 - a, np.pi)
+
+
+def rectangle(ln: Lines, t_offset, col, theta0, n: int):
+    """Centre, angle, size and standard errors of each chip from its four fitted sides.
+
+    ln holds lines in (t − t_offset, q). The sides share one direction (the weighted mean
+    of the four side angles, which is the least-squares common slope) and each keeps its
+    own offset through its weighted centroid. Returns a dict of (n,) arrays, and the
+    (n, 4) absolute and σ-scaled deviations of the side angles from the common angle.
+    """
+    a, b = ln.a, ln.b
+    tbar = ln.tbar + t_offset
+    qbar = ln.a + b * ln.tbar
+    px, py = np.where(col, tbar, qbar), np.where(col, qbar, tbar)
+    dx, dy = np.where(col, 1.0, b), np.where(col, b, 1.0)
+    phi = np.arctan2(dy, dx) - np.tile([np.pi / 2, 0.0, np.pi / 2, 0.0], n)
+    th0 = np.repeat(theta0, 4)
+    ths = th0 + wrap_half_turn(phi - th0)
+    good = (ln.sw > 0) & (ln.stt > 0)
+    var_th = np.where(good, ln.k ** 2 / np.where(good, ln.stt, 1.0), np.inf) / (1.0 + b * b) ** 2
+    wt = np.where(good, 1.0 / np.where(good, var_th, 1.0), 0.0).reshape(n, 4)
+    ths4 = ths.reshape(n, 4)
+    swt = wt.sum(1)
+    theta = np.where(swt > 0, (wt * ths4).sum(1) / np.maximum(swt, 1e-300), theta0)
+    ux, uy = np.cos(theta), np.sin(theta)
+    px4, py4 = px.reshape(n, 4), py.reshape(n, 4)
+    pu = ux[:, None] * px4 + uy[:, None] * py4
+    pv = -uy[:, None] * px4 + ux[:, None] * py4
+    uc, vc = 0.5 * (pu[:, 0] + pu[:, 2]), 0.5 * (pv[:, 1] + pv[:, 3])
+    var_off = np.where(ln.sw > 0, ln.k ** 2 / (1.0 + b * b) / np.where(ln.sw > 0, ln.sw, 1.0), np.inf).reshape(n, 4)
+    var_u, var_v = 0.25 * (var_off[:, 0] + var_off[:, 2]), 0.25 * (var_off[:, 1] + var_off[:, 3])
+    out = {
+        "x": uc * ux - vc * uy, "y": uc * uy + vc * ux, "theta": theta,
+        "width": pu[:, 0] - pu[:, 2], "height": pv[:, 1] - pv[:, 3],
+        "sigma_x": np.sqrt(ux * ux * var_u + uy * uy * var_v),
+        "sigma_y": np.sqrt(uy * uy * var_u + ux * ux * var_v),
+        "ok": (ln.sw.reshape(n, 4) > 0).all(1),
+    }
+    dev = np.abs(ths4 - theta[:, None])
+    sd = np.sqrt(np.where(np.isfinite(var_th), var_th, 1e300)).reshape(n, 4)
+    return out, dev, dev / sd

@@ -1,0 +1,47 @@
+"""The physical limit of chip localization (DESIGN.md section 4): the Cramér–Rao bound.
+
+For a straight edge of contrast A under white noise σ_n and a Gaussian PSF σ_psf, sampled
+on the pixel grid, the Fisher information per unit length of edge is A² / (σ_n² w_eff)
+with w_eff = 2·√π·√(σ_psf² + 1/12) (the 1/12 is pixel integration). A chip centre is the
+mean of two opposite edges, so along the width axis σ_u² = σ_n² w_eff / (2 H A²).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def effective_edge_width(blur_px: float) -> float:
+    """w_eff in px: 2·√π·√(σ_psf² + 1/12)."""
+    return float(2.0 * np.sqrt(np.pi) * np.sqrt(blur_px ** 2 + 1.0 / 12.0))
+
+
+def noise_with_quantization(noise_sigma: float, bits: int | None = 8) -> float:
+    """σ_n with the 8-bit rounding variance (1/12 grey level²) added."""
+    q = 1.0 / 12.0 if bits == 8 else 0.0
+    return float(np.sqrt(noise_sigma ** 2 + q))
+
+
+def crb_centre(width_px: float, height_px: float, contrast: float, noise_sigma: float,
+               blur_px: float, angle_deg: float = 0.0, bits: int | None = 8) -> tuple[float, float]:
+    """Lower bound (σ_x, σ_y) in px of an unbiased chip-centre estimate, per image axis.
+
+    The width-axis bound comes from the two sides of length height_px and vice versa; a
+    rotated chip mixes them. With angle 0: σ_x = (σ_n/A)·√(w_eff/(2H)), σ_y = (σ_n/A)·√(w_eff/(2W)).
+    """
+    sn = noise_with_quantization(noise_sigma, bits)
+    k = (sn / contrast) ** 2 * effective_edge_width(blur_px)
+    vu = k / (2.0 * height_px)          # along the chip's width axis
+    vv = k / (2.0 * width_px)
+    c, s = np.cos(np.deg2rad(angle_deg)), np.sin(np.deg2rad(angle_deg))
+    return float(np.sqrt(c * c * vu + s * s * vv)), float(np.sqrt(s * s * vu + c * c * vv))
+
+
+def crb_angle_deg(width_px: float, height_px: float, contrast: float, noise_sigma: float,
+                  blur_px: float, bits: int | None = 8) -> float:
+    """Lower bound in degrees of the chip angle from four straight sides sharing one direction:
+    each side of length L gives slope information L³/12 per unit of edge variance."""
+    sn = noise_with_quantization(noise_sigma, bits)
+    v_edge = (sn / contrast) ** 2 * effective_edge_width(blur_px)
+    info = 2.0 * (width_px ** 3 + height_px ** 3) / 12.0 / v_edge
+    return float(np.rad2deg(1.0 / np.sqrt(info)))

@@ -1,0 +1,180 @@
+"""Reading the pixels across every side of every chip at once.
+
+Each side is read as short profiles across it, one per pixel column (sides nearer
+horizontal) or row (sides nearer vertical), on the pixel grid itself: no interpolation,
+so no pixel-phase bias. Samples of all sides sit in one (window, sides, slots) array:
+side j of chip c is row 4c + j. Sides within a few degrees of their axis can be read in
+bundles of columns summed on one window.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def _pool(x: np.ndarray) -> np.ndarray:
+    """Sum over the last (short) axis by adding slices: much faster than a reduction."""
+    out = x[..., 0].copy()
+    for j in range(1, x.shape[-1]):
+        out += x[..., j]
+    return out
+
+
+@dataclass
+class Profiles:
+    """Profiles across the sides of n rectangles: side j of chip c is row 4c + j."""
+
+    S: np.ndarray          # (L, m, P) samples (the image's dtype), outside → inside
+    tc: np.ndarray         # (m, P) float32 coordinate along the side axis, from the side's middle
+    frac: np.ndarray       # (m, P) float32 rint(line) − line, the line's sub-pixel phase
+    valid: np.ndarray      # (m, P) slot holds a profile that reaches its edge inside the frame
+    smask: np.ndarray | None   # (L, m, P) sample inside the frame, or None when all are
+    dirq: np.ndarray       # (m,) +1/−1: profile-axis step from outside to inside
+    col: np.ndarray        # (m,) True: column profiles (profile axis y, side axis x)
+    h: np.ndarray          # (m,) |n_q|: normal distance per profile-axis step
+    a0: np.ndarray         # (m,) the given side line: q = a0 + b0·tc
+    b0: np.ndarray
+    mid_t: np.ndarray      # (m,) side-axis coordinate of the side's middle
+    half_len: np.ndarray   # (m,)
+    off_x: np.ndarray      # (m,) side middle minus chip centre
+    off_y: np.ndarray
+    K: int
+    nsum: np.ndarray | None = None      # (m, P) columns summed into each profile (bundles)
+    tc_cols: np.ndarray | None = None   # (m, P·bundle) t of each column of the bundles
+    valid_cols: np.ndarray | None = None
+
+    @property
+    def L(self) -> int:
+        return 2 * self.K + 1
+
+
+def side_frames(cx, cy, th, hw, hh):
+    """Outward normals, offsets n·p = c, half-lengths and middles of the four sides of each
+    chip, in the order +width, +height, −width, −height (arrays of 4n)."""
+    c, s = np.cos(th), np.sin(th)
+    nx = np.stack([c, -s, -c, s], 1).ravel()
+    ny = np.stack([s, c, -s, -c], 1).ravel()
+    off = np.stack([hw, hh, hw, hh], 1).ravel()
+    hl = np.stack([hh, hw, hh, hw], 1).ravel()
+    px, py = np.repeat(cx, 4), np.repeat(cy, 4)
+    return nx, ny, nx * px + ny * py + off, hl, nx * off, ny * off, px, py
+
+
+def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, stride: int = 1,
+                   slots_multiple: int = 1, bundle: int = 1) -> Profiles:
+    """Read 2K+1 pixels across every side of every rectangle, centred on the side line,
+    every stride-th column (or row), stopping margin px short of the corners.
+
+    bundle > 1 sums that many neighbouring columns into one profile, on one window placed
+    on their mean line position: for a side within a few degrees of its axis the columns'
+    edges differ by less than a few tenths of a pixel, symmetrically, so the sum is the
+    blurred step at the mean position with all of the columns' information, and every
+    later step handles a quarter of the profiles."""
+    if bundle > 1:
+        return _build_bundles(img, cx, cy, th, hw, hh, K, margin, bundle)
+    H, W = img.shape
+    f32, i32 = np.float32, np.int32
+    nx, ny, cst, hl, ox, oy, px, py = side_frames(cx, cy, th, hw, hh)
+    col = np.abs(ny) >= np.abs(nx)
+    nq = np.where(col, ny, nx)
+    h = np.abs(nq)
+    dirq = np.where(nq > 0, -1, 1)
+    mid_t = np.where(col, px + ox, py + oy)
+    b0 = -np.where(col, nx, ny) / nq
+    a0 = cst / nq + b0 * mid_t
+    # a profile slanted to the normal drifts along the side by sin(tilt) per step: keep its
+    # whole window clear of the neighbouring side
+    reach = np.maximum(hl - margin - K * np.sqrt(np.maximum(1.0 - h * h, 0.0)), 0.0) * h
+    tmax = np.where(col, W - 1, H - 1)
+    qmax = np.where(col, H - 1, W - 1)
+    lo = np.ceil(mid_t - reach)
+    lo = lo + np.maximum(np.ceil(-lo / stride), 0) * stride             # first slot inside the frame
+    hi = np.minimum(np.floor(mid_t + reach), tmax)
+    cnt = np.maximum(np.floor((hi - lo) / stride) + 1, 0)
+    P = int(cnt.max()) if len(cnt) else 0
+    P = -(-P // slots_multiple) * slots_multiple          # empty slots at the end pad a row
+    slot = np.arange(P, dtype=f32)
+    tc = (lo - mid_t).astype(f32)[:, None] + f32(stride) * slot
+    # the line's integer part kept apart, so float32 holds the fraction to 1e-5 px
+    a_int = np.floor(a0 + b0 * (lo - mid_t))
+    qf = (a0 - a_int).astype(f32)[:, None] + b0.astype(f32)[:, None] * tc
+    qr = np.rint(qf)
+    frac = qr - qf
+    qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]            # sample 0
+    valid = slot < cnt.astype(f32)[:, None]
+    # sides whose window may leave the frame (rare): check them slot by slot
+    q_ends = a0[:, None] + b0[:, None] * (np.stack([lo, lo + stride * (cnt - 1)], 1) - mid_t[:, None])
+    edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
+    smask = None
+    if edge.any():
+        lo_q = np.where(dirq > 0, -K, 2 * K)[edge, None]
+        hi_q = np.where(dirq > 0, qmax - 2 * K, qmax + K)[edge, None]
+        valid[edge] &= (qi[edge] >= lo_q) & (qi[edge] <= hi_q)
+        i_lo = np.where((dirq > 0)[:, None], -qi, qi - qmax[:, None])     # first sample in the frame
+        if (valid & (i_lo > 0)).any():
+            smask = (np.arange(2 * K + 1)[:, None, None] >= i_lo[None]) & valid[None]
+    sq = np.where(col, W, 1).astype(i32)
+    st = np.where(col, 1, W).astype(i32)
+    base = qi * sq[:, None] + (lo.astype(i32)[:, None] + i32(stride) * np.arange(P, dtype=i32)) * st[:, None]
+    i = np.arange(2 * K + 1, dtype=i32)[:, None, None]
+    S = np.take(img.ravel(), base[None] + (dirq * sq).astype(i32)[None, :, None] * i, mode="clip")
+    return Profiles(S, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K)
+
+
+def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> Profiles:
+    H, W = img.shape
+    f32, i32 = np.float32, np.int32
+    nx, ny, cst, hl, ox, oy, px, py = side_frames(cx, cy, th, hw, hh)
+    col = np.abs(ny) >= np.abs(nx)
+    nq = np.where(col, ny, nx)
+    h = np.abs(nq)
+    dirq = np.where(nq > 0, -1, 1)
+    mid_t = np.where(col, px + ox, py + oy)
+    b0 = -np.where(col, nx, ny) / nq
+    a0 = cst / nq + b0 * mid_t
+    reach = np.maximum(hl - margin - K * np.sqrt(np.maximum(1.0 - h * h, 0.0)), 0.0) * h
+    tmax = np.where(col, W - 1, H - 1)
+    qmax = np.where(col, H - 1, W - 1)
+    lo = np.maximum(np.ceil(mid_t - reach), 0)
+    hi = np.minimum(np.floor(mid_t + reach), tmax)
+    cnt = np.maximum(hi - lo + 1, 0)
+    m = len(h)
+    G = -(-int(cnt.max()) // nb) if m else 0
+    P = G * nb
+    slot = np.arange(P, dtype=f32)
+    tcc = (lo - mid_t).astype(f32)[:, None] + slot                       # every column
+    vc = slot < cnt.astype(f32)[:, None]
+    vcf = vc.astype(f32).reshape(m, G, nb)
+    nsum = _pool(vcf)
+    tc = np.where(nsum > 0, _pool(tcc.reshape(m, G, nb) * vcf) / np.maximum(nsum, 1), f32(0))
+    a_int = np.floor(a0 + b0 * (lo - mid_t))
+    qf = (a0 - a_int).astype(f32)[:, None] + b0.astype(f32)[:, None] * tc
+    qr = np.rint(qf)
+    frac = qr - qf
+    qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]          # sample 0 of each bundle
+    valid = nsum > 0
+    q_ends = a0[:, None] + b0[:, None] * (np.stack([lo, hi], 1) - mid_t[:, None])
+    edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
+    smask = None
+    if edge.any():
+        lo_q = np.where(dirq > 0, -K, 2 * K)[edge, None]
+        hi_q = np.where(dirq > 0, qmax - 2 * K, qmax + K)[edge, None]
+        valid[edge] &= (qi[edge] >= lo_q) & (qi[edge] <= hi_q)
+        i_lo = np.where((dirq > 0)[:, None], -qi, qi - qmax[:, None])
+        if (valid & (i_lo > 0)).any():
+            smask = (np.arange(2 * K + 1)[:, None, None] >= i_lo[None]) & valid[None]
+    sq = np.where(col, W, 1).astype(i32)
+    st = np.where(col, 1, W).astype(i32)
+    tcol = (lo.astype(i32)[:, None] + np.arange(P, dtype=i32)).reshape(m, G, nb)
+    base = (qi * sq[:, None])[:, :, None] + tcol * st[:, None, None]
+    i = np.arange(2 * K + 1, dtype=i32)[:, None, None, None]
+    x = np.take(img.ravel(), base[None] + (dirq * sq).astype(i32)[None, :, None, None] * i, mode="clip")
+    if not vc.all():
+        x = x * vc.reshape(m, G, nb)[None].astype(x.dtype)
+    acc = x[..., 0].astype(f32)
+    for k in range(1, nb):
+        acc += x[..., k]
+    return Profiles(acc, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K,
+                    nsum=nsum, tc_cols=tcc, valid_cols=vc)

@@ -1,0 +1,222 @@
+"""Coarse stage: grey conversion, lighting flattening, Otsu segmentation and blob filtering.
+
+It works on a half-resolution copy (4x fewer pixels for the contour pass); the seeds it
+returns only need to be good to about a pixel, because the edge stage measures every side
+again on the full-resolution image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import cv2
+import numpy as np
+
+from .types import PARTIAL, TOUCHING
+
+
+class ImageError(ValueError):
+    """The array is not a grey or colour image we can measure."""
+
+
+def to_gray(image: np.ndarray) -> np.ndarray:
+    """2-D grey array (uint8, uint16 or float32) from grey, BGR or BGRA input."""
+    img = np.asarray(image)
+    if img.ndim == 3 and img.shape[2] == 1:
+        img = img[:, :, 0]
+    if img.ndim == 3:
+        if img.shape[2] not in (3, 4):
+            raise ImageError(f"an image with {img.shape[2]} channels is neither grey nor colour")
+        if img.dtype not in (np.uint8, np.uint16):
+            img = img.astype(np.float32)
+        img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY if img.shape[2] == 3 else cv2.COLOR_BGRA2GRAY)
+    if img.ndim != 2:
+        raise ImageError(f"expected a 2-D grey or 3-D colour image, got shape {img.shape}")
+    if img.shape[0] < 8 or img.shape[1] < 8:
+        raise ImageError(f"the image is too small ({img.shape[1]} x {img.shape[0]} px)")
+    if img.dtype == np.bool_:
+        img = img.astype(np.uint8) * 255
+    elif img.dtype not in (np.uint8, np.uint16, np.float32):
+        img = img.astype(np.float32)
+    if img.dtype == np.float32 and not np.isfinite(img).all():
+        raise ImageError("the image holds NaN or infinite values")
+    return np.ascontiguousarray(img)
+
+
+def to_8bit(gray: np.ndarray) -> np.ndarray:
+    """8-bit copy for segmentation: deeper images are stretched over their own range."""
+    if gray.dtype == np.uint8:
+        return gray
+    lo, hi, _, _ = cv2.minMaxLoc(gray)
+    scale = 255.0 / (hi - lo) if hi > lo else 0.0
+    return cv2.convertScaleAbs(gray, alpha=scale, beta=-lo * scale)
+
+
+@dataclass
+class Seeds:
+    """Blob geometry at full resolution, one row per blob kept (chips, partial and touching)."""
+
+    cx: np.ndarray
+    cy: np.ndarray
+    theta: np.ndarray        # radians, width axis
+    half_w: np.ndarray
+    half_h: np.ndarray
+    flags: np.ndarray
+    chip_size_px: tuple[float, float] | None = None
+    threshold: float = float("nan")      # Otsu threshold on the flattened 8-bit half image
+    separation: float = 0.0              # Otsu class distance over the pooled class spread
+    warnings: list[str] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.cx)
+
+
+def _otsu(hist: np.ndarray) -> tuple[int, float, float, float]:
+    """Otsu threshold of a 256-bin histogram, with both class means and the pooled spread."""
+    h = hist.astype(np.float64).ravel()
+    n = h.sum()
+    if n <= 0:
+        return 0, 0.0, 0.0, 0.0
+    g = np.arange(256.0)
+    w0 = np.cumsum(h)
+    m0 = np.cumsum(h * g)
+    w1 = n - w0
+    mt = m0[-1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        between = (mt * w0 - m0 * n) ** 2 / (w0 * w1)
+    between[~np.isfinite(between)] = -1
+    t = int(np.argmax(between))
+    if w0[t] <= 0 or w1[t] <= 0:
+        return t, float(mt / n), float(mt / n), 0.0
+    mu0, mu1 = m0[t] / w0[t], (mt - m0[t]) / w1[t]
+    var = (np.sum(h * g * g) - w0[t] * mu0 ** 2 - w1[t] * mu1 ** 2) / n
+    return t, float(mu0), float(mu1), float(np.sqrt(max(var, 0.0)))
+
+
+def _hist(img8: np.ndarray) -> np.ndarray:
+    """256-bin histogram of every other pixel of every other row (plenty for a threshold)."""
+    return np.bincount(img8[::2, ::2].ravel(), minlength=256)
+
+
+def _half(img8: np.ndarray) -> np.ndarray:
+    return cv2.resize(img8, ((img8.shape[1] + 1) // 2, (img8.shape[0] + 1) // 2), interpolation=cv2.INTER_AREA)
+
+
+def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndarray:
+    """Subtract a smooth background: a morphological opening wider than a chip removes the
+    chips, a blur smooths what is left (done at quarter resolution, where it is cheap).
+    A background that varies by no more than tolerance grey levels is left alone."""
+    q = _half(half)
+    k = int(np.ceil(chip_px / 4 * 1.3)) | 1
+    k = max(3, min(k, 2 * (min(q.shape) // 2) - 1))
+    bg = cv2.morphologyEx(q, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    bg = cv2.blur(bg, (k, k))
+    lo, hi, _, _ = cv2.minMaxLoc(bg)
+    if hi - lo <= tolerance:
+        return half
+    bg = cv2.resize(bg, (half.shape[1], half.shape[0]), interpolation=cv2.INTER_LINEAR)
+    return cv2.subtract(half, bg)
+
+
+def _blobs(binary: np.ndarray):
+    cs, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    return cs
+
+
+def _estimate_size(contours, shape) -> tuple[float, float] | None:
+    """Typical blob size (full-res px) from the biggest blobs clear of the border."""
+    H, W = shape
+    rects = []
+    for c in contours:
+        if len(c) < 4:
+            continue
+        x, y, w, h = cv2.boundingRect(c)
+        if x <= 0 or y <= 0 or x + w >= W or y + h >= H or w * h < 12:
+            continue
+        rects.append((cv2.contourArea(c), cv2.minAreaRect(c)[1]))
+    if not rects:
+        return None
+    areas = np.array([r[0] for r in rects])
+    big = areas >= 0.3 * np.percentile(areas, 90)
+    sizes = np.array([sorted(r[1], reverse=True) for r, b in zip(rects, big) if b])
+    w, h = np.median(sizes, 0)
+    return float(2 * (w + 1)), float(2 * (h + 1))
+
+
+def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = None,
+               min_separation: float = 4.0) -> Seeds:
+    """Blobs that look like chips, with their minimum-area rectangles as seeds."""
+    empty = Seeds(*(np.zeros(0) for _ in range(5)), flags=np.zeros(0, int), chip_size_px=chip_size_px)
+    half = _half(gray8)
+    Hh, Wh = half.shape
+    if chip_size_px is None:
+        t, mu0, mu1, spread = _otsu(_hist(half))
+        if (mu1 - mu0) / max(spread, 0.5) < min_separation:
+            return empty
+        est = _estimate_size(_blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1]), half.shape)
+        if est is None:
+            return empty
+        chip_size_px = est
+    W, H = (float(v) for v in chip_size_px)
+    seeds = replace(empty, warnings=[], chip_size_px=(W, H))
+    # a background even to a tenth of the contrast needs no flattening for a threshold
+    otsu = _otsu(_hist(half))
+    seeds.threshold, seeds.separation = float(otsu[0]), float((otsu[2] - otsu[1]) / max(otsu[3], 0.5))
+    if seeds.separation < min_separation:
+        return seeds           # one grey level plus noise (or a smooth shading): no chips
+    flat = flatten(half, max(W, H), tolerance=0.1 * (otsu[2] - otsu[1]))
+    if flat is not half:
+        otsu = _otsu(_hist(flat))
+    _, mu0, mu1, spread = otsu
+    sep = (mu1 - mu0) / max(spread, 0.5)
+    # cut at the middle of the two class levels, not at Otsu's threshold: with few chips in
+    # view Otsu leans toward the background and every blob comes out a pixel too big
+    t = int(round(0.5 * (mu0 + mu1)))
+    seeds.threshold, seeds.separation = float(t), float(sep)
+    if sep < min_separation:
+        return seeds           # one grey level plus noise: no chips
+    cs = _blobs(cv2.threshold(flat, t, 255, cv2.THRESH_BINARY)[1])
+    a0 = W * H / 4.0                      # expected blob area at half resolution
+    side_min = 0.6 * min(W, H) / 2.0
+    rows, unmatched = [], 0
+    for c in cs:
+        if len(c) < 3:
+            continue
+        x, y, w, h = cv2.boundingRect(c)
+        if w * h < 0.1 * a0:
+            continue                      # dust and noise
+        border = x <= 0 or y <= 0 or x + w >= Wh or y + h >= Hh
+        if border:
+            # a chip cut by the border still shows about its full extent along the border
+            if max(w, h) < side_min or max(w, h) > 1.3 * max(W, H) / 2 + 2:
+                unmatched += 1
+                continue
+        (cx, cy), (rw, rh), ang = cv2.minAreaRect(c)
+        area = (rw + 1) * (rh + 1)         # the contour runs through the boundary pixels' centres
+        flag = PARTIAL if border else 0
+        if not border:
+            if area < 0.5 * a0:
+                unmatched += area > 0.05 * a0
+                continue                  # too small for a chip: dust or debris
+            if area > 1.6 * a0 or max(rw, rh) > 1.5 * max(W, H) / 2 + 2:
+                flag |= TOUCHING
+        rows.append((cx, cy, rw, rh, ang, flag))
+    if unmatched and not any(r[5] == 0 for r in rows):
+        est = _estimate_size(cs, half.shape)
+        if est is not None and abs(est[0] * est[1] / (W * H) - 1) > 0.3:
+            seeds.warnings.append(f"no chip of {W:g} x {H:g} px found; the blobs in the image measure "
+                                  f"about {est[0]:.0f} x {est[1]:.0f} px (check the chip size)")
+    if not rows:
+        return seeds
+    r = np.array(rows, float)
+    # half-res pixel i covers full-res 2i and 2i+1; the contour runs through boundary pixel centres
+    cx, cy = 2 * r[:, 0] + 0.5, 2 * r[:, 1] + 0.5
+    rw, rh = 2 * (r[:, 2] + 1), 2 * (r[:, 3] + 1)
+    th = np.deg2rad(r[:, 4])              # OpenCV: the rw side runs along (cos a, sin a)
+    swap = (rw >= rh) != (W >= H)         # make "width" the side that matches the recipe's width
+    th = np.where(swap, th + np.pi / 2, th)
+    rw, rh = np.where(swap, rh, rw), np.where(swap, rw, rh)
+    th = np.pi / 2 - np.mod(np.pi / 2 - th, np.pi)   # (-90°, 90°]
+    seeds.cx, seeds.cy, seeds.theta, seeds.half_w, seeds.half_h = cx, cy, th, rw / 2, rh / 2
+    seeds.flags = r[:, 5].astype(int)
+    return seeds

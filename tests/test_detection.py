@@ -1,0 +1,332 @@
+"""Chip detection: the pipeline's steps, its flags and its accuracy on simulated frames."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.special import ndtr
+
+from ledloc_gui.core.detection import (CHIPPED, LOW_CONTRAST, MISSHAPEN, PARTIAL, TOUCHING, ImageError,
+                                       crb_angle_deg, crb_centre, detect, detect_near, repeatability,
+                                       roi_around)
+from ledloc_gui.core.detection.segment import _otsu, find_seeds, flatten, to_8bit, to_gray
+from ledloc_gui.hardware.sim.clock import VirtualClock
+from ledloc_gui.hardware.sim.optics import CameraParams
+from ledloc_gui.hardware.sim.presets import StationConfig
+from ledloc_gui.hardware.sim.station import SimStation
+from ledloc_gui.hardware.sim.table import TableParams
+from ledloc_gui.hardware.sim.wafer import WaferSpec
+
+SCALE = 10.58                      # 25 mil chips are 60 x 52 px
+SIZE = (635 / SCALE, 550 / SCALE)
+
+
+# ---- scenes --------------------------------------------------------------------------------
+def sim_station(seed=1, wafer=None, **camera) -> SimStation:
+    cam = dict(width=400, height=300, scale_um_per_px=SCALE, alpha_deg=0.0, beta_deg=0.0, gamma_deg=0.0,
+               k1=0.0, blur_px=0.9, background=50.0, chip_level=150.0, read_noise=2.0,
+               electrons_per_level=0.0, vibration_um=0.0)
+    cam.update(camera)
+    w = dict(rotation_deg=0.0, rotation_jitter_deg=0.3, notched_fraction=0.0, dust_per_mm2=0.0,
+             missing_fraction=0.0, deformation_um=0.0)
+    w.update(wafer or {})
+    cfg = StationConfig(camera=CameraParams(**cam), table=TableParams(repeatability_um=0.0, ringing_um=0.0),
+                        wafer=WaferSpec(**w))
+    return SimStation(cfg, seed=seed, clock=VirtualClock())
+
+
+def sim_frame(seed=1, offset_um=(0.0, 0.0), wafer=None, **camera):
+    st_ = sim_station(seed, wafer, **camera)
+    c0 = np.array(st_.config.wafer.centre_um) + np.asarray(offset_um, float)
+    st_.table.move_to(*c0)
+    st_.table.wait_idle()
+    return st_.frame("accurate")
+
+
+def truth_arrays(truth, key="chips"):
+    c = truth[key]
+    return (np.array([d["x"] for d in c]), np.array([d["y"] for d in c]), np.array([d["angle_deg"] for d in c]))
+
+
+def pair(res, truth, tol=2.0):
+    """(truth index, result index) of every true whole chip matched by a whole detection, and
+    the whole detections (a false chip is one of these left unmatched)."""
+    tx, ty, _ = truth_arrays(truth)
+    px, py, _ = truth_arrays(truth, "partial_chips")
+    ok = np.flatnonzero(res.whole)
+    # a chip the truth calls partial (outline within 2 px of the frame) may still be measured
+    # whole: the detector keeps chips down to 1 px from the frame; that is not a false chip
+    dp = np.hypot(px[:, None] - res.x[ok][None], py[:, None] - res.y[ok][None])
+    ok = ok[~(dp <= tol).any(0)] if len(px) else ok
+    d = np.hypot(tx[:, None] - res.x[ok][None], ty[:, None] - res.y[ok][None])
+    j = np.argmin(d, 1)
+    hit = d[np.arange(len(tx)), j] <= tol
+    return np.flatnonzero(hit), ok[j[hit]], ok
+
+
+def render(shape, chips, background=50.0, level=150.0, blur=0.9, noise=0.0, seed=0, bits=8):
+    """Blurred, pixel-integrated rectangles (exact, separable in each chip's frame).
+    chips: (cx, cy, angle_deg, width, height[, contrast scale])."""
+    H, W = shape
+    img = np.full(shape, background, float)
+    s = np.sqrt(blur ** 2 + 1 / 12)
+    Y, X = np.mgrid[0:H, 0:W].astype(float)
+    for c in chips:
+        cx, cy, ang, w, h = c[:5]
+        k = c[5] if len(c) > 5 else 1.0
+        a = np.deg2rad(ang)
+        u = (X - cx) * np.cos(a) + (Y - cy) * np.sin(a)
+        v = -(X - cx) * np.sin(a) + (Y - cy) * np.cos(a)
+        box = (ndtr((w / 2 - u) / s) - ndtr((-w / 2 - u) / s)) * (ndtr((h / 2 - v) / s) - ndtr((-h / 2 - v) / s))
+        img += k * (level - background) * box
+    if noise:
+        img += np.random.default_rng(seed).normal(0, noise, shape)
+    full = 255 if bits == 8 else 65535
+    scale = 1 if bits == 8 else 256
+    return np.clip(np.rint(img * scale), 0, full).astype(np.uint8 if bits == 8 else np.uint16)
+
+
+# ---- the physical limit ------------------------------------------------------------------
+def test_cramer_rao_bound_is_the_design_example():
+    sx, sy = crb_centre(60, 52, 100, 2, 0.9)
+    assert 0.003 < sx < 0.0045 and 0.003 < sy < 0.0045        # "about 0.004 px per axis"
+    assert sx > sy                                          # x comes from the shorter sides
+    # rotating by 90° swaps the axes; 4x the noise, 4x the bound
+    assert crb_centre(60, 52, 100, 2, 0.9, angle_deg=90) == pytest.approx((sy, sx))
+    assert crb_centre(60, 52, 100, 8, 0.9, bits=None)[0] == pytest.approx(4 * crb_centre(60, 52, 100, 2, 0.9, bits=None)[0])
+    assert 0.005 < crb_angle_deg(60, 52, 100, 2, 0.9) < 0.012
+
+
+# ---- grey conversion and segmentation ----------------------------------------------------
+def test_to_gray_accepts_grey_colour_and_depths():
+    g = np.random.default_rng(0).integers(0, 255, (20, 30)).astype(np.uint8)
+    assert to_gray(g) is not None and to_gray(g).shape == (20, 30)
+    bgr = np.repeat(g[:, :, None], 3, 2)
+    assert np.array_equal(to_gray(bgr), g)
+    assert to_gray(np.dstack([bgr, np.full_like(g, 255)])).shape == (20, 30)
+    assert to_gray(g[:, :, None]).dtype == np.uint8
+    assert to_gray(g.astype(np.uint16) * 256).dtype == np.uint16
+    assert to_gray(g.astype(np.float64)).dtype == np.float32
+    assert to_8bit(g.astype(np.uint16) * 256).max() == 255
+
+
+@pytest.mark.parametrize("bad, words", [
+    (np.zeros(50), "2-D"), (np.zeros((20, 20, 2)), "channels"), (np.zeros((4, 4)), "too small"),
+    (np.full((20, 20), np.nan), "NaN"), (np.zeros((0, 0)), "too small")])
+def test_bad_arrays_are_refused_with_a_reason(bad, words):
+    with pytest.raises(ImageError, match=words):
+        detect(bad)
+
+
+@pytest.mark.parametrize("image", [np.zeros((120, 160), np.uint8), np.full((120, 160), 200, np.uint8),
+                                   np.random.default_rng(3).normal(80, 3, (120, 160)).clip(0, 255).astype(np.uint8)])
+def test_an_image_without_chips_gives_an_empty_result(image):
+    for size in (None, (30, 26)):
+        res = detect(image, size)
+        assert len(res) == 0 and res.chips() == []
+
+
+def test_otsu_threshold_and_class_means():
+    hist = np.zeros(256)
+    hist[50], hist[150] = 700, 300
+    t, m0, m1, spread = _otsu(hist)
+    assert 50 <= t < 150 and m0 == 50 and m1 == 150 and spread == 0
+
+
+def test_flattening_removes_a_strong_lighting_gradient():
+    img = render((240, 320), [(100, 120, 0, 40, 34), (220, 120, 0, 40, 34)])
+    ramp = (np.linspace(0, 60, 320)[None, :] + np.zeros((240, 1))).astype(np.uint8)
+    half = cv2_half(np.clip(img.astype(int) + ramp, 0, 255).astype(np.uint8))
+    flat = flatten(half, 40)
+    bg = flat[flat < 60]
+    assert bg.size and np.ptp(np.percentile(bg, [5, 95])) < 12       # was 60 grey levels across
+
+
+def cv2_half(img):
+    from ledloc_gui.core.detection.segment import _half
+
+    return _half(img)
+
+
+def test_seeds_keep_chips_drop_dust_and_flag_the_border():
+    img = render((200, 300), [(80, 100, 2, 60, 52), (190, 100, -1, 60, 52), (280, 100, 0, 60, 52),
+                              (140, 30, 0, 3, 3), (40, 170, 0, 5, 4)])
+    seeds = find_seeds(img, (60, 52))
+    assert len(seeds) == 3                          # two whole chips and one cut by the border
+    assert sorted(seeds.flags.tolist()) == [0, 0, PARTIAL]
+    whole = seeds.flags == 0
+    o = np.argsort(seeds.cx[whole])
+    assert np.allclose(seeds.cx[whole][o], [80, 190], atol=1.5)
+    # a seed only needs its corners within about a pixel and a half
+    assert np.all(30 * np.abs(seeds.theta[whole][o] - np.deg2rad([2, -1])) < 1.6)
+    assert np.allclose(2 * seeds.half_w[whole], 60, atol=3) and np.allclose(2 * seeds.half_h[whole], 52, atol=3)
+
+
+# ---- accuracy against the simulator --------------------------------------------------------
+def test_every_whole_chip_found_at_sub_pixel_accuracy():
+    img, truth = sim_frame(1, (137.0, -59.0))
+    res = detect(img, SIZE)
+    ti, ri, ok = pair(res, truth)
+    assert len(ti) == len(truth["chips"]) >= 12          # recall 100 %
+    assert len(ok) == len(ti)                            # no false whole chips
+    tx, ty, ta = truth_arrays(truth)
+    ex, ey = res.x[ri] - tx[ti], res.y[ri] - ty[ti]
+    assert np.abs(ex).max() < 0.02 and np.abs(ey).max() < 0.02
+    assert np.sqrt(np.mean(ex ** 2 + ey ** 2)) < 0.01    # CRB ≈ 0.005 px radial here
+    assert np.abs(res.angle_deg[ri] - ta[ti]).max() < 0.05
+    tw = np.array([c["width"] for c in truth["chips"]])[ti]
+    assert np.abs(res.width[ri] - tw).max() < 0.05
+    assert np.all(res.flags[ri] == 0)
+    # the standard errors it reports are the right size
+    assert 0.002 < np.median(res.sigma_x[ri]) < 0.008
+    assert res.noise_sigma == pytest.approx(2.0, rel=0.15) and res.blur_px == pytest.approx(0.9, abs=0.1)
+
+
+def test_partial_chips_are_flagged_and_not_usable():
+    img, truth = sim_frame(2, (211.0, 97.0))
+    res = detect(img, SIZE)
+    part = (res.flags & PARTIAL) != 0
+    assert part.sum() >= len(truth["partial_chips"]) - 2 > 0
+    assert not np.any(res.usable & part)
+    px, py, _ = truth_arrays(truth, "partial_chips")
+    for x, y in zip(res.x[part], res.y[part]):       # each flagged blob is a chip cut by the border
+        assert np.min(np.hypot(px - x, py - y)) < 30
+
+
+@pytest.mark.parametrize("angle", [5.0, 45.0])
+def test_rotated_chips(angle):
+    img, truth = sim_frame(3, (50.0, 20.0), wafer=dict(rotation_deg=angle))
+    res = detect(img, SIZE)
+    ti, ri, ok = pair(res, truth)
+    assert len(ti) == len(truth["chips"]) > 5 and len(ok) == len(ti)
+    tx, ty, ta = truth_arrays(truth)
+    assert np.hypot(res.x[ri] - tx[ti], res.y[ri] - ty[ti]).max() < 0.025
+    assert np.abs(res.angle_deg[ri] - ta[ti]).max() < 0.06
+
+
+def test_same_answer_for_8_bit_16_bit_colour_and_without_size():
+    img, truth = sim_frame(4, (-80.0, 33.0))
+    ref = detect(img, SIZE)
+    ref = ref.select(ref.usable)
+    assert len(ref) >= 12
+    for other in (detect(img.astype(np.uint16) * 257, SIZE), detect(np.dstack([img] * 3), SIZE),
+                  detect(img.astype(np.float32), SIZE), detect(img)):
+        other = other.select(other.usable)
+        assert len(other) == len(ref)
+        assert np.allclose(other.x, ref.x, atol=2e-3) and np.allclose(other.y, ref.y, atol=2e-3)
+    assert detect(img).chip_size_px == pytest.approx(SIZE, abs=2.5)
+
+
+def test_notched_chips_are_flagged_and_still_accurate():
+    img, truth = sim_frame(5, (10.0, 10.0), wafer=dict(notched_fraction=1.0, notch_depth_um=(10.0, 31.7)))
+    res = detect(img, SIZE)
+    ti, ri, ok = pair(res, truth)
+    assert len(ti) == len(truth["chips"])
+    notched = np.array([c["notched"] for c in truth["chips"]])[ti]
+    assert notched.all()
+    assert np.mean((res.flags[ri] & CHIPPED) != 0) > 0.9
+    tx, ty, _ = truth_arrays(truth)
+    assert np.hypot(res.x[ri] - tx[ti], res.y[ri] - ty[ti]).max() < 0.05
+
+
+def test_dust_makes_no_false_chips():
+    img, truth = sim_frame(6, (0.0, 0.0), wafer=dict(dust_per_mm2=8.0))
+    res = detect(img, SIZE)
+    ti, ri, ok = pair(res, truth)
+    assert len(ti) == len(truth["chips"]) and len(ok) == len(ti)
+    tx, ty, _ = truth_arrays(truth)
+    assert np.hypot(res.x[ri] - tx[ti], res.y[ri] - ty[ti]).max() < 0.05
+
+
+def test_lighting_gradient_is_measured_and_divided_out():
+    img, truth = sim_frame(7, (0.0, 0.0), lighting_gradient=(0.08, -0.05))
+    res = detect(img, SIZE)
+    assert res.gradient == pytest.approx([0.08 / 400, -0.05 / 300], abs=3e-5)
+    ti, ri, _ = pair(res, truth)
+    tx, ty, _ = truth_arrays(truth)
+    assert abs(np.mean(res.x[ri] - tx[ti])) < 0.004 and abs(np.mean(res.y[ri] - ty[ti])) < 0.004
+
+
+# ---- flags on hand-made scenes -------------------------------------------------------------
+def test_touching_chips_are_flagged_not_positioned():
+    img = render((160, 260), [(70, 80, 0, 60, 52), (129, 80, 0, 60, 52), (210, 80, 0, 60, 52)], noise=1.0)
+    res = detect(img, (60, 52))
+    touching = (res.flags & TOUCHING) != 0
+    assert touching.sum() == 1 and abs(res.x[touching][0] - 99.5) < 3
+    assert res.usable.sum() == 1 and abs(res.x[res.usable][0] - 210) < 0.05
+
+
+def test_low_contrast_and_misshapen_chips_are_flagged():
+    img = render((160, 360), [(60, 80, 0, 60, 52), (150, 80, 0, 60, 52, 0.6), (250, 80, 0, 70, 52),
+                              (320, 80, 0, 40, 46)], noise=1.0)
+    res = detect(img, (60, 52))
+    order = np.argsort(res.x)
+    flags = res.flags[order]
+    assert flags[0] == 0
+    assert flags[1] & LOW_CONTRAST and not flags[1] & MISSHAPEN
+    assert flags[2] & MISSHAPEN and flags[3] & MISSHAPEN
+    assert res.x[order][1] == pytest.approx(150, abs=0.05)      # still measured, only flagged
+
+
+@settings(max_examples=30, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(fx=st.floats(0, 1), fy=st.floats(0, 1), angle=st.floats(-8, 8), w=st.floats(40, 70),
+       aspect=st.floats(0.7, 1.0), blur=st.floats(0.7, 1.5))
+def test_single_chip_any_phase_angle_and_size(fx, fy, angle, w, aspect, blur):
+    # 16-bit with a little noise (0.3 grey level): the bound is then below 0.001 px, so what is
+    # left is the estimator's own error (pixel phase, window, corners)
+    cx, cy, h = 60 + fx, 55 + fy, w * aspect
+    img = render((112, 124), [(cx, cy, angle, w, h)], blur=blur, noise=0.3, seed=int(fx * 1e6), bits=16)
+    res = detect(img, (w, h))
+    assert res.usable.sum() == 1
+    k = int(np.flatnonzero(res.usable)[0])
+    assert abs(res.x[k] - cx) < 0.004 and abs(res.y[k] - cy) < 0.004
+    assert abs(res.angle_deg[k] - angle) < 0.02
+    assert abs(res.width[k] - w) < 0.06 and abs(res.height[k] - h) < 0.06
+
+
+# ---- region of interest and repeatability ----------------------------------------------------
+def test_roi_mode_finds_the_chip_at_the_localization_point():
+    img, truth = sim_frame(8, (311.0, -207.0))
+    full = detect(img, SIZE)
+    centre = ((img.shape[1] - 1) / 2, (img.shape[0] - 1) / 2)
+    near, k = detect_near(img, centre, SIZE, pitch_px=(760 / SCALE, 680 / SCALE),
+                          blur_px=full.blur_px, gradient=full.gradient)
+    j = full.nearest(centre)
+    assert k is not None and j is not None
+    assert near.x[k] == pytest.approx(full.x[j], abs=2e-3) and near.y[k] == pytest.approx(full.y[j], abs=2e-3)
+    x, y, w, h = roi_around(centre, SIZE, img.shape, (760 / SCALE, 680 / SCALE))
+    assert w < img.shape[1] and h < img.shape[0]
+    # chips cut by the region's border are partial there, and never the answer
+    assert np.all((near.flags[near.usable] & PARTIAL) == 0)
+    assert all(x - 1 <= cx <= x + w and y - 1 <= cy <= y + h for cx, cy in zip(near.x, near.y))
+
+
+def test_roi_outside_the_image_is_refused():
+    img, _ = sim_frame(8)
+    with pytest.raises(ValueError, match="region of interest"):
+        detect(img, SIZE, roi=(1000, 1000, 50, 50))
+
+
+def test_repeatability_of_a_still_scene():
+    st_ = sim_station(9)
+    frames = [detect(st_.frame("accurate")[0], SIZE) for _ in range(5)]
+    rep = repeatability(frames, scale_um_per_px=SCALE)
+    assert len(rep.x) >= 10
+    s = rep.summary()
+    assert 0.001 < s["std_x_px"] < 0.01 and 0.001 < s["std_y_px"] < 0.01      # near the CRB (0.0036)
+    assert s["std_x_um"] == pytest.approx(s["std_x_px"] * SCALE)
+    with pytest.raises(ValueError):
+        repeatability(frames[:1])
+
+
+def test_wrong_chip_size_says_what_the_blobs_measure():
+    img, _ = sim_frame(10)
+    res = detect(img, (150, 130))
+    assert len(res) == 0 and res.chips() == []
+    assert res.warnings and "60 x 52" in res.warnings[0]
+    with pytest.raises(ValueError, match="too small"):
+        detect(img, (3, 3))
+    with pytest.raises(ValueError, match="two numbers"):
+        detect(img, "big")

@@ -1,0 +1,120 @@
+"""``ledloc detect``: the command-line contract (DESIGN.md section 7) and its handling of bad input."""
+
+from __future__ import annotations
+
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from ledloc_gui.cli import main
+from test_detection import SIZE, sim_frame
+
+
+@pytest.fixture(scope="module")
+def frame_files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("frames")
+    img, truth = sim_frame(11, (23.0, -41.0))
+    paths = {"grey": d / "grey.png", "deep": d / "deep.png", "colour": d / "colour.png"}
+    cv2.imwrite(str(paths["grey"]), img)
+    cv2.imwrite(str(paths["deep"]), img.astype(np.uint16) * 257)
+    cv2.imwrite(str(paths["colour"]), np.dstack([img] * 3))
+    return paths, truth
+
+
+def run(capsys, *argv):
+    try:
+        code = main(["detect", *map(str, argv)])
+    except SystemExit as exc:                # argparse refuses an argument
+        code = exc.code
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_json_contract(frame_files, capsys):
+    paths, truth = frame_files
+    code, out, err = run(capsys, paths["grey"], "--chip-size-px", f"{SIZE[0]:.3f}x{SIZE[1]:.3f}", "--json")
+    assert code == 0 and err == ""
+    doc = json.loads(out)
+    assert {"image", "width", "height", "seconds_per_frame", "chips"} <= set(doc)
+    assert (doc["width"], doc["height"]) == (400, 300) and doc["image"] == str(paths["grey"])
+    chips = doc["chips"]
+    assert chips and {"x", "y", "angle_deg", "width", "height", "partial", "flags"} <= set(chips[0])
+    whole = [c for c in chips if not c["partial"]]
+    assert len(whole) == len(truth["chips"])
+    for t in truth["chips"]:                 # pixel convention: centre of the top-left pixel = (0, 0)
+        d = min(np.hypot(c["x"] - t["x"], c["y"] - t["y"]) for c in whole)
+        assert d < 0.03
+    assert all(c["flags"] == ["partial"] or "partial" not in c["flags"] for c in chips)
+
+
+def test_several_images_deep_and_colour_agree(frame_files, capsys):
+    paths, _ = frame_files
+    code, out, _ = run(capsys, paths["grey"], paths["deep"], paths["colour"], "--json", "--repeat", "3")
+    assert code == 0
+    docs = json.loads(out)
+    assert isinstance(docs, list) and len(docs) == 3
+    xs = [sorted(round(c["x"], 2) for c in d["chips"] if not c["partial"]) for d in docs]
+    assert xs[0] == xs[1] == xs[2]
+    assert all(d["seconds_per_frame"] > 0 for d in docs)
+
+
+def test_table_output_without_size(frame_files, capsys):
+    paths, truth = frame_files
+    code, out, _ = run(capsys, paths["grey"])
+    assert code == 0
+    assert f"{len(truth['chips'])} whole chips" in out and "ms per frame" in out
+
+
+def test_repeatability_over_frames_of_a_still_scene(frame_files, capsys):
+    paths, _ = frame_files
+    code, out, _ = run(capsys, paths["grey"], paths["deep"], "--repeatability", "--scale-um-per-px", "10.58",
+                       "--json")
+    assert code == 0
+    rep = json.loads(out)["repeatability"]
+    assert rep["summary"]["chips"] > 5 and rep["summary"]["std_x_px"] < 1e-3   # the same pixels twice
+    code, _, err = run(capsys, paths["grey"], "--repeatability")
+    assert code == 2 and "at least two images" in err
+
+
+def test_an_image_without_chips_is_an_empty_list(tmp_path, capsys):
+    for name, img in (("black.png", np.zeros((80, 120), np.uint8)), ("grey.png", np.full((80, 120), 90, np.uint8))):
+        p = tmp_path / name
+        cv2.imwrite(str(p), img)
+        code, out, err = run(capsys, p, "--json")
+        assert code == 0 and json.loads(out)["chips"] == [] and err == ""
+
+
+@pytest.mark.parametrize("content, words", [(None, "no such file"), (b"", "empty, corrupt"),
+                                            (b"\x89PNG\r\n\x1a\n" + b"\0" * 40, "corrupt"),
+                                            (b"just some text", "not an image")])
+def test_unreadable_files_are_one_line_and_a_nonzero_exit(tmp_path, capsys, content, words):
+    p = tmp_path / "frame.png"
+    if content is not None:
+        p.write_bytes(content)
+    code, out, err = run(capsys, p, "--json")
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and words in err and "Traceback" not in err
+
+
+def test_a_folder_is_not_an_image(tmp_path, capsys):
+    code, _, err = run(capsys, tmp_path)
+    assert code == 2 and "folder" in err
+
+
+@pytest.mark.parametrize("size, words", [("60", "not a chip size"), ("axb", "not a chip size"),
+                                         ("2x2", "too small"), ("-5x4", "--chip-size-px")])
+def test_bad_chip_size_argument(frame_files, capsys, size, words):
+    paths, _ = frame_files
+    code, _, err = run(capsys, paths["grey"], "--chip-size-px", size)
+    assert code == 2 and words in err and err.count("\n") == 1
+
+
+def test_wrong_chip_size_is_explained(frame_files, capsys):
+    paths, _ = frame_files
+    code, out, err = run(capsys, paths["grey"], "--chip-size-px", "150x130", "--json")
+    assert code == 0
+    doc = json.loads(out)
+    assert doc["chips"] == [] and doc["warnings"]
+    assert "warning" in err and "60 x 52" in err and "150 x 130" in err
