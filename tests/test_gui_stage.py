@@ -108,12 +108,13 @@ def test_an_alarm_is_shown_in_plain_words_and_cleared_by_homing(window, qtbot):
     x0, y0 = table_xy(window)
     window.stage.controller.move_to(x0 + 50_000, y0)
     qtbot.waitUntil(lambda: "ALARM" in window.stage_panel.state_label.text(), timeout=5000)
-    assert "Home it" in window.stage_panel.message.text()
+    assert "Home it" in window.stage_panel.alarm_label.text()
     window.stage_panel.jog_step(1, 0)
     qtbot.waitUntil(lambda: "alarm" in window.stage_panel.message.text().lower()
                     and "Jog" in window.stage_panel.message.text(), timeout=3000)
     qtbot.mouseClick(window.stage_panel.home_button, QtCore.Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: "Idle" in window.stage_panel.state_label.text(), timeout=10000)
+    assert window.stage_panel.alarm_label.text() == ""
 
 
 def test_settings_survive_a_restart(qtbot):

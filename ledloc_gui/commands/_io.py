@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..core.files import write_atomic, write_json_atomic  # noqa: F401  (re-exported for commands)
 from . import UserError
 
 

@@ -10,7 +10,8 @@ import cv2
 import numpy as np
 
 from . import UserError
-from ._io import ensure_writable_dir, positive_int, write_atomic, write_json_atomic
+from ..core.files import write_atomic, write_json_atomic
+from ._io import ensure_writable_dir, positive_int
 
 
 def register(sub) -> None:

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from PySide6 import QtCore, QtGui, QtWidgets
+from PySide6 import QtCore, QtWidgets
 
 from .. import __version__
 from ..core.settings import Settings
@@ -12,14 +12,16 @@ from ..core.station.live import LiveDetector
 from ..hardware.devices import Devices, open_devices
 from ..station_setup import build_station
 from .keyjog import KeyJogFilter
+from .camera_panel import CameraPanel
 from .error_plots import ErrorComparison
 from .hardware_dialog import HardwareDialog
 from .live_view import LiveView
+from .menus import build_menus
 from .inspection import InspectionPanel
 from .overlay import ChipOverlay
 from .station_actions import StationActions
 from .stage_adapter import StageAdapter
-from .stage_panel import StagePanel, stop_button
+from .stage_panel import StagePanel
 
 VIEW_INTERVAL_MS = 15   # poll twice per frame of a 30-60 fps camera; stale frames are skipped
 
@@ -41,6 +43,10 @@ class MainWindow(QtWidgets.QMainWindow):
         self.live_detector: LiveDetector | None = None
         self.stage_dock = self._dock("Stage", "stageDock", QtWidgets.QWidget(),
                                      QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
+        self.camera_panel = CameraPanel()
+        self.camera_dock = self._dock("Camera", "cameraDock", self.camera_panel,
+                                      QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
+        self.camera_panel.failed.connect(self.report)
         self.log = QtWidgets.QPlainTextEdit()
         self.log.setReadOnly(True)
         self.log.setMaximumBlockCount(2000)
@@ -57,7 +63,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.log_dock.raise_()
         self.resizeDocks([self.log_dock], [140], QtCore.Qt.Orientation.Vertical)
         self.resizeDocks([self.stage_dock], [300], QtCore.Qt.Orientation.Horizontal)
-        self._build_actions()
+        build_menus(self)
         self._build_status_bar()
 
         self.key_jog = KeyJogFilter(None, self)
@@ -74,18 +80,20 @@ class MainWindow(QtWidgets.QMainWindow):
             self.report(msg)
 
     # ---- devices ------------------------------------------------------------------------------
-    def _attach(self, devices: Devices) -> None:
+    def _attach(self, devices: Devices, reuse_stage: bool = False) -> None:
         """Wire a set of devices into the window: stage worker and panel, frame grabber, view."""
         self.devices = devices
         w, h = devices.camera.sensor_size
         self.live.set_localization_point((w - 1) / 2, (h - 1) / 2)
         self.live.set_scale(devices.station.camera.scale_um_per_px if devices.station is not None else None)
-        self.stage = StageAdapter(devices.stage, self)
-        self.stage_panel = StagePanel(self.stage)
-        self.stage_dock.setWidget(self.stage_panel)
-        self.key_jog.panel = self.stage_panel
-        self.stage.error.connect(self.report)
-        self.stage.status.connect(self._show_stage_status)
+        if not reuse_stage:
+            self.stage = StageAdapter(devices.stage, self)
+            self.stage_panel = StagePanel(self.stage)
+            self.stage_dock.setWidget(self.stage_panel)
+            self.key_jog.panel = self.stage_panel
+            self.stage.error.connect(self.report)
+            self.stage.status.connect(self._show_stage_status)
+        self.camera_panel.set_camera(devices.camera)
         self.grabber = FrameGrabber(devices.camera)
         self.grabber.start()
         try:
@@ -107,18 +115,20 @@ class MainWindow(QtWidgets.QMainWindow):
         for msg in devices.messages:
             self.report(msg)
 
-    def _detach(self) -> None:
-        """Stop the table, join the device threads, close the devices."""
+    def _detach(self, close_stage: bool = True) -> None:
+        """Stop the table, join the device threads, close the devices (or only the camera's side)."""
         self._timer.stop()
         self._status_timer.stop()
         self.actions_.shutdown(1.0)
-        self.stage.shutdown(0.5)
+        if close_stage:
+            self.stage.shutdown(0.5)
         if self.live_detector is not None:
             self.live_detector.stop(0.5)
         self.grabber.stop(0.5)
         if self.station is not None and self.station.results is not None:
             self.station.results.close()
-        self.devices.close()
+        if close_stage:
+            self.devices.close()
 
     def switch_devices(self, devices: Devices) -> None:
         step, speed = self.stage_panel.step_um, self.stage_panel.jog_speed_um_s
@@ -126,6 +136,33 @@ class MainWindow(QtWidgets.QMainWindow):
         self._attach(devices)
         self.stage_panel.set_step_um(step)
         self.stage_panel.speed_spin.setValue(speed / 1000.0)
+
+    def _open_image_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Open image", "",
+                                                        "Images (*.png *.tif *.tiff *.bmp)")
+        if path:
+            self.open_image(path)
+
+    def open_image(self, path: str) -> bool:
+        """Show a recorded image (or replay a folder) in place of the camera, with the overlay;
+        the table stays as it is. A file that cannot be read is told and nothing changes."""
+        from ..hardware.cameras import open_image_camera
+
+        try:
+            cam = open_image_camera(path)
+        except Exception as exc:
+            self.report(f"Cannot open {path}: {exc}")
+            return False
+        step, speed = self.stage_panel.step_um, self.stage_panel.jog_speed_um_s
+        self._detach(close_stage=False)
+        d = self.devices
+        d.camera.close()
+        self._attach(Devices(cam, d.stage, d.station, []), reuse_stage=True)
+        self.stage_panel.set_step_um(step)
+        self.stage_panel.speed_spin.setValue(speed / 1000.0)
+        self.connection_label.setText(f"image {path}  ·  {self.stage.stage.name}")
+        self.report(f"Showing {path}. Hardware settings… returns to a camera.")
+        return True
 
     def open_hardware_dialog(self) -> None:
         dlg = HardwareDialog(self.settings, self)
@@ -156,76 +193,6 @@ class MainWindow(QtWidgets.QMainWindow):
         d.setWidget(widget)
         self.addDockWidget(area, d)
         return d
-
-    def _build_actions(self) -> None:
-        mb = self.menuBar()
-        file_menu = mb.addMenu("&File")
-        quit_act = file_menu.addAction("&Quit")
-        quit_act.setShortcut(QtGui.QKeySequence.StandardKey.Quit)
-        quit_act.triggered.connect(self.close)
-
-        st_menu = mb.addMenu("&Stage")
-        self.stop_action = QtGui.QAction("STOP", self)
-        self.stop_action.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Escape))
-        self.stop_action.setShortcutContext(QtCore.Qt.ShortcutContext.ApplicationShortcut)
-        self.stop_action.triggered.connect(self.stop_all)
-        st_menu.addAction(self.stop_action)
-        home = st_menu.addAction("&Home")
-        home.setShortcut(QtGui.QKeySequence("Ctrl+H"))
-        home.triggered.connect(lambda: self.stage.controller.home())
-        unlock = st_menu.addAction("&Unlock")
-        unlock.setShortcut(QtGui.QKeySequence("Ctrl+U"))
-        st_menu.addSeparator()
-        centre = st_menu.addAction("&Centre selected chip")
-        centre.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Return))
-        centre.triggered.connect(self.centre_selected)
-        srun = st_menu.addAction("&S-order positioning run (25 chips)")
-        srun.setShortcut(QtGui.QKeySequence("Ctrl+R"))
-        srun.triggered.connect(lambda: self.actions_.s_order_run(5))
-        st_menu.addSeparator()
-        hw = st_menu.addAction("Hardware &settings…")
-        hw.triggered.connect(self.open_hardware_dialog)
-        unlock.triggered.connect(lambda: self.stage.controller.unlock())
-
-        view_menu = mb.addMenu("&View")
-        self.overlay_action = view_menu.addAction("Chip &overlay")
-        self.overlay_action.setCheckable(True)
-        self.overlay_action.setChecked(True)
-        self.overlay_action.setShortcut(QtGui.QKeySequence("O"))
-        self.overlay_action.toggled.connect(self._overlay_toggled)
-        fit = view_menu.addAction("&Fit image")
-        fit.setShortcut(QtGui.QKeySequence("Ctrl+0"))
-        fit.triggered.connect(lambda: self.live.view.autoRange(padding=0.0))
-        view_menu.addSeparator()
-        for d in (self.stage_dock, self.log_dock, self.errors_dock, self.inspection_dock):
-            view_menu.addAction(d.toggleViewAction())
-
-        help_menu = mb.addMenu("&Help")
-        about = help_menu.addAction("&About ledloc")
-        about.triggered.connect(self.show_about)
-
-        tb = self.addToolBar("Station")
-        tb.setObjectName("stationToolbar")
-        tb.setMovable(False)
-        self.toolbar_stop = stop_button(tb)
-        self.toolbar_stop.clicked.connect(self.stop_all)
-        tb.addWidget(self.toolbar_stop)
-        tb.addSeparator()
-        tb.addAction(home)
-        tb.addAction(unlock)
-        tb.addAction(fit)
-        tb.addAction(self.overlay_action)
-        tb.addAction(srun)
-        self.progress_bar = QtWidgets.QProgressBar()
-        self.progress_bar.setMaximumWidth(220)
-        self.progress_bar.setVisible(False)
-        self.progress_label = QtWidgets.QLabel("")
-        tb.addSeparator()
-        tb.addWidget(self.progress_label)
-        tb.addWidget(self.progress_bar)
-        cancel = QtGui.QAction("Cancel job", self)
-        cancel.triggered.connect(lambda: self.actions_.cancel())
-        tb.addAction(cancel)
 
     def _build_status_bar(self) -> None:
         sb = self.statusBar()
@@ -341,7 +308,15 @@ class MainWindow(QtWidgets.QMainWindow):
             if f is not None:
                 mins = (QtCore.QDateTime.currentSecsSinceEpoch() - int(f.stat().st_mtime)) / 60
                 age = f", {mins:.0f} min old" if mins < 120 else f", {mins / 60:.1f} h old"
-            self.calibration_label.setText(f"calibrated: {st.profile.name}{age}")
+            fit = {}
+            try:
+                import json as _json
+
+                fit = _json.loads(f.read_text()).get("verification", {}) if f is not None else {}
+            except (OSError, ValueError):
+                pass
+            resid = f", verified max {fit['max_error_um']:.2f} µm" if fit.get("max_error_um") is not None else ""
+            self.calibration_label.setText(f"calibrated: {st.profile.name}{age}{resid}")
             self.calibration_label.setStyleSheet("")
         else:
             self.calibration_label.setText("NOT calibrated (nominal scale)")

@@ -129,7 +129,11 @@ class StagePanel(QtWidgets.QWidget):
         self.stop_button.clicked.connect(adapter.controller.stop_now)
         lay.addWidget(self.stop_button)
 
-        self.message = QtWidgets.QLabel("")
+        self.alarm_label = QtWidgets.QLabel("")      # what the state means and what to do
+        self.alarm_label.setWordWrap(True)
+        self.alarm_label.setStyleSheet("color: #c62828; font-weight: bold;")
+        lay.addWidget(self.alarm_label)
+        self.message = QtWidgets.QLabel("")          # the last command's error, kept until the next command
         self.message.setWordWrap(True)
         self.message.setStyleSheet("color: #c62828;")
         lay.addWidget(self.message)
@@ -200,7 +204,9 @@ class StagePanel(QtWidgets.QWidget):
                                        " padding: 6px; border-radius: 4px;")
         if st.state is StageState.ALARM:
             detail = f" ({st.message})" if st.message else ""
-            self.message.setText(f"Alarm{detail}. {ALARM_HELP}")
+            self.alarm_label.setText(f"Alarm{detail}. {ALARM_HELP}")
+        else:
+            self.alarm_label.clear()
 
     def show_error(self, msg: str) -> None:
         self.message.setText(msg)

@@ -5,7 +5,7 @@ has the camera (and its region of interest) to itself."""
 from __future__ import annotations
 
 import numpy as np
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore
 
 from .jobs import Job
 

@@ -58,7 +58,8 @@ class SimStation:
             self._fast = None
 
     def set_camera(self, **changes) -> None:
-        self._set_camera(self._camera.with_(**changes))
+        with self._lock:   # read-modify-write: two settings changed at once must both stick
+            self._set_camera(self._camera.with_(**changes))
 
     # ---- views ----------------------------------------------------------------------------
     def view_centre(self, t: float | None = None, vibrate: bool = True) -> np.ndarray:

@@ -1,0 +1,82 @@
+"""The window's menus and toolbar: every station action with its shortcut, STOP first."""
+
+from __future__ import annotations
+
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from .stage_panel import stop_button
+
+
+def build_menus(win) -> None:
+    mb = win.menuBar()
+    file_menu = mb.addMenu("&File")
+    open_img = file_menu.addAction("&Open image…")
+    open_img.setShortcut(QtGui.QKeySequence.StandardKey.Open)
+    open_img.triggered.connect(win._open_image_dialog)
+    file_menu.addSeparator()
+    quit_act = file_menu.addAction("&Quit")
+    quit_act.setShortcut(QtGui.QKeySequence.StandardKey.Quit)
+    quit_act.triggered.connect(win.close)
+
+    st_menu = mb.addMenu("&Stage")
+    win.stop_action = QtGui.QAction("STOP", win)
+    win.stop_action.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Escape))
+    win.stop_action.setShortcutContext(QtCore.Qt.ShortcutContext.ApplicationShortcut)
+    win.stop_action.triggered.connect(win.stop_all)
+    st_menu.addAction(win.stop_action)
+    home = st_menu.addAction("&Home")
+    home.setShortcut(QtGui.QKeySequence("Ctrl+H"))
+    home.triggered.connect(lambda: win.stage.controller.home())
+    unlock = st_menu.addAction("&Unlock")
+    unlock.setShortcut(QtGui.QKeySequence("Ctrl+U"))
+    st_menu.addSeparator()
+    centre = st_menu.addAction("&Centre selected chip")
+    centre.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Return))
+    centre.triggered.connect(win.centre_selected)
+    srun = st_menu.addAction("&S-order positioning run (25 chips)")
+    srun.setShortcut(QtGui.QKeySequence("Ctrl+R"))
+    srun.triggered.connect(lambda: win.actions_.s_order_run(5))
+    st_menu.addSeparator()
+    hw = st_menu.addAction("Hardware &settings…")
+    hw.triggered.connect(win.open_hardware_dialog)
+    unlock.triggered.connect(lambda: win.stage.controller.unlock())
+
+    view_menu = mb.addMenu("&View")
+    win.overlay_action = view_menu.addAction("Chip &overlay")
+    win.overlay_action.setCheckable(True)
+    win.overlay_action.setChecked(True)
+    win.overlay_action.setShortcut(QtGui.QKeySequence("O"))
+    win.overlay_action.toggled.connect(win._overlay_toggled)
+    fit = view_menu.addAction("&Fit image")
+    fit.setShortcut(QtGui.QKeySequence("Ctrl+0"))
+    fit.triggered.connect(lambda: win.live.view.autoRange(padding=0.0))
+    view_menu.addSeparator()
+    for d in (win.stage_dock, win.camera_dock, win.log_dock, win.errors_dock, win.inspection_dock):
+        view_menu.addAction(d.toggleViewAction())
+
+    help_menu = mb.addMenu("&Help")
+    about = help_menu.addAction("&About ledloc")
+    about.triggered.connect(win.show_about)
+
+    tb = win.addToolBar("Station")
+    tb.setObjectName("stationToolbar")
+    tb.setMovable(False)
+    win.toolbar_stop = stop_button(tb)
+    win.toolbar_stop.clicked.connect(win.stop_all)
+    tb.addWidget(win.toolbar_stop)
+    tb.addSeparator()
+    tb.addAction(home)
+    tb.addAction(unlock)
+    tb.addAction(fit)
+    tb.addAction(win.overlay_action)
+    tb.addAction(srun)
+    win.progress_bar = QtWidgets.QProgressBar()
+    win.progress_bar.setMaximumWidth(220)
+    win.progress_bar.setVisible(False)
+    win.progress_label = QtWidgets.QLabel("")
+    tb.addSeparator()
+    tb.addWidget(win.progress_label)
+    tb.addWidget(win.progress_bar)
+    cancel = QtGui.QAction("Cancel job", win)
+    cancel.triggered.connect(lambda: win.actions_.cancel())
+    tb.addAction(cancel)

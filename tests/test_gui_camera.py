@@ -1,0 +1,59 @@
+"""Camera controls, opening a recorded image, and closing the window in the middle of a run."""
+
+import threading
+import time
+
+import cv2
+import pytest
+
+from ledloc_gui.core.settings import Settings
+from ledloc_gui.gui.main_window import MainWindow
+from ledloc_gui.hardware.devices import open_devices
+
+
+@pytest.fixture
+def window(qtbot):
+    win = MainWindow(open_devices(preset="default", seed=2), Settings.load())
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitUntil(lambda: win.frames_shown > 0, timeout=10000)
+    yield win
+    win.shutdown()
+
+
+def test_exposure_and_gain_reach_the_camera(window, qtbot):
+    panel = window.camera_panel
+    assert panel.exposure.isEnabled() and panel.gain.isEnabled()
+    panel.exposure.setValue(7.5)
+    panel.gain.setValue(2.0)
+    qtbot.waitUntil(lambda: window.devices.camera.settings()["exposure_ms"] == 7.5
+                    and window.devices.camera.settings()["gain"] == 2.0, timeout=3000)
+
+
+def test_a_recorded_image_opens_in_place_of_the_camera(window, qtbot, tmp_path):
+    img, _ = window.devices.station.frame("accurate")
+    path = tmp_path / "wafer.png"
+    cv2.imwrite(str(path), img)
+    assert window.open_image(str(path))
+    qtbot.waitUntil(lambda: window.overlay.result is not None and len(window.overlay.result) > 100, timeout=15000)
+    assert "wafer.png" in window.connection_label.text()
+    assert not window.open_image(str(tmp_path / "missing.png"))
+    assert "Cannot open" in window.log.toPlainText()
+
+
+def test_closing_in_the_middle_of_a_run_stops_the_table_and_joins_every_thread(qtbot):
+    win = MainWindow(open_devices(preset="default", seed=2), Settings.load())
+    qtbot.addWidget(win)
+    win.show()
+    qtbot.waitUntil(lambda: win.station is not None and win.frames_shown > 0, timeout=10000)
+    before = {t.name for t in threading.enumerate()}
+    assert win.actions_.s_order_run(5)
+    qtbot.waitUntil(lambda: win.devices.stage.status().state.value == "moving", timeout=20000)
+    t0 = time.monotonic()
+    win.close()
+    took = time.monotonic() - t0
+    names = {t.name for t in threading.enumerate() if t.is_alive()}
+    leftover = {n for n in names if n.startswith(("job-", "stage-", "live-", "grabber"))}
+    assert leftover == set(), f"threads still alive after close: {leftover} (close took {took:.2f} s)"
+    assert not win.devices.station.table.is_moving()
+    assert before  # the window had its threads running before
