@@ -101,7 +101,9 @@ def table_repeatability(pos: Positioner, returns: int = 10, distance_um: float =
     if returns < 2:
         raise ValueError("table repeatability needs at least 2 returns")
     ctx = pos.ctx
-    home = np.asarray(ctx.stage.position(), float)
+    # start from a chip centred on the localization point, so each return finds it there
+    r = pos.centre(pos.nearest_in_full_frame(), "repeatability", cancel)
+    home = np.asarray(r.final_um, float)
     tr = ctx.stage.travel
     dirs = [np.array(d, float) for d in ((1, 0), (0, 1), (-1, 0), (0, -1))]
     seen = []

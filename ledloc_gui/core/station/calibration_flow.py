@@ -143,7 +143,7 @@ class CalibrationFlow:
         """Track one chip while the table steps over the field: no reliance on the wafer's layout."""
         ctx = self.pos.ctx
         self._say("Centring the chip nearest the localization point", 0, 1)
-        off = self.pos.offset_of_nearest()
+        off = self.pos.nearest_in_full_frame()
         r = Positioner(ctx, self._current).centre(off, "track", self.cancel)
         if not r.success:
             raise ChipLost("The tracked chip could not be centred.")

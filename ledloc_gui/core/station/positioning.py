@@ -161,6 +161,15 @@ class Positioner:
         res, _ = self.detect_frame(f)
         return f, res
 
+    def nearest_in_full_frame(self) -> np.ndarray:
+        """Pixel offset of the usable chip nearest the localization point, from a whole frame
+        (the chip right under it may be missing, and then its neighbour is a pitch away)."""
+        _, res = self.full_frame()
+        k = res.nearest(self.ctx.point)
+        if k is None:
+            raise ChipLost("No usable chip in view: check the camera, focus, lighting and the recipe.")
+        return res.centres[k] - self.ctx.point
+
     def offset_of_nearest(self, timings: Timings | None = None) -> np.ndarray:
         """Pixel offset (from the localization point) of the usable chip nearest to it."""
         ctx = self.ctx
