@@ -31,11 +31,15 @@ def outline_segments(res: DetectionResult, sel: np.ndarray) -> tuple[np.ndarray,
 
 
 def reading_order(res: DetectionResult) -> np.ndarray:
-    """Chip ids in reading order (rows top to bottom, left to right), stable while the table is still."""
-    if not len(res):
+    """Chip ids in reading order (rows top to bottom, left to right), stable while the table
+    is still. A new row starts where the centres jump down by more than half a chip."""
+    n = len(res)
+    if not n:
         return np.zeros(0, int)
     h = float(np.nanmedian(res.height)) if np.isfinite(res.height).any() else 50.0
-    rows = np.floor((res.y - np.nanmin(res.y)) / max(h * 0.8, 1.0) + 0.5)
+    by_y = np.argsort(res.y, kind="stable")
+    rows = np.empty(n, int)
+    rows[by_y] = np.concatenate([[0], np.cumsum(np.diff(res.y[by_y]) > 0.5 * h)])
     return np.lexsort((res.x, rows))
 
 
