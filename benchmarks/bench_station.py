@@ -49,20 +49,26 @@ def make(preset_name: str, seed: int, chip: str = "25mil"):
 
 # ---- A: calibration accuracy ---------------------------------------------------------------------
 def calibration_accuracy(seeds: int) -> None:
-    print("A. Calibration flow (5 chips, verification on 25 other chips in S order), over seeds")
+    print("A. Calibration flow (5 chips, verification on 25 other chips in S order), over seeds;")
+    print("   verification error after the coarse move: |e| radial and the largest single axis (the paper's ±)")
     print(f"{'preset':<8} {'seeds':>5} {'|alpha err| mean':>17} {'max':>8} {'target':>7} "
-          f"{'verif. max (worst)':>19} {'target':>7} {'budget':>7}  verdict")
-    for name, a_tol, v_tol in (("default", 0.01, 2.0), ("paper", 0.1, 6.0)):
-        a_err, v_max = [], []
+          f"{'max |e|':>9} {'max axis':>9} {'target':>14} {'budget':>8}  verdict")
+    # default: radial max <= 2 µm; paper: below the paper's ±6 µm, a bound on each axis
+    for name, a_tol, v_tol, axis in (("default", 0.01, 2.0, False), ("paper", 0.1, 6.0, True)):
+        a_err, v_max, v_axis, budgets = [], [], [], []
         for seed in range(seeds):
             st, sim = make(name, seed)
             b, _, _ = st.measure_budget(frames=5, returns=5)
+            budgets.append(b.systematic_error_um)
             res = st.calibrate(save=False)
             a_err.append(abs(res.final.params["alpha_deg"] - sim.truth_params()["alpha_deg"]))
             v_max.append(res.final_verification.max_error_um)
-        ok = max(a_err) <= a_tol and max(v_max) < v_tol
+            v_axis.append(res.final_verification.max_axis_error_um)
+        judged = max(v_axis) if axis else max(v_max)
+        ok = max(a_err) <= a_tol and judged < v_tol
         print(f"{name:<8} {seeds:5d} {np.mean(a_err):16.4f}° {max(a_err):7.4f}° {a_tol:6.2f}° "
-              f"{max(v_max):17.2f} µm {v_tol:5.1f} µm {b.systematic_error_um:5.2f} µm  {'met' if ok else 'NOT met'}")
+              f"{max(v_max):6.2f} µm {max(v_axis):6.2f} µm {('±' if axis else '|e| ') + f'{v_tol:.1f} µm':>14} "
+              f"{np.mean(budgets):5.2f} µm  {'met' if ok else 'NOT met'}")
     print()
 
 

@@ -39,6 +39,7 @@ class FlowSettings:
     method: str = "chips"                  # "chips" (centre chips of one image) or "track" (one chip, known steps)
     track_k: int = 5                       # track method: k x k table steps
     margin_px: float = 60.0                # keep chosen chips this far from the image border
+    frames_per_point: int = 3              # frames averaged for each calibration correspondence
     working_distance_um: float | None = None
 
 
@@ -56,8 +57,14 @@ class Verification:
     def rms_error_um(self) -> float:
         return float(np.sqrt(np.mean(np.sum(self.errors_um ** 2, 1)))) if len(self.errors_um) else float("nan")
 
+    @property
+    def max_axis_error_um(self) -> float:
+        """The largest error in x or y alone: what the paper's "±6 µm" bounds."""
+        return float(np.abs(self.errors_um).max()) if len(self.errors_um) else float("nan")
+
     def as_dict(self) -> dict[str, Any]:
-        return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
+        return {"max_error_um": self.max_error_um, "max_axis_error_um": self.max_axis_error_um,
+                "rms_error_um": self.rms_error_um,
                 "errors": self.errors_um.tolist(), "uv_px": self.uv_px.tolist(), "n": len(self.errors_um)}
 
 
@@ -133,9 +140,12 @@ class CalibrationFlow:
         idx = idx[np.argsort(np.hypot(*uv_all[idx].T))]      # nearest first, refitting as we go
         for k, i in enumerate(idx):
             self._say(f"Centring calibration chip {k + 1} of {len(idx)}", k, len(idx))
-            r = Positioner(ctx, self._current).centre(uv_all[i], f"cal-{k + 1}", self.cancel, origin)
+            pos = Positioner(ctx, self._current)
+            r = pos.centre(uv_all[i], f"cal-{k + 1}", self.cancel, origin)
+            # the correspondence: where the table went plus what is still needed, seen over a few frames
+            still = pos.residual_um(self.s.frames_per_point)
             self.uv.append(uv_all[i])
-            self.w.append(centring_displacement(r))
+            self.w.append(r.displacement_um + still)
             self._refit()
         ctx.stage.move_to(*origin, wait=True)
 
@@ -206,11 +216,15 @@ class CalibrationFlow:
         return Verification(out, np.array([r.positioning_error_um for r in out]), uv_all[idx])
 
     # ---- the flow -----------------------------------------------------------------------------
-    def _fit(self, model: str) -> CalibrationResult:
+    def _fit(self, model: str, radial: bool = False, refine: bool = False) -> CalibrationResult:
+        """refine (step 2): the first step already missed the budget, so the budget says nothing
+        about which richer model to take; without the nominal scale (no rigid `common`) and
+        without a budget, `auto` takes the one the information criterion prefers."""
         W, H = self.pos.ctx.camera.sensor_size
-        return fit(np.array(self.uv), np.array(self.w), model, scale_um_per_px=self.s.nominal_scale_um_per_px,
-                   systematic_error_um=self.s.systematic_error_um, working_distance_um=self.s.working_distance_um,
-                   image_size=(W, H))
+        return fit(np.array(self.uv), np.array(self.w), model,
+                   scale_um_per_px=None if refine and model == "auto" else self.s.nominal_scale_um_per_px,
+                   systematic_error_um=None if refine and model == "auto" else self.s.systematic_error_um,
+                   working_distance_um=self.s.working_distance_um, radial=radial, image_size=(W, H))
 
     def run(self) -> FlowResult:
         s = self.s
@@ -229,7 +243,8 @@ class CalibrationFlow:
             decisions.append(f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error "
                              f"{s.systematic_error_um:.2f} µm: solving the tilts and the rest "
                              f"({s.full_model}) on all {len(self.uv)} correspondences.")
-            step2 = self._fit(s.full_model)
+            # with the verification's 25 chips there are points enough to see lens distortion too
+            step2 = self._fit(s.full_model, radial=True, refine=True)
             v2 = self.verify(step2, "Second verification", np.array(self.uv), field_fraction=0.85)
             res.step2, res.verification2 = step2, v2
             decisions.append(f"Step 2 ({step2.model}): verification max error {v2.max_error_um:.2f} µm, "

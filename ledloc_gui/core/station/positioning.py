@@ -194,6 +194,12 @@ class Positioner:
                            "to be sure it is the chip that was meant; check the calibration.")
         return off
 
+    def residual_um(self, frames: int = 1, timings: Timings | None = None) -> np.ndarray:
+        """The displacement still needed to centre the chip nearest the localization point,
+        averaged over a few frames (image noise and vibration average out; the table is still)."""
+        offs = np.array([self.offset_of_nearest(timings) for _ in range(max(1, frames))])
+        return self.pixel_to_table(offs.mean(0)[None, :])[0]
+
     # ---- moving -------------------------------------------------------------------------------
     def _move(self, x: float, y: float, timings: Timings) -> None:
         clock = self.ctx.clock

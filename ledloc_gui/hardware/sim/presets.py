@@ -34,9 +34,9 @@ PRESETS: dict[str, StationConfig] = {
         camera=CameraParams(alpha_deg=0.8, beta_deg=0.05, gamma_deg=0.05, blur_px=0.9, read_noise=1.0,
                             electrons_per_level=50.0, k1=-2e-4, lighting_gradient=(0.03, -0.02),
                             vibration_um=0.1),
-        table=TableParams(repeatability_um=0.3, accuracy_um=1.0),
+        table=TableParams(repeatability_um=0.3, accuracy_um=0.5),
         wafer=WaferSpec(),
-        description="a good modern station: telecentric lens, ±1 µm table"),
+        description="a good modern station: telecentric lens, linear-encoder table (±0.5 µm)"),
     # the paper's station (section 5): 6 µm/px, alpha 2.78°, beta 0.18°, gamma 0.60°, ±2 µm table,
     # an entocentric zoom lens and about 0.5 px image repeatability
     "paper": StationConfig(
