@@ -4,7 +4,17 @@ from __future__ import annotations
 
 import abc
 import enum
+import math
 from dataclasses import dataclass
+
+
+def move_time(length_um: float, vmax_um_s: float, accel_um_s2: float) -> float:
+    """Duration of a rest-to-rest trapezoidal (or, if short, triangular) move, settle not included."""
+    if length_um <= 0:
+        return 0.0
+    if length_um >= vmax_um_s ** 2 / accel_um_s2:
+        return length_um / vmax_um_s + vmax_um_s / accel_um_s2
+    return 2.0 * math.sqrt(length_um / accel_um_s2)
 
 
 class StageState(enum.Enum):

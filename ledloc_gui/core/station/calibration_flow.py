@@ -24,7 +24,7 @@ import numpy as np
 
 from ..calibration import CalibrationError, CalibrationResult, fit
 from .control import CancelToken, Progress, ProgressFn, no_progress
-from .positioning import ChipLost, Positioner, PositioningResult
+from .positioning import ChipLost, ErrorSummary, Positioner, PositioningResult
 from .sorder import grid_chips, spread_chips
 
 
@@ -44,23 +44,10 @@ class FlowSettings:
 
 
 @dataclass
-class Verification:
+class Verification(ErrorSummary):
     results: list[PositioningResult]
     errors_um: np.ndarray                  # (N, 2) positioning error after the coarse move
     uv_px: np.ndarray                      # (N, 2) where each chip was in the image
-
-    @property
-    def max_error_um(self) -> float:
-        return float(np.hypot(*self.errors_um.T).max()) if len(self.errors_um) else float("nan")
-
-    @property
-    def rms_error_um(self) -> float:
-        return float(np.sqrt(np.mean(np.sum(self.errors_um ** 2, 1)))) if len(self.errors_um) else float("nan")
-
-    @property
-    def max_axis_error_um(self) -> float:
-        """The largest error in x or y alone: what the paper's "±6 µm" bounds."""
-        return float(np.abs(self.errors_um).max()) if len(self.errors_um) else float("nan")
 
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "max_axis_error_um": self.max_axis_error_um,

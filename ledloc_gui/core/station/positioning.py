@@ -111,6 +111,25 @@ class PositioningResult:
                 "success": self.success, "timings": self.timings.as_dict()}
 
 
+class ErrorSummary:
+    """Figures of a set of positioning errors (``errors_um``, (N, 2) µm)."""
+
+    errors_um: np.ndarray
+
+    @property
+    def max_error_um(self) -> float:
+        return float(np.hypot(*self.errors_um.T).max()) if len(self.errors_um) else float("nan")
+
+    @property
+    def rms_error_um(self) -> float:
+        return float(np.sqrt(np.mean(np.sum(self.errors_um ** 2, 1)))) if len(self.errors_um) else float("nan")
+
+    @property
+    def max_axis_error_um(self) -> float:
+        """The largest error in x or y alone: what the paper's "±6 µm" bounds."""
+        return float(np.abs(self.errors_um).max()) if len(self.errors_um) else float("nan")
+
+
 MapFn = Callable[[np.ndarray], np.ndarray]     # (N, 2) pixel offsets -> (N, 2) table displacements µm
 
 

@@ -18,23 +18,15 @@ from .analysis import ErrorBudget, ImageRepeatability, TableRepeatability, image
 from .calibration_flow import CalibrationFlow, FlowResult, FlowSettings
 from .control import CancelToken, Cancelled, ProgressFn, no_progress
 from .drift import DriftStatus, DriftWatch
-from .positioning import Positioner, PositioningResult, PositioningSettings, StationContext
+from .positioning import ErrorSummary, Positioner, PositioningResult, PositioningSettings, StationContext
 from .sorder import grid_chips
 
 
 @dataclass
-class PositionRun:
+class PositionRun(ErrorSummary):
     results: list[PositioningResult]
     uv_px: np.ndarray
     errors_um: np.ndarray
-
-    @property
-    def max_error_um(self) -> float:
-        return float(np.hypot(*self.errors_um.T).max()) if len(self.errors_um) else float("nan")
-
-    @property
-    def rms_error_um(self) -> float:
-        return float(np.sqrt(np.mean(np.sum(self.errors_um ** 2, 1)))) if len(self.errors_um) else float("nan")
 
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,

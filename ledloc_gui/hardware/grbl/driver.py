@@ -18,7 +18,7 @@ import serial
 
 from ..errors import DeviceDisconnected, DeviceNotFound, DeviceTimeout, StageAlarm, StageError
 from ..sim.clock import Clock, RealClock
-from ..stage import Stage, StageState, StageStatus, Travel
+from ..stage import Stage, StageState, StageStatus, Travel, move_time
 from .jogging import JoggingMixin
 from .link import GrblLink
 from .protocol import CYCLE_START, FEED_HOLD, SOFT_RESET, GrblAlarm, Setting, Status, mm
@@ -27,15 +27,6 @@ _STATES = {"Idle": StageState.IDLE, "Run": StageState.MOVING, "Jog": StageState.
            "Door": StageState.HOLD, "Home": StageState.HOMING, "Alarm": StageState.ALARM,
            "Check": StageState.IDLE, "Sleep": StageState.ALARM}
 DEFAULT_URL = "simgrbl://"
-
-
-def move_time(length_um: float, v_um_s: float, acc_um_s2: float) -> float:
-    """Rest-to-rest trapezoid (or triangle) duration, for timeouts."""
-    if length_um <= 0:
-        return 0.0
-    if length_um >= v_um_s ** 2 / acc_um_s2:
-        return length_um / v_um_s + v_um_s / acc_um_s2
-    return 2.0 * math.sqrt(length_um / acc_um_s2)
 
 
 def _register_url_handlers() -> None:

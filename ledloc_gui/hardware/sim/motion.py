@@ -13,14 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-
-def move_time(length_um: float, vmax_um_s: float, accel_um_s2: float) -> float:
-    """Duration of a rest-to-rest trapezoidal move (no settle)."""
-    if length_um <= 0:
-        return 0.0
-    if length_um >= vmax_um_s ** 2 / accel_um_s2:
-        return length_um / vmax_um_s + vmax_um_s / accel_um_s2
-    return 2.0 * math.sqrt(length_um / accel_um_s2)
+from ..stage import move_time  # noqa: F401  (the simulator's moves follow the same profile)
 
 
 @dataclass
