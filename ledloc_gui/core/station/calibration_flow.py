@@ -195,7 +195,7 @@ class CalibrationFlow:
         out = []
         for k, i in enumerate(idx):
             self._say(f"{label}: chip {k + 1} of {len(idx)}", k, len(idx))
-            r = positioner.centre(uv_all[i], f"{label}-{k + 1}", self.cancel, origin)
+            r = positioner.centre(uv_all[i], f"{label}-{k + 1}", self.cancel, origin, self.s.frames_per_point)
             out.append(r)
             self.uv.append(uv_all[i])     # every verified chip is a fresh correspondence
             self.w.append(centring_displacement(r))

@@ -230,9 +230,11 @@ class Positioner:
         timings.settle_s += clock.now() - t1
 
     def centre(self, uv_px, chip: str = "", cancel: CancelToken | None = None,
-               origin_um=None) -> PositioningResult:
+               origin_um=None, error_frames: int = 1) -> PositioningResult:
         """Centre the chip seen at pixel offset uv_px (from the localization point) in the
-        image taken with the table at origin_um (default: where the table is now)."""
+        image taken with the table at origin_um (default: where the table is now).
+        error_frames > 1 averages the measurement after the coarse move (a verification
+        wants the error of the move, not the noise of one frame)."""
         s = self.ctx.settings
         uv = np.asarray(uv_px, float).reshape(2)
         start = np.asarray(self.ctx.stage.position() if origin_um is None else origin_um, float)
@@ -245,8 +247,7 @@ class Positioner:
         while True:
             if cancel:
                 cancel.check()
-            off = self.offset_of_nearest(tm)
-            e = self.pixel_to_table(off[None, :])[0]
+            e = self.residual_um(error_frames if not res.residuals_um else 1, tm)
             res.residuals_um.append((float(e[0]), float(e[1])))
             if np.hypot(*e) <= s.tolerance_um:
                 res.success = True
