@@ -137,3 +137,14 @@ def test_a_chip_grid_the_field_cannot_hold_is_refused(tmp_path):
     st, _ = make_station(tmp_path, width=300, height=240)
     with pytest.raises(ValueError, match="usable chips"):
         st.position_run(5)
+
+
+@pytest.mark.parametrize("needle", ["Still frame 3", "Out and back 2"])
+def test_cancel_during_the_error_budget_stops_and_keeps_the_old_budget(tmp_path, needle):
+    st, sim = make_station(tmp_path, seed=8)
+    before = st.systematic_error_um
+    token = CancelToken()
+    with pytest.raises(Cancelled):
+        st.measure_budget(frames=5, returns=5, progress=_cancel_when(token, needle), cancel=token)
+    assert not sim.table.is_moving()
+    assert st.systematic_error_um == before and st.profiles.load_budget() is None
