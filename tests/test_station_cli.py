@@ -57,3 +57,10 @@ def test_a_profile_for_another_lens_is_refused(capsys, tmp_path, monkeypatch):
     rc, pos, err = run_json(capsys, "position", "--chips", "4")
     assert rc == 0 and not pos["calibrated"]
     assert "does not fit this camera" in err
+
+
+def test_hardware_that_cannot_be_opened_is_an_error_not_a_silent_simulator(capsys):
+    rc = main(["station", "--port", "/dev/ttyLEDLOC-NONE", "position"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "/dev/ttyLEDLOC-NONE" in err and "simulated" not in err
+    assert len(err.strip().splitlines()) == 1

@@ -70,6 +70,10 @@ def _open(args):
     devices = open_devices(args.camera or "sim", "grbl" if args.port else "sim", cam_opts,
                            {"port": args.port, "baud": args.baud} if args.port else None,
                            preset=args.preset, seed=args.seed, clock=clock, render_mode="accurate")
+    if devices.messages and not sim:
+        # a headless job asked for hardware must not quietly run on the simulator instead
+        devices.close()
+        raise UserError(devices.messages[0].split(" Using the simulated")[0])
     for m in devices.messages:
         print(f"ledloc station: {m}", file=sys.stderr)
     if args.wafer_swap:
