@@ -70,6 +70,9 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=6.0)
     args = ap.parse_args()
     app = QtWidgets.QApplication.instance() or QtWidgets.QApplication([])
+    from ledloc_gui.gui.gc_guard import MainThreadCollector
+
+    collector = MainThreadCollector(parent=app)   # as the app runs
     win = MainWindow(open_devices(preset="default", seed=1), Settings.load())
     win.resize(1400, 900)
     win.show()
@@ -109,6 +112,7 @@ def main() -> None:
     run_for(app, 0.5)                 # the results reach the plots after the job
     gaps_job = np.array(probe.gaps)
     win.close()
+    collector.stop()
 
     print("Live view, 1280 x 1024 simulated camera (fast mode), window 1400 x 900")
     print(f"{'condition':<36} {'shown fps':>10} {'camera fps':>11} {'vs baseline':>12}")

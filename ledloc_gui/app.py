@@ -56,6 +56,9 @@ def main(argv: list[str] | None = None) -> int:
     except Exception as exc:
         print(f"ledloc-gui: could not open the station: {exc}", file=sys.stderr)
         return 1
+    from .gui.gc_guard import MainThreadCollector
+
+    collector = MainThreadCollector(parent=app)
     win = MainWindow(devices, settings)
     win.show()
 
@@ -76,6 +79,7 @@ def main(argv: list[str] | None = None) -> int:
         app.aboutToQuit.connect(quit_now)
     rc = app.exec()
     win.shutdown()
+    collector.stop()
     return rc if shot_ok else 1
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import os
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
@@ -33,3 +34,24 @@ def _fresh_hardware(tmp_path, monkeypatch):
     monkeypatch.setenv("LEDLOC_DATA_DIR", str(tmp_path / "data"))
     yield
     sim_station.set_shared_station(None)
+
+
+@pytest.fixture(autouse=True)
+def _qt_garbage_in_the_main_thread(request):
+    """As the app does (gui/gc_guard.py): while windows and their worker threads live, the
+    cycle collector runs only here, so it never frees a Qt object from a worker thread."""
+    if "qtbot" not in request.fixturenames:
+        yield
+        return
+    gc.collect()
+    gc.disable()
+    try:
+        yield
+    finally:
+        from PySide6 import QtWidgets
+
+        app = QtWidgets.QApplication.instance()
+        if app is not None:
+            app.processEvents()
+        gc.collect()
+        gc.enable()
