@@ -64,3 +64,20 @@ def test_hardware_that_cannot_be_opened_is_an_error_not_a_silent_simulator(capsy
     err = capsys.readouterr().err
     assert rc == 2 and "/dev/ttyLEDLOC-NONE" in err and "simulated" not in err
     assert len(err.strip().splitlines()) == 1
+
+
+def test_results_list_and_csv_export(capsys, tmp_path):
+    assert main(["station", "--seed", "5", "position", "--chips", "4"]) == 0
+    capsys.readouterr()
+    assert main(["results"]) == 0
+    out = capsys.readouterr().out
+    assert "positioning" in out and "ok" in out
+    target = tmp_path / "chips.csv"
+    assert main(["results", "--kind", "positioning", "--csv", str(target)]) == 0
+    lines = target.read_text().splitlines()
+    assert lines[0].startswith("run_id,started,kind") and len(lines) == 5
+
+
+def test_results_without_a_store_is_a_clear_message(capsys):
+    assert main(["results"]) == 2
+    assert "no results yet" in capsys.readouterr().err

@@ -1,0 +1,64 @@
+"""``ledloc results``: the runs in the results store, and their per-chip CSV."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+
+from . import UserError
+from ._io import positive_int
+
+
+def register(sub) -> None:
+    from ..core.results import RUN_KINDS
+
+    p = sub.add_parser("results", help="list recorded runs; export their chips as CSV",
+                       description="The station records every calibration, verification, positioning, "
+                                   "repeatability and budget run in a local SQLite database. This lists "
+                                   "them, newest first, and writes the per-chip rows as CSV.")
+    p.add_argument("--kind", choices=RUN_KINDS, help="only runs of this kind")
+    p.add_argument("--recipe", help="only runs of this recipe")
+    p.add_argument("--limit", type=positive_int, default=20, help="how many runs (default 20)")
+    p.add_argument("--csv", metavar="FILE", help="write the per-chip rows of the listed runs to FILE ('-': stdout)")
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..core.files import write_atomic
+    from ..core.results import ResultsStore
+    from ..core.settings import data_dir
+
+    path = data_dir() / "results.sqlite"
+    if not path.exists():
+        raise UserError(f"no results yet: {path} does not exist (run `ledloc station ...` first)")
+    try:
+        store = ResultsStore(path)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    runs = store.runs(args.kind, args.recipe, args.limit)
+    if args.csv:
+        text = store.export_csv([r.id for r in runs])
+        if args.csv == "-":
+            sys.stdout.write(text)
+        else:
+            try:
+                write_atomic(args.csv, text.encode("utf-8"))
+            except OSError as exc:
+                raise UserError(f"cannot write {args.csv!r}: {exc.strerror or exc}") from None
+            print(f"{args.csv}: {text.count(chr(10)) - 1} chip rows from {len(runs)} runs", file=sys.stderr)
+        return 0
+    if args.json:
+        json.dump([{"id": r.id, "started": r.started, "kind": r.kind, "recipe": r.recipe, "model": r.model,
+                    "status": r.status, "summary": r.summary, "note": r.note} for r in runs], sys.stdout, indent=1)
+        print()
+        return 0
+    for r in runs:
+        stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(r.started))
+        top = r.summary.get("max_error_um")
+        fig = f"  max {top:.2f} µm" if isinstance(top, (int, float)) else ""
+        print(f"{r.id:5d}  {stamp}  {r.kind:<13} {r.recipe:<10} {r.status:<9} {r.model or '':<11}{fig}")
+    if not runs:
+        print("no runs match")
+    return 0
