@@ -75,11 +75,13 @@ class FakeGvCamera:
         return self._proc is not None and self._proc.poll() is None
 
     def start(self) -> None:
+        """Start it; it ends with the process that started it, even if that one crashes."""
         if self.running:
             return
         with open(self._log, "wb") as log:
             self._proc = subprocess.Popen([PROGRAM, "-i", ADDRESS, "-s", self.serial],
-                                          stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT)
+                                          stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT,
+                                          preexec_fn=_die_with_parent)
         deadline = time.monotonic() + self.start_timeout_s
         while time.monotonic() < deadline:
             if self._proc.poll() is not None:
@@ -110,3 +112,15 @@ class FakeGvCamera:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+def _die_with_parent() -> None:
+    """In the child before exec: have Linux end it when its parent dies (no stray camera holding
+    the GigE Vision port after a crashed test run)."""
+    try:
+        import ctypes
+        import signal
+
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, int(signal.SIGTERM))   # PR_SET_PDEATHSIG
+    except Exception:   # not Linux: the camera is stopped by stop() as before
+        pass
