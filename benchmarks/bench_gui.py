@@ -77,6 +77,7 @@ def main() -> None:
     win.resize(1400, 900)
     win.show()
     run_for(app, 2.0)                                  # warm up: first frames, template, detector
+    collector.freeze_startup()                         # as the app does once its window is up
     probe = StallProbe()
 
     win.overlay_action.setChecked(False)

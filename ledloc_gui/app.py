@@ -61,6 +61,7 @@ def main(argv: list[str] | None = None) -> int:
     collector = MainThreadCollector(parent=app)
     win = MainWindow(devices, settings)
     win.show()
+    QtCore.QTimer.singleShot(0, collector.freeze_startup)
 
     shot_ok = True
 

@@ -19,11 +19,11 @@ class LiveResult:
 
 
 class LiveDetector:
-    """max_rate_hz keeps detection from starving the view of the processor: an overlay that
-    follows at ten results a second reads as live, while the image runs at the camera's rate."""
+    """max_rate_hz keeps detection from starving the view of the processor: the overlay
+    follows a few times a second while the image runs at the camera's rate."""
 
     def __init__(self, source: Callable[[], Any], chip_size_px: tuple[float, float] | None,
-                 max_rate_hz: float = 10.0):
+                 max_rate_hz: float = 6.0):
         self.source = source          # returns the newest Frame or None
         self.chip_size_px = chip_size_px
         self.min_interval_s = 1.0 / max_rate_hz if max_rate_hz > 0 else 0.0
