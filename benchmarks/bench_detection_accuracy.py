@@ -25,30 +25,17 @@ import cv2
 import numpy as np
 
 from ledloc_gui.core.detection import crb_angle_deg, crb_centre, detect
-from ledloc_gui.hardware.sim.clock import VirtualClock
-from ledloc_gui.hardware.sim.optics import CameraParams
-from ledloc_gui.hardware.sim.presets import StationConfig
+from ledloc_gui.hardware.sim.scenes import DETECTION_SCALE_UM_PER_PX, detection_station
 from ledloc_gui.hardware.sim.station import SimStation
-from ledloc_gui.hardware.sim.table import TableParams
-from ledloc_gui.hardware.sim.wafer import WaferSpec
 
 
 # ---- simulated scenes (shared with bench_detection_speed.py) ------------------------------
-SCALE = 10.58          # µm/px: 25 mil chips (635 x 550 µm) are 60 x 52 px
+SCALE = DETECTION_SCALE_UM_PER_PX
 
 
 def station(seed=0, width=1280, height=1024, wafer=None, **camera) -> SimStation:
     """A still, untilted station; camera keywords override CameraParams."""
-    cam = dict(width=width, height=height, scale_um_per_px=SCALE, alpha_deg=0.0, beta_deg=0.0, gamma_deg=0.0,
-               k1=0.0, blur_px=0.9, background=50.0, chip_level=150.0, read_noise=2.0,
-               electrons_per_level=0.0, vibration_um=0.0)
-    cam.update(camera)
-    w = dict(rotation_deg=0.0, rotation_jitter_deg=0.3, notched_fraction=0.0, dust_per_mm2=0.0,
-             missing_fraction=0.0, deformation_um=0.0)
-    w.update(wafer or {})
-    cfg = StationConfig(camera=CameraParams(**cam), table=TableParams(repeatability_um=0.0, ringing_um=0.0),
-                        wafer=WaferSpec(**w))
-    return SimStation(cfg, seed=seed, clock=VirtualClock())
+    return detection_station(seed, width, height, wafer, **camera)
 
 
 def sim_frames(st: SimStation, n: int, rng: np.random.Generator, step_um: float = 3000.0):

@@ -12,29 +12,16 @@ from ledloc_gui.core.detection import (CHIPPED, LOW_CONTRAST, MISSHAPEN, PARTIAL
                                        crb_angle_deg, crb_centre, detect, detect_near, repeatability,
                                        roi_around)
 from ledloc_gui.core.detection.segment import _otsu, find_seeds, flatten, to_8bit, to_gray
-from ledloc_gui.hardware.sim.clock import VirtualClock
-from ledloc_gui.hardware.sim.optics import CameraParams
-from ledloc_gui.hardware.sim.presets import StationConfig
+from ledloc_gui.hardware.sim.scenes import DETECTION_SCALE_UM_PER_PX, detection_station
 from ledloc_gui.hardware.sim.station import SimStation
-from ledloc_gui.hardware.sim.table import TableParams
-from ledloc_gui.hardware.sim.wafer import WaferSpec
 
-SCALE = 10.58                      # 25 mil chips are 60 x 52 px
+SCALE = DETECTION_SCALE_UM_PER_PX
 SIZE = (635 / SCALE, 550 / SCALE)
 
 
 # ---- scenes --------------------------------------------------------------------------------
 def sim_station(seed=1, wafer=None, **camera) -> SimStation:
-    cam = dict(width=400, height=300, scale_um_per_px=SCALE, alpha_deg=0.0, beta_deg=0.0, gamma_deg=0.0,
-               k1=0.0, blur_px=0.9, background=50.0, chip_level=150.0, read_noise=2.0,
-               electrons_per_level=0.0, vibration_um=0.0)
-    cam.update(camera)
-    w = dict(rotation_deg=0.0, rotation_jitter_deg=0.3, notched_fraction=0.0, dust_per_mm2=0.0,
-             missing_fraction=0.0, deformation_um=0.0)
-    w.update(wafer or {})
-    cfg = StationConfig(camera=CameraParams(**cam), table=TableParams(repeatability_um=0.0, ringing_um=0.0),
-                        wafer=WaferSpec(**w))
-    return SimStation(cfg, seed=seed, clock=VirtualClock())
+    return detection_station(seed, camera.pop("width", 400), camera.pop("height", 300), wafer, **camera)
 
 
 def sim_frame(seed=1, offset_um=(0.0, 0.0), wafer=None, **camera):

@@ -90,6 +90,15 @@ def refine(model: Model, uv, w, theta0, loss="linear", f_scale=1.0) -> np.ndarra
     return res.x
 
 
+def affine_start(uv: np.ndarray, w: np.ndarray, mirrored: bool):
+    """Linear least-squares affine fit read as (alpha, s, psi, ky, t): a start for the richer models."""
+    X = np.c_[uv, np.ones(len(uv))]
+    sol, *_ = np.linalg.lstsq(X, w, rcond=None)
+    A, t = sol[:2].T, sol[2]
+    a, s, psi, ky = decompose_linear(A @ MIRROR if mirrored else A)
+    return a, s, psi, ky, t
+
+
 def _mirrored(uv: np.ndarray, w: np.ndarray) -> bool:
     """Mirrored axes show as a negative determinant of the cross-covariance."""
     C = (w - w.mean(0)).T @ (uv - uv.mean(0))
@@ -200,11 +209,7 @@ class Affine(Model):
         return np.linalg.solve(self.matrix(th), (w - th[4:6]).T).T
 
     def initial(self, uv, w):
-        X = np.c_[uv, np.ones(len(uv))]
-        sol, *_ = np.linalg.lstsq(X, w, rcond=None)
-        A, t = sol[:2].T, sol[2]
-        B = A @ MIRROR if self.mirrored else A
-        a, s, psi, ky = decompose_linear(B)
+        a, s, psi, ky, t = affine_start(uv, w, self.mirrored)
         return np.array([a, s, psi, ky, t[0], t[1]])
 
     def typical(self, th):

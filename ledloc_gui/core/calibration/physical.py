@@ -13,9 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .geometry import (MIRROR, camera_axes, decompose_linear, distort, table_matrix,
-                       table_matrix_inv, undistort, wrap_angle)
-from .models import Model, _base_readable
+from .geometry import camera_axes, distort, table_matrix, table_matrix_inv, undistort, wrap_angle
+from .models import Model, _base_readable, affine_start
 
 
 class Physical(Model):
@@ -79,11 +78,7 @@ class Physical(Model):
 
     def initial(self, uv, w):
         # linear start: the affine fit read as (alpha, s, psi, ky, t), no tilt, no distortion
-        X = np.c_[uv, np.ones(len(uv))]
-        sol, *_ = np.linalg.lstsq(X, w, rcond=None)
-        A, t = sol[:2].T, sol[2]
-        B = A @ MIRROR if self.mirrored else A
-        a, s, psi, ky = decompose_linear(B)
+        a, s, psi, ky, t = affine_start(uv, w, self.mirrored)
         start = {"alpha": a, "scale": s, "beta": 0.0, "gamma": 0.0, "psi": psi, "ky": ky,
                  "tx": t[0], "ty": t[1], "k1": 0.0}
         return np.array([start[n] for n in self.param_names])

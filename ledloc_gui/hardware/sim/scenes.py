@@ -5,8 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from .clock import VirtualClock
-from .presets import preset
+from .optics import CameraParams
+from .presets import StationConfig, preset
 from .station import SimStation
+from .table import TableParams
+from .wafer import WaferSpec
+
+DETECTION_SCALE_UM_PER_PX = 10.58      # 25 mil chips (635 x 550 µm) are 60 x 52 px
 
 
 def single_chip_station(preset_name: str = "ideal", rotation_deg: float = 0.0, seed: int = 0, **camera) -> SimStation:
@@ -46,3 +51,19 @@ def random_view_offsets(st: SimStation, n: int, seed: int, fraction: float = 0.3
     p = st.camera
     half = np.array([p.width, p.height]) * p.scale_um_per_px * fraction
     return rng.uniform(-1, 1, (n, 2)) * half
+
+
+def detection_station(seed: int = 0, width: int = 1280, height: int = 1024, wafer: dict | None = None,
+                      **camera) -> SimStation:
+    """A still, untilted station with 60 x 52 px chips, white noise of 2 grey levels at contrast
+    100: the reference scene of the detection targets; keywords override camera and wafer."""
+    cam = dict(width=width, height=height, scale_um_per_px=DETECTION_SCALE_UM_PER_PX, alpha_deg=0.0,
+               beta_deg=0.0, gamma_deg=0.0, k1=0.0, blur_px=0.9, background=50.0, chip_level=150.0,
+               read_noise=2.0, electrons_per_level=0.0, vibration_um=0.0)
+    cam.update(camera)
+    w = dict(rotation_deg=0.0, rotation_jitter_deg=0.3, notched_fraction=0.0, dust_per_mm2=0.0,
+             missing_fraction=0.0, deformation_um=0.0)
+    w.update(wafer or {})
+    cfg = StationConfig(camera=CameraParams(**cam), table=TableParams(repeatability_um=0.0, ringing_um=0.0),
+                        wafer=WaferSpec(**w))
+    return SimStation(cfg, seed=seed, clock=VirtualClock())
