@@ -76,19 +76,7 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
         return _build_bundles(img, cx, cy, th, hw, hh, K, margin, bundle)
     H, W = img.shape
     f32, i32 = np.float32, np.int32
-    nx, ny, cst, hl, ox, oy, px, py = side_frames(cx, cy, th, hw, hh)
-    col = np.abs(ny) >= np.abs(nx)
-    nq = np.where(col, ny, nx)
-    h = np.abs(nq)
-    dirq = np.where(nq > 0, -1, 1)
-    mid_t = np.where(col, px + ox, py + oy)
-    b0 = -np.where(col, nx, ny) / nq
-    a0 = cst / nq + b0 * mid_t
-    # a profile slanted to the normal drifts along the side by sin(tilt) per step: keep its
-    # whole window clear of the neighbouring side
-    reach = np.maximum(hl - margin - K * np.sqrt(np.maximum(1.0 - h * h, 0.0)), 0.0) * h
-    tmax = np.where(col, W - 1, H - 1)
-    qmax = np.where(col, H - 1, W - 1)
+    col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh, K, margin)
     lo = np.ceil(mid_t - reach)
     lo = lo + np.maximum(np.ceil(-lo / stride), 0) * stride             # first slot inside the frame
     hi = np.minimum(np.floor(mid_t + reach), tmax)
@@ -123,9 +111,11 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     return Profiles(S, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K)
 
 
-def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> Profiles:
-    H, W = img.shape
-    f32, i32 = np.float32, np.int32
+def _side_lines(shape, cx, cy, th, hw, hh, K: int, margin: float):
+    """Each side as a line q = a0 + b0 t in its own axes (t along the side, q across it, on
+    the pixel axis nearest the normal), the sampling direction, and how far along it
+    profiles may reach."""
+    H, W = shape
     nx, ny, cst, hl, ox, oy, px, py = side_frames(cx, cy, th, hw, hh)
     col = np.abs(ny) >= np.abs(nx)
     nq = np.where(col, ny, nx)
@@ -134,9 +124,18 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
     mid_t = np.where(col, px + ox, py + oy)
     b0 = -np.where(col, nx, ny) / nq
     a0 = cst / nq + b0 * mid_t
+    # a profile slanted to the normal drifts along the side by sin(tilt) per step: keep its
+    # whole window clear of the neighbouring side
     reach = np.maximum(hl - margin - K * np.sqrt(np.maximum(1.0 - h * h, 0.0)), 0.0) * h
     tmax = np.where(col, W - 1, H - 1)
     qmax = np.where(col, H - 1, W - 1)
+    return col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy
+
+
+def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> Profiles:
+    H, W = img.shape
+    f32, i32 = np.float32, np.int32
+    col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh, K, margin)
     lo = np.maximum(np.ceil(mid_t - reach), 0)
     hi = np.minimum(np.floor(mid_t + reach), tmax)
     cnt = np.maximum(hi - lo + 1, 0)
