@@ -115,7 +115,7 @@ def rectangle(ln: Lines, t_offset, col, theta0, n: int):
     own offset through its weighted centroid. Returns a dict of (n,) arrays, and the
     (n, 4) absolute and σ-scaled deviations of the side angles from the common angle.
     """
-    a, b = ln.a, ln.b
+    b = ln.b
     tbar = ln.tbar + t_offset
     qbar = ln.a + b * ln.tbar
     px, py = np.where(col, tbar, qbar), np.where(col, qbar, tbar)
