@@ -28,6 +28,9 @@ from .positioning import ChipLost, ErrorSummary, Positioner, PositioningResult
 from .sorder import grid_chips, spread_chips
 
 
+GUIDE_PITCHES = 2.0     # how far out the first chip is when the plan would jump to the corners
+
+
 @dataclass
 class FlowSettings:
     nominal_scale_um_per_px: float
@@ -99,6 +102,9 @@ class CalibrationFlow:
         return self._map(uv) if callable(self._map) else self._map.pixel_to_table(uv)
 
     def _refit(self) -> None:
+        if len(self.uv) < 3:
+            self._map = self._through_origin() or self._map
+            return
         if len(self.uv) >= 3:
             try:
                 r = fit(np.array(self.uv), np.array(self.w), "similarity", robust=False, loo=False, stderr=False)
@@ -106,9 +112,40 @@ class CalibrationFlow:
             except CalibrationError:
                 pass    # keep the map we had: a degenerate set early on is no reason to stop
 
-    def _say(self, step: str, done: int, total: int) -> None:
+    def _through_origin(self):
+        """Rotation and scale from the first one or two chips: the map is held to w(0) = 0, so
+        one chip away from the localization point fixes both (as a complex factor w = c·uv)."""
+        uv = np.array(self.uv, float)
+        w = np.array(self.w, float)
+        zu, zw = uv[:, 0] + 1j * uv[:, 1], w[:, 0] + 1j * w[:, 1]
+        den = float(np.sum(np.abs(zu) ** 2))
+        if den < (0.5 * min(self.pos.ctx.chip_size_px)) ** 2:
+            return None             # a chip on the localization point says nothing about rotation
+        c = complex(np.sum(np.conj(zu) * zw) / den)
+
+        def m(q):
+            z = (np.asarray(q, float)[:, 0] + 1j * np.asarray(q, float)[:, 1]) * c
+            return np.column_stack([z.real, z.imag])
+        return m
+
+    def _guide_chip(self, uv_all: np.ndarray, plan: np.ndarray) -> int | None:
+        """A chip a couple of pitches out, visited first when the plan jumps from the centre
+        to the corners: with an unknown rotation of a few degrees the map's error grows with
+        the distance, and a near chip fixes the rotation well enough for the far ones."""
+        ctx = self.pos.ctx
+        pitch = min(ctx.pitch_px) if ctx.pitch_px else 1.25 * max(ctx.chip_size_px)
+        r = np.hypot(*uv_all.T)
+        far = r[plan][r[plan] > 0.5 * pitch]
+        if not len(far) or far.min() <= GUIDE_PITCHES * pitch * 1.5:
+            return None
+        free = np.setdiff1d(np.arange(len(uv_all)), plan)
+        if not len(free):
+            return None
+        return int(free[np.argmin(np.abs(r[free] - GUIDE_PITCHES * pitch))])
+
+    def _say(self, step: str, done: int, total: int, **data) -> None:
         self.cancel.check()
-        self.progress(Progress(step, done, total))
+        self.progress(Progress(step, done, total, data or None))
 
     # ---- collection ---------------------------------------------------------------------------
     def _image_at_origin(self):
@@ -116,17 +153,21 @@ class CalibrationFlow:
         origin = np.asarray(ctx.stage.position(), float)
         frame, det = self.pos.full_frame()
         ok = np.flatnonzero(det.usable)
-        return origin, det.centres[ok] - ctx.point, ok
+        return origin, det.centres[ok] - ctx.point, ok, frame
 
     def collect_chips(self) -> None:
         ctx = self.pos.ctx
         self._say("Looking for well-spread chips", 0, self.s.n_chips)
-        origin, uv_all, _ = self._image_at_origin()
+        origin, uv_all, _, frame = self._image_at_origin()
         size = ctx.camera.sensor_size
         idx = spread_chips(uv_all + ctx.point, self.s.n_chips, size, self.s.margin_px)
         idx = idx[np.argsort(np.hypot(*uv_all[idx].T))]      # nearest first, refitting as we go
+        guide = self._guide_chip(uv_all, idx)
+        if guide is not None:
+            idx = np.concatenate([[guide], idx])
+        self._say("Chips chosen", 0, len(idx), plan_px=uv_all[idx] + ctx.point, image=frame.image)
         for k, i in enumerate(idx):
-            self._say(f"Centring calibration chip {k + 1} of {len(idx)}", k, len(idx))
+            self._say(f"Centring calibration chip {k + 1} of {len(idx)}", k, len(idx), visit=k)
             pos = Positioner(ctx, self._current)
             r = pos.centre(uv_all[i], f"cal-{k + 1}", self.cancel, origin)
             # the correspondence: where the table went plus what is still needed, seen over a few frames
@@ -184,7 +225,7 @@ class CalibrationFlow:
     def verify(self, result: CalibrationResult, label: str, exclude_uv: np.ndarray | None = None,
                field_fraction: float = 1.0) -> Verification:
         ctx = self.pos.ctx
-        origin, uv_all, _ = self._image_at_origin()
+        origin, uv_all, _, frame = self._image_at_origin()
         exclude = set()
         if exclude_uv is not None and len(exclude_uv):
             d = np.linalg.norm(uv_all[:, None, :] - np.asarray(exclude_uv)[None, :, :], axis=2)
@@ -193,8 +234,9 @@ class CalibrationFlow:
                          field_fraction)
         positioner = Positioner(ctx, result.map.pixel_to_table)
         out = []
+        self._say(f"{label}: chips chosen", 0, len(idx), plan_px=uv_all[idx] + ctx.point, image=frame.image)
         for k, i in enumerate(idx):
-            self._say(f"{label}: chip {k + 1} of {len(idx)}", k, len(idx))
+            self._say(f"{label}: chip {k + 1} of {len(idx)}", k, len(idx), visit=k)
             r = positioner.centre(uv_all[i], f"{label}-{k + 1}", self.cancel, origin, self.s.frames_per_point)
             out.append(r)
             self.uv.append(uv_all[i])     # every verified chip is a fresh correspondence
@@ -213,26 +255,46 @@ class CalibrationFlow:
                    systematic_error_um=None if refine and model == "auto" else self.s.systematic_error_um,
                    working_distance_um=self.s.working_distance_um, radial=radial, image_size=(W, H))
 
+    # the flow's stages, which the guided recalibration runs one page at a time
+    def collect(self) -> None:
+        (self.collect_track if self.s.method == "track" else self.collect_chips)()
+
+    def solve_first(self) -> tuple[CalibrationResult, str]:
+        step1 = self._fit(self.s.first_model)
+        a = step1.params.get("alpha_deg", float("nan"))
+        return step1, (f"Step 1 ({step1.model}) on {len(self.uv)} chips: alpha = {a:.4f}°, "
+                       f"scale = {step1.params.get('scale_um_per_px', float('nan')):.5f} µm/px.")
+
+    def check(self, step1: CalibrationResult) -> tuple[Verification, bool, str]:
+        """Verify step 1 on chips not used to solve it; True when the tilts and the rest are needed."""
+        v1 = self.verify(step1, "Verification", np.array(self.uv))
+        b = self.s.systematic_error_um
+        if v1.max_error_um <= b:
+            return v1, False, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
+                               f"{b:.2f} µm: beta and gamma are not needed.")
+        return v1, True, (f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error "
+                          f"{b:.2f} µm: solving the tilts and the rest ({self.s.full_model}) on all "
+                          f"{len(self.uv)} correspondences.")
+
+    def solve_full(self) -> CalibrationResult:
+        # with the verification's 25 chips there are points enough to see lens distortion too
+        return self._fit(self.s.full_model, radial=True, refine=True)
+
+    def verify_again(self, result: CalibrationResult, label: str = "Second verification") -> Verification:
+        """Verify on chips none of the earlier stages used."""
+        return self.verify(result, label, np.array(self.uv), field_fraction=0.85)
+
     def run(self) -> FlowResult:
         s = self.s
-        (self.collect_track if s.method == "track" else self.collect_chips)()
-        step1 = self._fit(s.first_model)
-        a = step1.params.get("alpha_deg", float("nan"))
-        decisions = [f"Step 1 ({step1.model}) on {len(self.uv)} chips: alpha = {a:.4f}°, "
-                     f"scale = {step1.params.get('scale_um_per_px', float('nan')):.5f} µm/px."]
-        used = np.array(self.uv)
-        v1 = self.verify(step1, "Verification", used)
+        self.collect()
+        step1, said = self.solve_first()
+        decisions = [said]
+        v1, needs_full, said = self.check(step1)
+        decisions.append(said)
         res = FlowResult(step1, v1, budget_um=s.systematic_error_um, decisions=decisions)
-        if v1.max_error_um <= s.systematic_error_um:
-            decisions.append(f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
-                             f"{s.systematic_error_um:.2f} µm: beta and gamma are not needed.")
-        else:
-            decisions.append(f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error "
-                             f"{s.systematic_error_um:.2f} µm: solving the tilts and the rest "
-                             f"({s.full_model}) on all {len(self.uv)} correspondences.")
-            # with the verification's 25 chips there are points enough to see lens distortion too
-            step2 = self._fit(s.full_model, radial=True, refine=True)
-            v2 = self.verify(step2, "Second verification", np.array(self.uv), field_fraction=0.85)
+        if needs_full:
+            step2 = self.solve_full()
+            v2 = self.verify_again(step2)
             res.step2, res.verification2 = step2, v2
             decisions.append(f"Step 2 ({step2.model}): verification max error {v2.max_error_um:.2f} µm, "
                              f"RMS {v2.rms_error_um:.2f} µm.")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 
 class Cancelled(Exception):
@@ -38,6 +38,7 @@ class Progress:
     step: str          # what is being done, in plain words
     done: int
     total: int
+    data: dict[str, Any] | None = None   # what a view may show: the planned chips, the one being visited
 
     @property
     def fraction(self) -> float:
