@@ -50,3 +50,23 @@ def result_text(res, predictions=None) -> str:
         lines.append("predictions (x_um, y_um):")
         lines += [f"  {x:.3f} {y:.3f}" for x, y in np.asarray(predictions)]
     return "\n".join(lines)
+
+
+def edge_effects(res, image_size: tuple[int, int]) -> dict[str, float]:
+    """What each fitted parameter's uncertainty means at the field edge: the largest table
+    displacement (µm) a one-sigma change of that parameter alone makes at the corners and
+    mid-sides of the image. Empty when the fit has no covariance (no redundancy)."""
+    from .fit import _field_corners, _jacobian
+
+    if res.cov is None:
+        return {}
+    model, th = res.map.model, res.map.theta
+    corners = _field_corners(model, None, image_size)
+    J = _jacobian(model, th, corners).reshape(len(corners), 2, len(th))
+    sig = np.sqrt(np.clip(np.diag(res.cov), 0.0, None))
+    out = {}
+    for j, name in enumerate(model.param_names):
+        if name in ("tx", "ty"):
+            continue        # the map is anchored at the localization point: offsets do not reach the edge
+        out[name] = float(np.max(np.linalg.norm(J[:, :, j], axis=1)) * sig[j])
+    return out

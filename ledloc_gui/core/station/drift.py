@@ -85,3 +85,15 @@ class DriftWatch:
             st.message = (f"Calibration holds: drift at the field corner {edge_err:.2f} ± {edge_sig:.2f} µm "
                           f"over the last {n} chips (budget {self.budget_um:.1f} µm).")
         return st
+
+
+def where_to_recalibrate(st: DriftStatus) -> tuple[str, str]:
+    """The wizard step a drift calls for, and why in plain words: a changed scale means the
+    zoom or focus moved (refocus and measure again); a turn alone leaves the budget valid."""
+    rot = abs(np.deg2rad(st.alpha_drift_deg or 0.0))
+    scale = abs(st.scale_drift or 0.0)
+    if scale > rot:
+        return "focus", (f"The scale has changed by {(st.scale_drift or 0) * 1e6:+.0f} ppm since the last calibration: "
+                         "the zoom or the focus has moved. Check the focus first, then measure and calibrate again.")
+    return "collect", (f"The camera has turned by {st.alpha_drift_deg or 0:+.3f}° since the last calibration. "
+                       "The error budget measured before still holds, so the wizard starts by collecting chips.")

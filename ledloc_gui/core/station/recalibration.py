@@ -1,0 +1,272 @@
+"""The guided recalibration after a wafer swap, one stage at a time (the wizard's work).
+
+Stages: image repeatability, table repeatability and the error budget they give, collect
+correspondences, solve alpha and compensate (then the tilts and the rest only if the check
+misses the budget), verify on 25 other chips, save. Redoing a stage clears every later one.
+Nothing is written until `save`: a cancel or a fault anywhere keeps the previous profile
+and budget.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..calibration import CalibrationResult
+from ..calibration.report import edge_effects, result_dict
+from ..calibration.profile import _clean
+from ..files import write_atomic, write_json_atomic
+from ..results import ChipRecord, Run
+from .analysis import ErrorBudget, ImageRepeatability, TableRepeatability
+from .calibration_flow import CalibrationFlow, FlowSettings, Verification, centring_displacement
+from .control import CancelToken, Cancelled, ProgressFn, no_progress
+from .positioning import anchored
+
+STAGES = ("image", "table", "collect", "solve", "verify")
+
+
+@dataclass
+class Solution:
+    step1: CalibrationResult
+    check: Verification              # step 1 verified on chips not used to solve it
+    needs_full: bool
+    step2: CalibrationResult | None
+    decisions: list[str]
+
+    @property
+    def final(self) -> CalibrationResult:
+        return self.step2 if self.step2 is not None else self.step1
+
+
+class Recalibration:
+    def __init__(self, station, frames: int = 10, returns: int = 10):
+        self.station = station
+        self.frames = frames
+        self.returns = returns
+        self.previous = station.profile       # the map before this recalibration (None: nominal)
+        self.image: ImageRepeatability | None = None
+        self.table: TableRepeatability | None = None
+        self.budget: ErrorBudget | None = None
+        self.flow: CalibrationFlow | None = None
+        self.collected = 0                    # correspondences from the collect stage
+        self.solution: Solution | None = None
+        self.verification: Verification | None = None
+        self.saved_path: Path | None = None
+        self.started = time.time()
+
+    # ---- state --------------------------------------------------------------------------------
+    def clear_from(self, stage: str) -> None:
+        """Redoing a stage makes every later result stale."""
+        later = STAGES[STAGES.index(stage):]
+        if "image" in later:
+            self.image = None
+        if "table" in later:
+            self.table = self.budget = None
+        if "collect" in later:
+            self.flow, self.collected = None, 0
+        if "solve" in later:
+            self.solution = None
+        if "verify" in later:
+            self.verification = None
+        self.saved_path = None
+
+    def done(self, stage: str) -> bool:
+        return {"image": self.image, "table": self.budget, "collect": self.flow if self.collected else None,
+                "solve": self.solution, "verify": self.verification}[stage] is not None
+
+    @property
+    def budget_um(self) -> float:
+        """The measured budget of this session, else the one the station already had."""
+        return self.budget.systematic_error_um if self.budget is not None else self.station.systematic_error_um
+
+    @property
+    def budget_source(self) -> str:
+        if self.budget is not None:
+            return "measured now"
+        return "measured earlier on this station" if self.station.budget_measured else "the recipe's default"
+
+    @property
+    def passed(self) -> bool:
+        return self.verification is not None and self.verification.max_error_um <= self.budget_um
+
+    def _old_map(self, uv: np.ndarray) -> np.ndarray:
+        if self.previous is not None:
+            return self.previous.pixel_to_table(uv)
+        return self.station.recipe.nominal_scale_um_per_px * np.asarray(uv, float)
+
+    # ---- stages -------------------------------------------------------------------------------
+    def measure_image(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
+        self.clear_from("image")
+        self.image = self.station.image_repeatability(self.frames, progress, cancel)
+        return self.image
+
+    def measure_table(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
+        self.clear_from("table")
+        img_sigma = self.image.sigma_um if self.image is not None else 0.0
+        self.table = self.station.table_repeatability(self.returns, img_sigma, progress, cancel)
+        img = self.image.sigma_um if self.image is not None else 0.0
+        self.budget = ErrorBudget(img, self.table.sigma_um, self.station.recipe.table_accuracy_um)
+        return self.budget
+
+    def collect(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> None:
+        self.clear_from("collect")
+        st = self.station
+        fs = FlowSettings(st.recipe.nominal_scale_um_per_px, self.budget_um,
+                          working_distance_um=st.working_distance_um)
+        flow = CalibrationFlow(st.positioner(), fs, self.previous, progress, cancel)
+        self._run(flow.collect)
+        self.flow, self.collected = flow, len(flow.uv)
+
+    def _prepare(self, progress, cancel) -> CalibrationFlow:
+        """The collected correspondences only, with this run's progress and cancel."""
+        f = self.flow
+        if f is None:
+            raise RuntimeError("collect the chips first")
+        del f.uv[self.collected:], f.w[self.collected:]
+        f.progress = progress
+        f.cancel = cancel or CancelToken()
+        f.cancel.on_cancel.append(self.station.stage.stop)
+        f.s.systematic_error_um = self.budget_um
+        return f
+
+    def solve(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> Solution:
+        """Alpha and scale from the collected chips, checked on 25 others; the tilts and the
+        rest only when the check misses the budget (the paper's Fig. 15)."""
+        self.clear_from("solve")
+        f = self._prepare(progress, cancel)
+        step1, said = f.solve_first()
+        check, needs_full, said2 = self._run(lambda: f.check(step1))
+        decisions = [said, said2]
+        step2 = f.solve_full() if needs_full else None
+        if step2 is not None:
+            decisions.append(f"Step 2 chose the {step2.model} model"
+                             + (f" ({step2.selection['reason']})." if step2.selection else "."))
+        self.solution = Solution(step1, check, needs_full, step2, decisions)
+        self.used = len(f.uv)
+        return self.solution
+
+    def verify(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> Verification:
+        if self.solution is None:
+            raise RuntimeError("solve the calibration first")
+        self.clear_from("verify")
+        f = self._prepare(progress, cancel)
+        # keep the check's chips in the list so the final verification uses others
+        check = self.solution.check
+        for r in check.results:
+            f.uv.append(np.asarray(r.uv_px, float))
+            f.w.append(centring_displacement(r))
+        self.verification = self._run(lambda: f.verify_again(self.solution.final, "Final verification"))
+        return self.verification
+
+    def _run(self, fn):
+        """Record a fault or cancel in the results store, as the station's own jobs do."""
+        try:
+            return fn()
+        except BaseException as exc:
+            status = "cancelled" if isinstance(exc, Cancelled) else "failed"
+            self.station._record(Run("calibration", self.station.recipe.name, status=status, started=self.started,
+                                     note=f"guided recalibration: {exc}; the previous profile is kept"))
+            raise
+
+    # ---- before and after ---------------------------------------------------------------------
+    def before_errors_um(self, v: Verification) -> np.ndarray:
+        """The error the previous profile (or the nominal scale) would have made on the same
+        chips: its prediction minus the displacement that really centred each one."""
+        uv = np.array([r.uv_px for r in v.results], float)
+        need = np.array([centring_displacement(r) for r in v.results])
+        return anchored(self._old_map)(uv) - need
+
+    def parameter_table(self, res: CalibrationResult) -> list[dict[str, Any]]:
+        """Each estimated parameter with its uncertainty and what that means at the field edge."""
+        effects = edge_effects(res, self.station.camera.sensor_size)
+        readable_for = {"alpha": "alpha_deg", "scale": "scale_um_per_px", "beta": "beta_deg",
+                        "gamma": "gamma_deg", "psi": "nonorthogonality_deg", "ky": "y_scale_ratio",
+                        "k1": "k1"}
+        rows = []
+        for name, um in effects.items():
+            key = readable_for.get(name, name)
+            rows.append({"name": key, "value": res.params.get(key), "stderr": res.stderr.get(key),
+                         "edge_effect_um": um})
+        return rows
+
+    # ---- save and report ----------------------------------------------------------------------
+    def save(self) -> Path:
+        """Make the verified profile the recipe's active one (and keep the budget measured)."""
+        if self.verification is None or self.solution is None:
+            raise RuntimeError("verify the calibration before saving it")
+        if not self.passed:
+            raise RuntimeError(f"the verification missed the error budget ({self.verification.max_error_um:.2f} µm "
+                               f"> {self.budget_um:.2f} µm); the profile is not saved")
+        st, v, final = self.station, self.verification, self.solution.final
+        if self.budget is not None:
+            st.profiles.save_budget(self.budget.as_dict())
+            st.systematic_error_um = self.budget.systematic_error_um
+            st.budget_measured = True
+            st.drift.budget_um = self.budget.systematic_error_um
+        self.saved_path = st.profiles.save(final, note="; ".join(self.solution.decisions), verification=v.as_dict())
+        st.profile = final.map
+        st.drift.reset()
+        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in v.results]
+        st._record(Run("calibration", st.recipe.name, final.model, params=final.params,
+                       summary={"passed": True, "max_error_um": v.max_error_um, "rms_error_um": v.rms_error_um,
+                                "decisions": self.solution.decisions, "guided": True},
+                       chips=chips, started=self.started, status="ok"))
+        return self.saved_path
+
+    def report(self) -> dict[str, Any]:
+        st = self.station
+        d: dict[str, Any] = {"recipe": st.recipe.to_dict(), "made": time.strftime("%Y-%m-%d %H:%M:%S"),
+                             "budget_um": self.budget_um, "budget_source": self.budget_source}
+        if self.image is not None:
+            d["image_repeatability"] = self.image.as_dict()
+        if self.table is not None:
+            d["table_repeatability"] = self.table.as_dict()
+        if self.budget is not None:
+            d["budget"] = self.budget.as_dict()
+        if self.solution is not None:
+            s = self.solution
+            d["step1"] = result_dict(s.step1)
+            d["check"] = s.check.as_dict()
+            d["step2"] = result_dict(s.step2) if s.step2 is not None else None
+            d["decisions"] = s.decisions
+            d["parameters"] = self.parameter_table(s.final)
+        if self.verification is not None:
+            v = self.verification
+            d["verification"] = {**v.as_dict(), "before_errors": self.before_errors_um(v).tolist(),
+                                 "passed": self.passed}
+        if self.saved_path is not None:
+            d["profile"] = str(self.saved_path)
+        return d
+
+    def chips_csv(self) -> str:
+        """One row per verified chip: where it was, the error before (old profile) and after."""
+        out = io.StringIO()
+        wr = csv.writer(out)
+        wr.writerow(["chip", "u_px", "v_px", "before_x_um", "before_y_um", "after_x_um", "after_y_um"])
+        v = self.verification
+        if v is not None:
+            before = self.before_errors_um(v)
+            for r, b in zip(v.results, before):
+                e = r.positioning_error_um
+                wr.writerow([r.chip, f"{r.uv_px[0]:.3f}", f"{r.uv_px[1]:.3f}", f"{b[0]:.3f}", f"{b[1]:.3f}",
+                             f"{e[0]:.3f}", f"{e[1]:.3f}"])
+        return out.getvalue()
+
+    def write_report(self, folder: str | Path, png: bytes | None = None, stem: str | None = None) -> list[Path]:
+        """report.json, report.csv (and the plots as PNG) in folder, each written atomically."""
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        stem = stem or f"recalibration-{self.station.recipe.name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        paths = [folder / f"{stem}.json", folder / f"{stem}.csv"]
+        write_json_atomic(paths[0], _clean(self.report()))
+        write_atomic(paths[1], self.chips_csv().encode("utf-8"))
+        if png is not None:
+            paths.append(folder / f"{stem}.png")
+            write_atomic(paths[2], png)
+        return paths
