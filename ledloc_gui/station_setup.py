@@ -5,6 +5,7 @@ Shared by ``ledloc station`` and the desktop application so both run the same st
 
 from __future__ import annotations
 
+from .core.recipe_store import RecipeStore
 from .core.recipes import SHIPPED, ProfileStore, Recipe
 from .core.results import ResultsStore
 from .core.settings import data_dir
@@ -18,9 +19,10 @@ def recipe_for(devices: Devices, name: str | None = None) -> Recipe:
     nominal scale and table accuracy come from its lens and table data sheets."""
     st = devices.station
     if name:
-        if name not in SHIPPED:
-            raise ValueError(f"unknown recipe {name!r}; known: {', '.join(SHIPPED)}")
-        recipe = SHIPPED[name]
+        try:
+            recipe = RecipeStore().get(name)
+        except KeyError as exc:
+            raise ValueError(str(exc).strip('"')) from None
     else:
         recipe = SHIPPED.get(st.wafer.spec.chip.name, SHIPPED["25mil"]) if st is not None else SHIPPED["25mil"]
     if st is not None:

@@ -73,7 +73,7 @@ class RecipeStore:
     def get(self, name: str) -> Recipe:
         recipes = self.all()
         if name not in recipes:
-            raise KeyError(f"no recipe named {name!r}; known: {', '.join(recipes)}")
+            raise KeyError(f"unknown recipe {name!r}; known: {', '.join(recipes)}")
         return recipes[name]
 
     def save(self, recipe: Recipe) -> Path:

@@ -27,6 +27,7 @@ DEFAULTS: dict[str, Any] = {
         "stage_options": {},
         "preset": "default",
         "seed": 0,
+        "recipe": "",
     },
     "ui": {
         "geometry": "",
