@@ -14,6 +14,7 @@ from ..core.station.control import CancelToken, Cancelled, Progress
 
 class Job(QtCore.QObject):
     progress = QtCore.Signal(str, float)     # what is being done, fraction done
+    progressed = QtCore.Signal(object)       # the whole Progress, with what a view may show
     finished = QtCore.Signal(object)         # the job's return value
     failed = QtCore.Signal(str)              # a plain-words message
     cancelled = QtCore.Signal()
@@ -24,6 +25,7 @@ class Job(QtCore.QObject):
         self.name = name
         self.fn = fn
         self.token = CancelToken()
+        self.exception: BaseException | None = None    # what failed, for a page that advises on it
         self._thread = threading.Thread(target=self._run, name=f"job-{name}", daemon=True)
 
     def start(self) -> None:
@@ -34,10 +36,11 @@ class Job(QtCore.QObject):
 
     def _run(self) -> None:
         try:
-            out = self.fn(lambda p: self.progress.emit(p.step, p.fraction), self.token)
+            out = self.fn(self._progress, self.token)
         except Cancelled:
             self.cancelled.emit()
         except Exception as exc:
+            self.exception = exc
             if self.token.cancelled:
                 # the stop that cancel sent ended the move in progress: that is the cancel, not a fault
                 self.cancelled.emit()
@@ -51,6 +54,10 @@ class Job(QtCore.QObject):
             self.failed.emit(f"{self.name}: {msg}")
         else:
             self.finished.emit(out)
+
+    def _progress(self, p: Progress) -> None:
+        self.progress.emit(p.step, p.fraction)
+        self.progressed.emit(p)
 
     def join(self, timeout: float) -> bool:
         self._thread.join(timeout)

@@ -10,8 +10,10 @@ from ..core.settings import Settings
 from ..hardware.acquisition import FrameGrabber
 from ..core.station.live import LiveDetector
 from ..hardware.devices import Devices, open_devices
+from ..hardware.sim.camera import SimCamera
 from ..station_setup import build_station
 from .keyjog import KeyJogFilter
+from .calibration_menu import CalibrationActions
 from .camera_panel import CameraPanel
 from .error_plots import ErrorComparison
 from .hardware_dialog import HardwareDialog
@@ -65,6 +67,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.resizeDocks([self.stage_dock], [300], QtCore.Qt.Orientation.Horizontal)
         build_menus(self)
         self._build_status_bar()
+        self.calibration = CalibrationActions(self)
 
         self.key_jog = KeyJogFilter(None, self)
         QtWidgets.QApplication.instance().installEventFilter(self.key_jog)
@@ -94,7 +97,7 @@ class MainWindow(QtWidgets.QMainWindow):
             self.stage.error.connect(self.report)
             self.stage.status.connect(self._show_stage_status)
         self.camera_panel.set_camera(devices.camera)
-        self.grabber = FrameGrabber(devices.camera)
+        self.grabber = FrameGrabber(devices.camera, paced=isinstance(devices.camera, SimCamera))
         self.grabber.start()
         try:
             self.station = build_station(devices, self.settings.data["hardware"].get("recipe") or None)
@@ -119,6 +122,9 @@ class MainWindow(QtWidgets.QMainWindow):
         """Stop the table, join the device threads, close the devices (or only the camera's side)."""
         self._timer.stop()
         self._status_timer.stop()
+        wiz = getattr(getattr(self, "calibration", None), "wizard", None)
+        if wiz is not None and wiz.isVisible():
+            wiz.reject()         # it works on the devices about to close
         self.actions_.shutdown(1.0)
         if close_stage:
             self.stage.shutdown(0.5)
@@ -322,10 +328,37 @@ class MainWindow(QtWidgets.QMainWindow):
             self.calibration_label.setText("NOT calibrated (nominal scale)")
             self.calibration_label.setStyleSheet("color: #ef6c00; font-weight: bold;")
         d = st.drift_status()
-        self.drift_label.setText("RECALIBRATE: calibration drifted" if d.recalibrate else "")
+        self.drift_label.setText("calibration drifted" if d.recalibrate else "")
         self.drift_label.setStyleSheet("color: #c62828; font-weight: bold;" if d.recalibrate else "")
+        self.calibration.show_drift(d.recalibrate)
         if d.recalibrate:
-            self.report(d.message)
+            self.report(d.message + " Press RECALIBRATE… in the status bar to open the wizard.")
+
+    # ---- the wizard's host ----------------------------------------------------------------------
+    def use_recipe(self, name: str) -> None:
+        """Rebuild the station for another recipe (its profiles and budget) and remember it."""
+        station = build_station(self.devices, name)
+        if self.station is not None and self.station.results is not None:
+            self.station.results.close()
+        self.station = station
+        for m in station.messages:
+            self.report(m)
+        self.live_detector.chip_size_px = station.ctx.chip_size_px
+        self.settings.data["hardware"]["recipe"] = name
+        try:
+            self.settings.save()
+        except OSError as exc:
+            self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
+        self.report(f"Recipe {name}: chip {station.recipe.chip_width_um:g} x {station.recipe.chip_height_um:g} µm.")
+        self.update_station_status()
+
+    def recalibrated(self, session) -> None:
+        self.calibration.recalibrated(session)
+        v = session.verification
+        self.report(f"Calibration wizard: profile {session.saved_path.name} saved and active "
+                    f"({session.solution.final.model}, verified max {v.max_error_um:.2f} µm, budget "
+                    f"{session.budget_um:.2f} µm).")
+        self.update_station_status()
 
     def _update_status(self) -> None:
         self.fps_label.setText(f"camera {self.grabber.fps():.0f} fps")

@@ -23,24 +23,31 @@ class StationActions(QtCore.QObject):
         return self.job is not None and self.job.running
 
     def _start(self, name: str, fn, done) -> bool:
+        return self.run_job(name, fn, done) is not None
+
+    def run_job(self, name: str, fn, done, failed=None, cancelled=None, progress=None) -> Job | None:
+        """Run fn(progress, cancel) as the window's one job (STOP cancels it); None if refused.
+        failed/cancelled/progress default to the window's messages and progress bar."""
         if self.busy:
             self.w.report(f"{self.job.name} is still running; wait for it or press STOP.")
-            return False
+            return None
         if self.w.station is None:
             self.w.report("The station is not ready (see the messages).")
-            return False
+            return None
         self.w.grabber.pause()
         job = Job(name, fn, self)
         job.progress.connect(self.w.show_progress)
+        if progress is not None:
+            job.progressed.connect(progress)
         job.finished.connect(done)
-        job.failed.connect(self.w.report)
-        job.cancelled.connect(lambda: self.w.report(f"{name} cancelled; the table was stopped."))
+        job.failed.connect(failed or self.w.report)
+        job.cancelled.connect(cancelled or (lambda: self.w.report(f"{name} cancelled; the table was stopped.")))
         for sig in (job.finished, job.failed, job.cancelled):
             sig.connect(self._ended)
         self.job = job
         self.w.show_progress(name, 0.0)
         job.start()
-        return True
+        return job
 
     def _ended(self, *_):
         self.w.grabber.resume()

@@ -1,0 +1,72 @@
+"""The Calibration menu: the wizard, the model comparison of the last calibration, and the
+drift warning in the status bar that opens the wizard at the step the drift calls for."""
+
+from __future__ import annotations
+
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from ..core.station.drift import where_to_recalibrate
+
+
+class CalibrationActions(QtCore.QObject):
+    def __init__(self, win):
+        super().__init__(win)
+        self.w = win
+        self.wizard = None
+        self.last_session = None
+        menu = win.menuBar().addMenu("&Calibration")
+        wiz = menu.addAction("Calibration &wizard…")
+        wiz.setShortcut(QtGui.QKeySequence("Ctrl+K"))
+        wiz.triggered.connect(lambda: self.open_wizard())
+        self.compare_action = menu.addAction("&Compare models on the last calibration…")
+        self.compare_action.setEnabled(False)
+        self.compare_action.triggered.connect(self.compare_last)
+        self.drift_button = QtWidgets.QPushButton("RECALIBRATE…")
+        self.drift_button.setStyleSheet("color: #c62828; font-weight: bold;")
+        self.drift_button.setToolTip("The calibration has drifted: open the wizard where the drift calls for")
+        self.drift_button.setVisible(False)
+        self.drift_button.clicked.connect(self.open_for_drift)
+        win.statusBar().addPermanentWidget(self.drift_button)
+
+    def open_wizard(self, start: str | None = None, reason: str = ""):
+        from .wizard import CalibrationWizard
+
+        if self.wizard is not None and self.wizard.isVisible():
+            self.wizard.raise_()
+            return self.wizard
+        if self.w.station is None:
+            self.w.report("The station is not ready (see the messages); the wizard needs it.")
+            return None
+        if self.w.actions_.busy:
+            self.w.report(f"{self.w.actions_.job.name} is still running; wait for it or press STOP.")
+            return None
+        self.wizard = CalibrationWizard(self.w, start, reason)
+        self.wizard.open()
+        return self.wizard
+
+    def open_for_drift(self):
+        step, why = where_to_recalibrate(self.w.station.drift_status())
+        return self.open_wizard(step, why)
+
+    def show_drift(self, recalibrate: bool) -> None:
+        self.drift_button.setVisible(recalibrate)
+
+    def recalibrated(self, session) -> None:
+        self.last_session = session
+        self.compare_action.setEnabled(session.flow is not None)
+
+    def compare_last(self):
+        from .model_comparison import ModelComparisonDialog
+
+        s = self.last_session
+        if s is None or s.flow is None:
+            self.w.report("No calibration made in this session yet: run the calibration wizard first.")
+            return None
+        st = s.station
+        dlg = ModelComparisonDialog(self.w)
+        dlg.compare(s.flow.uv, s.flow.w, st.recipe.nominal_scale_um_per_px, s.budget_um, st.ctx.point,
+                    st.camera.sensor_size, st.working_distance_um,
+                    chosen=s.solution.final.model if s.solution else None)
+        dlg.open()
+        self.dialog = dlg
+        return dlg

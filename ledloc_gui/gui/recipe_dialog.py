@@ -1,0 +1,68 @@
+"""A new chip type: the sizes a recipe needs, checked before anything is saved."""
+
+from __future__ import annotations
+
+from PySide6 import QtWidgets
+
+from ..core.recipes import Recipe
+
+
+def _spin(value: float, suffix: str, decimals: int = 1, top: float = 100_000.0) -> QtWidgets.QDoubleSpinBox:
+    s = QtWidgets.QDoubleSpinBox()
+    s.setRange(0.0, top)        # impossible values are allowed here and explained on OK
+    s.setDecimals(decimals)
+    s.setValue(value)
+    s.setSuffix(suffix)
+    return s
+
+
+class RecipeDialog(QtWidgets.QDialog):
+    """Fill in a recipe; OK only when it makes sense. `recipe` holds it afterwards."""
+
+    def __init__(self, base: Recipe, taken: list[str], parent: QtWidgets.QWidget | None = None):
+        super().__init__(parent)
+        self.setWindowTitle("New recipe")
+        self.taken = set(taken)
+        self.recipe: Recipe | None = None
+        form = QtWidgets.QFormLayout(self)
+        self.name = QtWidgets.QLineEdit("")
+        self.name.setPlaceholderText("e.g. 30mil-blue")
+        self.chip_w = _spin(base.chip_width_um, " µm")
+        self.chip_h = _spin(base.chip_height_um, " µm")
+        self.pitch_x = _spin(base.pitch_x_um, " µm")
+        self.pitch_y = _spin(base.pitch_y_um, " µm")
+        self.scale = _spin(base.nominal_scale_um_per_px, " µm/px", 4, 1000.0)
+        self.accuracy = _spin(base.table_accuracy_um, " µm", 2, 1000.0)
+        self.exposure = _spin(base.exposure_ms or 0.0, " ms", 2, 1000.0)
+        self.exposure.setSpecialValueText("camera's own")
+        self.gain = _spin(base.gain or 0.0, " ×", 2, 16.0)
+        self.gain.setSpecialValueText("camera's own")
+        for label, w in (("Name", self.name), ("Chip width", self.chip_w), ("Chip height", self.chip_h),
+                         ("Pitch X (chip to chip)", self.pitch_x), ("Pitch Y", self.pitch_y),
+                         ("Lens scale (nominal)", self.scale), ("Table accuracy (data sheet)", self.accuracy),
+                         ("Exposure", self.exposure), ("Gain", self.gain)):
+            form.addRow(label, w)
+        self.problem = QtWidgets.QLabel("")
+        self.problem.setWordWrap(True)
+        self.problem.setStyleSheet("color: #c62828;")
+        form.addRow(self.problem)
+        buttons = QtWidgets.QDialogButtonBox(QtWidgets.QDialogButtonBox.StandardButton.Ok
+                                             | QtWidgets.QDialogButtonBox.StandardButton.Cancel)
+        buttons.accepted.connect(self.accept)
+        buttons.rejected.connect(self.reject)
+        form.addRow(buttons)
+
+    def accept(self) -> None:
+        name = self.name.text().strip()
+        if name in self.taken:
+            self.problem.setText(f"A recipe named {name!r} exists already: choose another name.")
+            return
+        try:
+            self.recipe = Recipe(name, self.chip_w.value(), self.chip_h.value(), self.pitch_x.value(),
+                                 self.pitch_y.value(), self.scale.value(),
+                                 table_accuracy_um=self.accuracy.value(),
+                                 exposure_ms=self.exposure.value() or None, gain=self.gain.value() or None)
+        except ValueError as exc:
+            self.problem.setText(f"This recipe cannot be used: {exc}. Nothing was saved.")
+            return
+        super().accept()

@@ -1,0 +1,5 @@
+"""The guided recalibration after a wafer swap."""
+
+from .wizard import PAGES, CalibrationWizard
+
+__all__ = ["CalibrationWizard", "PAGES"]

@@ -1,0 +1,247 @@
+"""The calibration pages: collect, solve (alpha first, the tilts only if needed), verify, save."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from ...core.settings import data_dir
+from ..error_plots import ErrorComparison
+from .chip_map import ChipMap
+from .work_page import WorkPage
+
+
+def _verdict(label: QtWidgets.QLabel, ok: bool, text: str) -> None:
+    label.setText(text)
+    label.setStyleSheet(f"font-size: 15px; font-weight: bold; color: {'#2e7d32' if ok else '#c62828'};")
+
+
+class CollectPage(WorkPage):
+    stage = "collect"
+    start_text = "Collect the chips"
+    again_text = "Collect again"
+
+    def __init__(self, wizard):
+        super().__init__(wizard, "5. Collect",
+                         "The table centres five well-spread chips of one image, nearest to the crosshair first "
+                         "(the map is refined after each, so even a large rotation after the swap cannot make it "
+                         "centre a neighbour). Each gives a pair: where the chip was in the image, and the table "
+                         "move that centred it.")
+        self.map = ChipMap()
+        self.body.insertWidget(0, self.map, 1)
+
+    def work(self, progress, cancel):
+        return self.session.collect(progress, cancel)
+
+    def on_progress(self, p) -> None:
+        d = p.data or {}
+        if "plan_px" in d:
+            self.map.set_plan(d.get("image"), d["plan_px"])
+        elif "visit" in d:
+            self.map.visit(d["visit"])
+
+    def show_result(self) -> None:
+        s = self.session
+        if not s.done("collect"):
+            self.result_label.setText("")
+            return
+        self.map.finish()
+        self.result_label.setText(f"{s.collected} chips collected.")
+
+
+class SolvePage(WorkPage):
+    stage = "solve"
+    start_text = "Solve and check"
+    again_text = "Solve again"
+
+    def __init__(self, wizard):
+        super().__init__(wizard, "6. Solve",
+                         "First the camera rotation alpha and the scale are solved from the collected chips and "
+                         "compensated. The result is checked by positioning 25 other chips: if the largest error "
+                         "stays inside the error budget, that is the calibration. Only if it does not are the "
+                         "tilts beta and gamma (and lens distortion) solved as well, because they matter far less "
+                         "than alpha and need more points to be seen at all.")
+        self.compare = QtWidgets.QPushButton("Compare models…")
+        self.compare.setToolTip("The same pairs fitted by the common, the paper's and the chosen model")
+        self.compare.clicked.connect(self.wiz.compare_models)
+        self.compare.setEnabled(False)
+        self.options.addStretch(1)
+        self.options.addWidget(self.compare)
+
+    def work(self, progress, cancel):
+        return self.session.solve(progress, cancel)
+
+    def show_result(self) -> None:
+        s = self.session
+        self.compare.setEnabled(s.solution is not None)
+        if s.solution is None:
+            self.result_label.setText("")
+            return
+        sol = s.solution
+        c = sol.check
+        rows = [f"<b>Alpha = {sol.step1.params['alpha_deg']:.4f}° ± {sol.step1.stderr.get('alpha_deg') or 0:.4f}°, "
+                f"scale = {sol.step1.params['scale_um_per_px']:.5f} µm/px</b>",
+                _param_table(s.parameter_table(sol.step1)),
+                f"Check on {len(c.errors_um)} other chips: max error {c.max_error_um:.2f} µm, RMS "
+                f"{c.rms_error_um:.2f} µm, against the budget of {s.budget_um:.2f} µm ({s.budget_source})."]
+        if sol.needs_full:
+            rows.append("<b>The check misses the budget, so beta, gamma and the rest were solved too:</b> "
+                        f"model {sol.step2.model}.")
+            rows.append(_param_table(s.parameter_table(sol.step2)))
+        else:
+            rows.append("<b>Within the budget: beta and gamma are not needed.</b> Solving them from so few points "
+                        "would add their noise to every move.")
+        self.result_label.setText("<br>".join(rows))
+
+
+PLAIN_NAMES = {"alpha_deg": "alpha, camera rotation (°)", "scale_um_per_px": "scale (µm/px)",
+               "beta_deg": "beta, tilt about x (°)", "gamma_deg": "gamma, tilt about y (°)",
+               "nonorthogonality_deg": "table axes out of square (°)", "y_scale_ratio": "y scale / x scale",
+               "k1": "lens distortion k1"}
+
+
+def _param_table(rows) -> str:
+    cells = "".join(
+        f"<tr><td>{PLAIN_NAMES.get(r['name'], r['name'])}</td><td>{_num(r['value'])}</td><td>± {_num(r['stderr'])}</td>"
+        f"<td>{r['edge_effect_um']:.3f} µm</td></tr>" for r in rows)
+    return ("<table cellspacing='6'><tr><th align='left'>parameter</th><th>value</th><th>uncertainty</th>"
+            f"<th>what ±1 uncertainty moves at the field edge</th></tr>{cells}</table>")
+
+
+def _num(v) -> str:
+    return "—" if v is None else f"{v:.5g}"
+
+
+class VerifyPage(WorkPage):
+    stage = "verify"
+    start_text = "Verify on 25 chips"
+    again_text = "Verify again"
+
+    def __init__(self, wizard):
+        super().__init__(wizard, "7. Verify",
+                         "The new calibration positions 25 chips none of the earlier steps used, in S order. "
+                         "Left: the error the old calibration would have made on them; right: the error now.")
+        self.map = ChipMap()
+        self.map.setMinimumWidth(260)
+        self.plots = ErrorComparison()
+        self.plots.setMinimumHeight(420)
+        self.verdict = QtWidgets.QLabel("")
+        self.verdict.setWordWrap(True)
+        self.body.insertWidget(0, self.verdict)
+        row = QtWidgets.QHBoxLayout()
+        row.addWidget(self.plots, 4)
+        row.addWidget(self.map, 1)
+        self.body.insertLayout(1, row, 3)
+
+    def work(self, progress, cancel):
+        return self.session.verify(progress, cancel)
+
+    def on_progress(self, p) -> None:
+        d = p.data or {}
+        if "plan_px" in d:
+            self.map.set_plan(d.get("image"), d["plan_px"])
+        elif "visit" in d:
+            self.map.visit(d["visit"])
+
+    def show_result(self) -> None:
+        s = self.session
+        v = s.verification
+        if v is None:
+            self.verdict.setText("")
+            self.result_label.setText("")
+            return
+        self.map.finish()
+        pt = s.station.ctx.point
+        w, _ = s.station.camera.sensor_size
+        self.plots.before.setTitle("Before (previous calibration)")
+        self.plots.after.setTitle("After (new calibration)")
+        before = s.before_errors_um(v)
+        # after a swap the old errors are a hundred times the new: one arrow scale would hide the new ones
+        ratio = np.hypot(*before.T).max() / max(float(np.hypot(*v.errors_um.T).max()), 1e-9)
+        self.plots.same_scale.setChecked(bool(ratio < 10))
+        self.plots.set_runs(v.uv_px + pt, before, v.uv_px + pt, v.errors_um, field_px=float(w),
+                            budget_um=s.budget_um)
+        if s.passed:
+            _verdict(self.verdict, True, f"PASS: every chip within {v.max_error_um:.2f} µm (RMS {v.rms_error_um:.2f} "
+                                         f"µm), inside the error budget of {s.budget_um:.2f} µm.")
+        else:
+            _verdict(self.verdict, False,
+                     f"FAIL: the largest error is {v.max_error_um:.2f} µm, more than the budget of {s.budget_um:.2f} µm. "
+                     "Go Back: check focus and lighting, measure the budget again, or collect the chips again.")
+        self.result_label.setText("")
+
+    def plots_png(self) -> bytes:
+        buf = QtCore.QBuffer()
+        buf.open(QtCore.QIODevice.OpenModeFlag.WriteOnly)
+        self.plots.grab().save(buf, "PNG")
+        return bytes(buf.data())
+
+
+class SavePage(QtWidgets.QWizardPage):
+    def __init__(self, wizard):
+        super().__init__()
+        self.wiz = wizard
+        self.setTitle("8. Save")
+        self.setFinalPage(True)
+        lay = QtWidgets.QVBoxLayout(self)
+        self.summary = QtWidgets.QLabel("")
+        self.summary.setWordWrap(True)
+        lay.addWidget(self.summary)
+        self.write_report = QtWidgets.QCheckBox("Also save a report: the plots as PNG, the numbers as JSON and CSV")
+        self.write_report.setChecked(True)
+        lay.addWidget(self.write_report)
+        row = QtWidgets.QHBoxLayout()
+        self.folder = QtWidgets.QLineEdit(str(data_dir() / "reports"))
+        browse = QtWidgets.QPushButton("Choose folder…")
+        browse.clicked.connect(self._browse)
+        row.addWidget(QtWidgets.QLabel("Report folder:"))
+        row.addWidget(self.folder, 1)
+        row.addWidget(browse)
+        lay.addLayout(row)
+        self.problem = QtWidgets.QLabel("")
+        self.problem.setWordWrap(True)
+        self.problem.setStyleSheet("color: #c62828;")
+        lay.addWidget(self.problem)
+        lay.addStretch(1)
+        self.report_paths: list[Path] = []
+
+    def _browse(self) -> None:
+        d = QtWidgets.QFileDialog.getExistingDirectory(self, "Report folder", self.folder.text())
+        if d:
+            self.folder.setText(d)
+
+    def initializePage(self) -> None:
+        s = self.wiz.session
+        self.problem.setText("")
+        if s.passed:
+            sol = s.solution
+            self.summary.setText(
+                f"The {sol.final.model} calibration passed its verification (max {s.verification.max_error_um:.2f} µm, "
+                f"budget {s.budget_um:.2f} µm). Finish makes it the active profile of the recipe "
+                f"{s.station.recipe.name}" + (" and keeps the error budget measured today." if s.budget else "."))
+        else:
+            self.summary.setText("The calibration did not pass its verification, so it cannot be saved. "
+                                 "Go Back and redo the step that failed, or Cancel to keep the previous profile.")
+        self.completeChanged.emit()
+
+    def isComplete(self) -> bool:
+        return self.wiz.session.passed
+
+    def validatePage(self) -> bool:
+        s = self.wiz.session
+        try:
+            if s.saved_path is None:      # a second Finish after a report failure saves once
+                s.save()
+        except (RuntimeError, OSError) as exc:
+            self.problem.setText(f"The profile was not saved: {exc}")
+            return False
+        if self.write_report.isChecked():
+            try:
+                self.report_paths = s.write_report(self.folder.text(), self.wiz.verify_page.plots_png())
+            except OSError as exc:
+                self.problem.setText(f"The profile is saved, but the report could not be written to "
+                                     f"{self.folder.text()}: {exc}. Choose another folder and press Finish again.")
+                return False
+        return True

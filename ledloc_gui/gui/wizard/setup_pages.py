@@ -1,0 +1,252 @@
+"""The wizard's first pages: the recipe, then focus and lighting against a live readout."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pyqtgraph as pg
+from PySide6 import QtCore, QtWidgets
+
+from ...core.recipe_store import RecipeStore
+from ...core.recipes import ProfileStore
+from ...core.station.focus import focus_reading
+from ..camera_panel import CameraPanel
+from ..recipe_dialog import RecipeDialog
+
+
+class RecipePage(QtWidgets.QWizardPage):
+    def __init__(self, wizard):
+        super().__init__()
+        self.wiz = wizard
+        self.store = RecipeStore()
+        self.setTitle("1. Chip type")
+        lay = QtWidgets.QVBoxLayout(self)
+        intro = QtWidgets.QLabel("Choose the recipe of the wafer now on the table. It gives the chip size the "
+                                 "detector looks for, the pitch, the lighting and the error budget, and it keeps "
+                                 "the calibration profiles made for it.")
+        intro.setWordWrap(True)
+        lay.addWidget(intro)
+        row = QtWidgets.QHBoxLayout()
+        self.combo = QtWidgets.QComboBox()
+        self.combo.currentTextChanged.connect(self._show)
+        row.addWidget(self.combo, 1)
+        for text, fn in (("New…", self.new_recipe), ("Import…", self._import_dialog),
+                         ("Export…", self._export_dialog), ("Delete", self.delete_recipe)):
+            b = QtWidgets.QPushButton(text)
+            b.clicked.connect(fn)
+            row.addWidget(b)
+        lay.addLayout(row)
+        self.details = QtWidgets.QLabel("")
+        self.details.setWordWrap(True)
+        self.details.setTextFormat(QtCore.Qt.TextFormat.RichText)
+        self.details.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop)
+        lay.addWidget(self.details, 1)
+        self.problem = QtWidgets.QLabel("")
+        self.problem.setWordWrap(True)
+        self.problem.setStyleSheet("color: #c62828;")
+        lay.addWidget(self.problem)
+        self.reload(self.wiz.host.station.recipe.name if self.wiz.host.station else None)
+
+    def reload(self, select: str | None = None) -> None:
+        names = self.store.names()
+        self.combo.blockSignals(True)
+        self.combo.clear()
+        self.combo.addItems(names)
+        self.combo.blockSignals(False)
+        if select in names:
+            self.combo.setCurrentText(select)
+        self._show(self.combo.currentText())
+        if self.store.problems:
+            self.problem.setText("\n".join(self.store.problems))
+
+    @property
+    def chosen(self) -> str:
+        return self.combo.currentText()
+
+    def _profiles(self, name: str) -> ProfileStore:
+        return ProfileStore(name, self.wiz.host.station.profiles.dir.parent)
+
+    def _show(self, name: str) -> None:
+        if not name:
+            return
+        try:
+            r = self.store.get(name)
+        except KeyError:
+            return
+        ps = self._profiles(name)
+        budget = ps.load_budget()
+        rows = [f"<b>{r.name}</b>: chip {r.chip_width_um:g} × {r.chip_height_um:g} µm, pitch {r.pitch_x_um:g} × "
+                f"{r.pitch_y_um:g} µm, lens {r.nominal_scale_um_per_px:g} µm/px nominal",
+                "Lighting: " + (f"exposure {r.exposure_ms:g} ms" if r.exposure_ms else "the camera's exposure")
+                + (f", gain {r.gain:g}×" if r.gain else ""),
+                "Error budget: " + (f"{budget:.2f} µm (measured on this station)" if budget else
+                                    f"{r.budget_um:.2f} µm (not yet measured here)")]
+        active = ps.active_file()
+        hist = ps.history()
+        if hist:
+            rows.append(f"Calibration profiles ({len(hist)}, newest first):")
+            for p in reversed(hist[-6:]):
+                try:
+                    d = json.loads(p.read_text())
+                    v = d.get("verification") or {}
+                    what = f"{d.get('model', '?')}, verified max {v['max_error_um']:.2f} µm" \
+                        if v.get("max_error_um") is not None else d.get("model", "?")
+                except (OSError, ValueError):
+                    what = "cannot be read"
+                mark = " ← active" if active is not None and p.name == active.name else ""
+                rows.append(f"&nbsp;&nbsp;{p.stem}: {what}{mark}")
+        else:
+            rows.append("No calibration profile yet for this chip type.")
+        self.details.setText("<br>".join(rows))
+
+    # ---- recipes --------------------------------------------------------------------------------
+    def new_recipe(self) -> RecipeDialog:
+        base = self.store.get(self.chosen) if self.chosen else self.wiz.host.station.recipe
+        dlg = RecipeDialog(base, self.store.names(), self)
+        dlg.accepted.connect(lambda: self._created(dlg.recipe))
+        dlg.open()
+        self.dialog = dlg
+        return dlg
+
+    def _created(self, recipe) -> None:
+        try:
+            self.store.save(recipe)
+        except OSError as exc:
+            self.problem.setText(f"The recipe could not be saved: {exc}")
+            return
+        self.problem.setText("")
+        self.reload(recipe.name)
+
+    def _import_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Import recipe", "", "Recipes (*.json)")
+        if path:
+            self.import_recipe(path)
+
+    def import_recipe(self, path: str) -> bool:
+        try:
+            r = self.store.import_file(path)
+        except (ValueError, OSError) as exc:
+            self.problem.setText(f"Not imported: {exc}")
+            return False
+        self.problem.setText("")
+        self.reload(r.name)
+        return True
+
+    def _export_dialog(self) -> None:
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export recipe", f"{self.chosen}.json",
+                                                        "Recipes (*.json)")
+        if path:
+            self.export_recipe(path)
+
+    def export_recipe(self, path: str) -> bool:
+        try:
+            self.store.export(self.chosen, path)
+        except (KeyError, OSError) as exc:
+            self.problem.setText(f"Not exported: {exc}")
+            return False
+        self.problem.setText(f"Exported {self.chosen} to {path}.")
+        return True
+
+    def delete_recipe(self) -> None:
+        try:
+            self.store.delete(self.chosen)
+        except (ValueError, KeyError, OSError) as exc:
+            self.problem.setText(str(exc))
+            return
+        self.reload()
+
+    def validatePage(self) -> bool:
+        """Moving on with another recipe rebuilds the station for it (its profiles, its budget)."""
+        host = self.wiz.host
+        if host.station is not None and self.chosen == host.station.recipe.name:
+            return True
+        try:
+            host.use_recipe(self.chosen)
+        except (ValueError, OSError) as exc:
+            self.problem.setText(f"The station cannot use this recipe: {exc}")
+            return False
+        self.wiz.new_session()
+        return True
+
+
+class FocusPage(QtWidgets.QWizardPage):
+    """Live readout of focus and lighting; the operator adjusts lens and light against it."""
+
+    def __init__(self, wizard):
+        super().__init__()
+        self.wiz = wizard
+        self.setTitle("2. Focus and lighting")
+        lay = QtWidgets.QHBoxLayout(self)
+        left = QtWidgets.QVBoxLayout()
+        intro = QtWidgets.QLabel("After a re-zoom, focus the lens and set the light while watching the numbers: "
+                                 "the edge blur should be as small as you can make it, the contrast high and no "
+                                 "pixel saturated. The last line says how well chips can be located with this "
+                                 "picture.")
+        intro.setWordWrap(True)
+        left.addWidget(intro)
+        self.view = pg.ImageView()
+        self.view.ui.histogram.hide()
+        self.view.ui.roiBtn.hide()
+        self.view.ui.menuBtn.hide()
+        left.addWidget(self.view, 1)
+        lay.addLayout(left, 3)
+        right = QtWidgets.QVBoxLayout()
+        self.readout = QtWidgets.QLabel("Waiting for the camera…")
+        self.readout.setWordWrap(True)
+        self.readout.setMinimumWidth(300)
+        self.verdict = QtWidgets.QLabel("")
+        self.verdict.setWordWrap(True)
+        right.addWidget(self.readout)
+        right.addWidget(self.verdict)
+        self.camera = CameraPanel()
+        right.addWidget(self.camera)
+        right.addStretch(1)
+        lay.addLayout(right, 2)
+        self.reading = None
+        self._timer = QtCore.QTimer(self)
+        self._timer.timeout.connect(self.refresh)
+        self._was_enabled = True
+        self._last = -1
+
+    def initializePage(self) -> None:
+        host = self.wiz.host
+        self.camera.set_camera(host.devices.camera)
+        if host.live_detector is not None:
+            self._was_enabled = host.live_detector.enabled
+            host.live_detector.set_enabled(True)
+        self._timer.start(250)
+
+    def leave(self) -> None:
+        self._timer.stop()
+        host = self.wiz.host
+        if host.live_detector is not None:
+            host.live_detector.set_enabled(self._was_enabled)
+
+    def validatePage(self) -> bool:
+        self.leave()
+        return True
+
+    def cleanupPage(self) -> None:
+        self.leave()
+
+    def refresh(self) -> None:
+        host = self.wiz.host
+        live = host.live_detector.latest() if host.live_detector is not None else None
+        frame = host.grabber.latest()
+        if frame is not None and frame.offset == (0, 0):
+            self.view.setImage(frame.image.T if frame.image.ndim == 2 else frame.image.transpose(1, 0, 2),
+                               autoRange=self._last < 0, autoLevels=False,
+                               levels=(0, 65535) if frame.image.dtype == np.uint16 else (0, 255))
+            self._last = frame.index
+        if live is None or frame is None:
+            return
+        scale = host.station.recipe.nominal_scale_um_per_px if host.station else None
+        self.reading = focus_reading(live.result, frame.image, scale)
+        self.readout.setText("\n".join(self.reading.lines()))
+        if self.reading.good:
+            self.verdict.setText("Good: focus and lighting are fit for calibration.")
+            self.verdict.setStyleSheet("color: #2e7d32; font-weight: bold;")
+        else:
+            self.verdict.setText("\n".join(self.reading.advice))
+            self.verdict.setStyleSheet("color: #ef6c00; font-weight: bold;")

@@ -1,0 +1,307 @@
+"""The calibration wizard walked as an engineer would, on the simulated station with an
+instant clock: full passes after a wafer swap, cancel at every step, Back and redo, a lost
+chip and a table alarm mid-collection, recipes created, used, exported and imported."""
+
+import json
+
+import numpy as np
+import pytest
+from PySide6 import QtWidgets
+
+from ledloc_gui.core.recipe_store import RecipeStore
+from ledloc_gui.core.settings import Settings, data_dir
+from ledloc_gui.gui.main_window import MainWindow
+from ledloc_gui.gui.wizard import PAGES
+from ledloc_gui.hardware.devices import open_devices
+from ledloc_gui.hardware.sim.clock import VirtualClock
+
+Btn = QtWidgets.QWizard.WizardButton
+WORK = ("image", "table", "collect", "solve", "verify")
+
+
+def make_window(qtbot, preset="default", seed=3):
+    win = MainWindow(open_devices(preset=preset, seed=seed, clock=VirtualClock()))
+    qtbot.addWidget(win)
+    win.show()
+    return win
+
+
+@pytest.fixture
+def window(qtbot):
+    win = make_window(qtbot)
+    yield win
+    win.shutdown()
+
+
+def sim(win):
+    return win.devices.station
+
+
+def open_wizard(win, qtbot, **kw):
+    wiz = win.calibration.open_wizard(**kw)
+    qtbot.waitUntil(wiz.isVisible, timeout=3000)
+    return wiz
+
+
+def next_page(wiz):
+    assert wiz.button(Btn.NextButton).isEnabled(), f"Next is disabled on {wiz.currentPage().title()}"
+    wiz.button(Btn.NextButton).click()
+
+
+def run_step(wiz, qtbot, timeout=60_000):
+    page = wiz.currentPage()
+    page.start_button.click()
+    qtbot.waitUntil(lambda: not page.running, timeout=timeout)
+    return page
+
+
+def walk_to(wiz, qtbot, stage):
+    """From the start page, do every page's work up to (not including) stage."""
+    while PAGES[wiz.currentId()] != stage:
+        if PAGES[wiz.currentId()] in WORK:
+            page = run_step(wiz, qtbot)
+            assert page.isComplete(), page.problem.text()
+        next_page(wiz)
+
+
+def active_profile(win):
+    f = win.station.profiles.active_file()
+    return None if f is None else f.read_text()
+
+
+def calibrate_headless(win, qtbot):
+    """A previous good profile, made through the window's own job machinery."""
+    done = []
+    win.actions_.run_job("calibrate", lambda p, c: win.station.calibrate(progress=p, cancel=c), done.append)
+    qtbot.waitUntil(lambda: bool(done), timeout=60_000)
+    assert win.station.calibrated
+
+
+@pytest.mark.parametrize("preset,limit_um", [("default", 2.0), ("paper", 6.0)])
+def test_wizard_full_pass_after_a_wafer_swap(qtbot, tmp_path, preset, limit_um):
+    win = make_window(qtbot, preset)
+    try:
+        sim(win).wafer_swap()
+        wiz = open_wizard(win, qtbot)
+        walk_to(wiz, qtbot, "save")
+        s = wiz.session
+        assert s.passed and s.verification.max_error_um < limit_um
+        assert s.verification.max_error_um <= s.budget_um
+        assert len(s.verification.errors_um) == 25
+        # the solved rotation is the camera's, and the before/after plots show the difference
+        truth = sim(win).truth_params()["alpha_deg"]
+        assert s.solution.final.params["alpha_deg"] == pytest.approx(truth, abs=0.02)
+        assert "PASS" in wiz.verify_page.verdict.text()
+        assert np.hypot(*s.before_errors_um(s.verification).T).max() > 10 * s.verification.max_error_um
+        wiz.save_page.folder.setText(str(tmp_path / "reports"))
+        wiz.button(Btn.FinishButton).click()
+        qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
+        assert win.station.calibrated and active_profile(win) is not None
+        saved = json.loads(active_profile(win))
+        assert saved["verification"]["max_error_um"] == pytest.approx(s.verification.max_error_um)
+        assert win.station.profiles.load_budget() == pytest.approx(s.budget.systematic_error_um)
+        names = sorted(p.suffix for p in (tmp_path / "reports").iterdir())
+        assert names == [".csv", ".json", ".png"]
+        rep = json.loads(next((tmp_path / "reports").glob("*.json")).read_text())
+        assert rep["verification"]["passed"] and len(rep["verification"]["before_errors"]) == 25
+        rows = next((tmp_path / "reports").glob("*.csv")).read_text().splitlines()
+        assert rows[0].startswith("chip,u_px") and len(rows) == 26
+        assert "saved and active" in win.log.toPlainText()
+        assert "calibrated" in win.calibration_label.text()
+    finally:
+        win.shutdown()
+
+
+@pytest.mark.parametrize("stage", PAGES[:-1])
+def test_wizard_cancel_at_every_step_keeps_the_old_profile(window, qtbot, stage):
+    calibrate_headless(window, qtbot)
+    before = active_profile(window)
+    sim(window).wafer_swap()
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, stage)
+    if stage in WORK:
+        page = wiz.currentPage()
+        seen = []
+
+        def cancel_once(p):
+            if not seen:
+                seen.append(p.step)
+                wiz.button(Btn.CancelButton).click()
+        page.start_button.click()
+        page.job.progressed.connect(cancel_once)
+        qtbot.waitUntil(lambda: not page.running, timeout=30_000)
+        assert seen, "the step ended before it could be cancelled"
+    else:
+        wiz.button(Btn.CancelButton).click()
+    qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
+    assert not sim(window).table.is_moving()
+    assert active_profile(window) == before
+    assert "previous calibration profile is still the active one" in window.log.toPlainText()
+    if stage in ("collect", "solve", "verify"):
+        runs = window.station.results.runs(kind="calibration")
+        assert runs[0].status == "cancelled"
+
+
+def test_wizard_back_and_redo_a_step(window, qtbot):
+    sim(window).wafer_swap()
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "verify")
+    first = wiz.session.solution
+    wiz.button(Btn.BackButton).click()          # to solve
+    wiz.button(Btn.BackButton).click()          # to collect
+    assert PAGES[wiz.currentId()] == "collect" and wiz.currentPage().isComplete(), "Back keeps the result"
+    assert wiz.collect_page.start_button.text() == "Collect again"
+    run_step(wiz, qtbot)
+    assert wiz.session.solution is None, "a new collection makes the old solution stale"
+    next_page(wiz)
+    assert not wiz.button(Btn.NextButton).isEnabled(), "solve must be done again"
+    run_step(wiz, qtbot)
+    assert wiz.session.solution is not first
+    next_page(wiz)
+    run_step(wiz, qtbot)
+    next_page(wiz)
+    assert wiz.session.passed
+    wiz.save_page.write_report.setChecked(False)
+    wiz.button(Btn.FinishButton).click()
+    qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
+    assert window.station.calibrated
+
+
+def test_wizard_lost_chip_mid_collection_is_told_and_can_be_redone(window, qtbot):
+    sim(window).wafer_swap()
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "collect")
+    page = wiz.currentPage()
+    kept = sim(window).wafer.missing.copy()
+
+    def vanish(p):
+        if "Centring calibration chip 2" in p.step:
+            sim(window).wafer.missing[:] = True     # every chip gone (blown off the tape)
+    page.start_button.click()
+    page.job.progressed.connect(vanish)
+    qtbot.waitUntil(lambda: not page.running, timeout=30_000)
+    assert "chip" in page.problem.text() and "Nothing was saved" in page.problem.text()
+    assert not page.isComplete() and not wiz.button(Btn.NextButton).isEnabled()
+    assert active_profile(window) is None
+    sim(window).wafer.missing[:] = kept
+    page = run_step(wiz, qtbot)
+    assert page.isComplete() and page.problem.text() == ""
+
+
+def test_wizard_table_alarm_mid_collection_is_told_in_plain_words(window, qtbot):
+    calibrate_headless(window, qtbot)
+    before = active_profile(window)
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "collect")
+    page = wiz.currentPage()
+
+    def alarm(p):
+        if "Centring calibration chip 3" in p.step:
+            sim(window).table.abort("hard limit")
+    page.start_button.click()
+    page.job.progressed.connect(alarm)
+    qtbot.waitUntil(lambda: not page.running, timeout=30_000)
+    text = page.problem.text()
+    assert "alarm" in text and "Home" in text and "Nothing was saved" in text
+    assert not page.isComplete()
+    assert active_profile(window) == before
+    assert window.station.results.runs(kind="calibration")[0].status == "failed"
+
+
+def test_wizard_recipe_created_used_exported_and_imported(window, qtbot, tmp_path):
+    wiz = open_wizard(window, qtbot)
+    page = wiz.recipe_page
+    dlg = page.new_recipe()
+    dlg.name.setText("25mil-b")
+    dlg.pitch_x.setValue(500.0)                 # smaller than the 635 µm chip: impossible
+    dlg.accept()
+    assert dlg.isVisible() and "cannot overlap" in dlg.problem.text()
+    assert "25mil-b" not in RecipeStore().names(), "nothing saved from an impossible recipe"
+    dlg.pitch_x.setValue(760.0)
+    dlg.accept()
+    assert not dlg.isVisible() and page.chosen == "25mil-b"
+    assert RecipeStore().get("25mil-b").pitch_x_um == 760.0
+    # used: moving on rebuilds the station with it, and the choice survives a restart
+    next_page(wiz)
+    assert window.station.recipe.name == "25mil-b"
+    assert Settings.load().data["hardware"]["recipe"] == "25mil-b"
+    wiz.button(Btn.BackButton).click()
+    out = tmp_path / "exported.json"
+    assert page.export_recipe(str(out)) and out.exists()
+    page.delete_recipe()
+    assert "25mil-b" not in RecipeStore().names()
+    assert page.import_recipe(str(out)) and page.chosen == "25mil-b"
+    assert not page.import_recipe(str(out)) and "exists already" in page.problem.text()
+    wiz.button(Btn.CancelButton).click()
+
+
+def test_wizard_damaged_recipe_file_is_reported_and_left_alone(window, qtbot, tmp_path):
+    d = data_dir() / "recipes"
+    d.mkdir(parents=True)
+    (d / "broken.json").write_text("{not json")
+    wiz = open_wizard(window, qtbot)
+    assert "damaged" in wiz.recipe_page.problem.text() and "left as it is" in wiz.recipe_page.problem.text()
+    assert (d / "broken.json").read_text() == "{not json"
+    assert "25mil" in RecipeStore().names()
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "ledloc-recipe", "version": 1,
+                               "recipe": {"name": "x", "chip_width_um": -5, "chip_height_um": 1,
+                                          "pitch_x_um": 2, "pitch_y_um": 2}}))
+    assert not wiz.recipe_page.import_recipe(str(bad))
+    assert "Not imported" in wiz.recipe_page.problem.text() and "chip_width_um > 0" in wiz.recipe_page.problem.text()
+    wiz.button(Btn.CancelButton).click()
+
+
+def _drifted(win, rot_deg=0.0, scale=0.0):
+    """Production moves whose errors grow with the distance: the camera turned (or zoomed)."""
+    rng = np.random.default_rng(1)
+    b, a = np.deg2rad(rot_deg), scale
+    for _ in range(20):
+        p = rng.uniform(-5000, 5000, 2)
+        need = np.array([a * p[0] - b * p[1], b * p[0] + a * p[1]])
+        win.station.drift.add(p, -need)
+    win.update_station_status()
+
+
+@pytest.mark.parametrize("rot,scale,step", [(0.5, 0.0, "collect"), (0.0, 0.01, "focus")])
+def test_wizard_opens_at_the_step_a_drift_warning_calls_for(window, qtbot, rot, scale, step):
+    _drifted(window, rot, scale)
+    button = window.calibration.drift_button
+    assert button.isVisible()
+    button.click()
+    wiz = window.calibration.wizard
+    qtbot.waitUntil(wiz.isVisible, timeout=3000)
+    assert PAGES[wiz.currentId()] == step
+    assert ("turned" if step == "collect" else "zoom") in wiz.currentPage().subTitle()
+    assert not wiz.button(Btn.BackButton).isVisible() or not wiz.button(Btn.BackButton).isEnabled()
+    wiz.button(Btn.CancelButton).click()
+
+
+def test_wizard_focus_page_reads_focus_and_lighting(window, qtbot):
+    wiz = open_wizard(window, qtbot)
+    next_page(wiz)
+    page = wiz.focus_page
+    qtbot.waitUntil(lambda: page.reading is not None, timeout=10_000)
+    r = page.reading
+    assert r.chips > 50 and 0.5 < r.blur_px < 1.5 and r.cnr > 20
+    assert "Good" in page.verdict.text()
+    # too much light: the readout says so
+    window.devices.camera.set("gain", 8.0)
+    qtbot.waitUntil(lambda: page.reading.saturated > 0.01, timeout=10_000)
+    qtbot.waitUntil(lambda: "saturated" in page.verdict.text(), timeout=5000)
+    wiz.button(Btn.CancelButton).click()
+
+
+def test_wizard_model_comparison_shows_why_the_choice_was_made(window, qtbot):
+    sim(window).wafer_swap()
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "verify")
+    dlg = wiz.compare_models()
+    qtbot.waitUntil(lambda: len(dlg.view.results) == 3, timeout=30_000)
+    res = dict(dlg.view.results)
+    assert res["common"].model == "common" and res["paper"].model == "paper"
+    # the common model assumes the nominal scale: it leaves the swap's scale change behind
+    assert res["chosen"].residual_rms_um < res["common"].residual_rms_um
+    assert "held out" in dlg.view.texts[2].text()
+    dlg.close()
+    wiz.button(Btn.CancelButton).click()
