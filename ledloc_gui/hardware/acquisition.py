@@ -1,7 +1,9 @@
 """A background grabber that keeps only the newest frame.
 
 The live view pulls ``latest()`` on its own timer, so a slow consumer never builds a
-queue of stale frames and the camera never waits for the screen.
+queue of stale frames and the camera never waits for the screen. A paced grabber (for
+the simulated camera, whose frames cost this process the time to draw them) takes the
+next frame only once the last one has been taken, so no frame is drawn only to be dropped.
 """
 
 from __future__ import annotations
@@ -15,8 +17,12 @@ from .errors import DeviceError
 
 
 class FrameGrabber:
-    def __init__(self, camera: Camera, name: str = "grabber"):
+    PACE_TIMEOUT_S = 0.1     # a paced grabber still refreshes this often when nobody takes frames
+
+    def __init__(self, camera: Camera, name: str = "grabber", paced: bool = False):
         self.camera = camera
+        self.paced = paced
+        self._taken = threading.Event()
         self._name = name
         self._lock = threading.Lock()
         self._latest: Frame | None = None
@@ -56,7 +62,10 @@ class FrameGrabber:
                 self._latest = f
                 self.frames += 1
                 self._times.append(time.monotonic())
+                self._taken.clear()
             self.error = None
+            if self.paced:
+                self._taken.wait(self.PACE_TIMEOUT_S)
 
     def pause(self) -> None:
         """Stop grabbing (returns once the grab in progress is done), e.g. while a station job
@@ -74,6 +83,7 @@ class FrameGrabber:
 
     def latest(self) -> Frame | None:
         with self._lock:
+            self._taken.set()
             return self._latest
 
     def fps(self) -> float:
@@ -87,6 +97,7 @@ class FrameGrabber:
     def stop(self, timeout: float = 2.0) -> bool:
         """Stop the thread; returns True if it ended within the timeout."""
         self._stop.set()
+        self._taken.set()
         th = self._thread
         if th is not None:
             th.join(timeout)
