@@ -12,11 +12,13 @@ Pixel coordinates: the centre of the top-left pixel is (0, 0). core/ never impor
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
-from .edges import GROUP, pass1, pass2
-from .profiles import build_profiles
-from .fit import median, rectangle, robust_line
+from .edges import GROUP, matched, pass1, pass2
+from .profiles import build_profiles, side_ends
+from .fit import median, rectangle, refit, robust_line
 from .limits import crb_angle_deg, crb_centre, effective_edge_width
 from .repeatability import RepeatabilityResult, repeatability
 from .segment import ImageError, find_seeds, to_8bit, to_gray
@@ -176,6 +178,12 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
     return res
 
 
+def _side_rectangle(ln, pr, theta0, n):
+    """rectangle() of lines fitted as offsets from the sides the profiles were read on."""
+    abs_ln = replace(ln, a=pr.a0 + ln.a, b=pr.b0 + ln.b)
+    return rectangle(abs_ln, pr.mid_t, pr.col, theta0, n)
+
+
 def _refine(gray, geom, p1, iterations: int) -> dict:
     """Pass 2 (matched filter, robust lines, rectangle) for the chips of geom; per-chip arrays."""
     gx, gy, gt, ghw, ghh, ok1 = geom
@@ -188,12 +196,22 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
         bundle = GROUP if tilt.max(initial=0.0) <= BUNDLE_MAX_SLOPE else 1
         pr2 = build_profiles(gray, gx, gy, gt, ghw, ghh, K2, margin=CORNER_MARGIN_PX, slots_multiple=GROUP,
                              bundle=bundle)
-        p2 = pass2(pr2, p1, CORNER_MARGIN_PX)
+        sums = matched(pr2, p1)
+        p2 = pass2(pr2, p1, sums)
         z = np.zeros(len(pr2.a0))
         ln2 = robust_line(p2.t, p2.r, p2.info, z, z, iters=2)
+        rect, dev_abs, dev_sig = _side_rectangle(ln2, pr2, gt, n)
+        # the corners' fall-off was placed from the start rectangle, whose angle error would leak
+        # ~5 % into the slopes (a fall-off shifted along the side reads as edges shifted in
+        # opposite senses at its two ends): place it from this rectangle and solve again on the
+        # same sums, keeping the points accepted
+        okr = rect["ok"]
+        ends = side_ends(pr2, *(np.where(okr, rect[k], g) for k, g in (("x", gx), ("y", gy), ("theta", gt))),
+                         np.where(okr, 0.5 * rect["width"], ghw), np.where(okr, 0.5 * rect["height"], ghh))
+        p2 = pass2(pr2, p1, sums, ends)
+        ln2 = refit(ln2, p2.t, p2.r, p2.info)
         da, db = ln2.a, ln2.b
-        ln2.a, ln2.b = pr2.a0 + da, pr2.b0 + db
-        rect, dev_abs, dev_sig = rectangle(ln2, pr2.mid_t, pr2.col, gt, n)
+        rect, dev_abs, dev_sig = _side_rectangle(ln2, pr2, gt, n)
         ok = rect["ok"] & ok1
         gx, gy = np.where(ok, rect["x"], gx), np.where(ok, rect["y"], gy)
         gt = np.where(ok, rect["theta"], gt)

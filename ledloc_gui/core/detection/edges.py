@@ -189,16 +189,9 @@ def _matched_sums(S: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int):
 GROUP = 4   # profiles pooled into one edge point: the line fit then handles a quarter of the points
 
 
-def pass2(pr: Profiles, p1: Pass1, corner_margin: float) -> Pass2:
-    """One matched-filter step per profile from the given side lines, pooled in groups.
-
-    The model of a profile is B + A·g·Φ(u), u the inward distance over the blur σ, g the
-    fall-off near the side's ends (the chip is a product of blurred steps). With the start
-    line within a few hundredths of a pixel, one Gauss–Newton step is the maximum-likelihood
-    edge; Σφ·Φ ≈ ½·Σφ over the window, so only exp() is evaluated per sample. Pooling GROUP
-    neighbouring profiles with their information as weights loses nothing on a straight side
-    (the slope information lost is ~3/L² of it), and a notch still shows as outlying groups.
-    """
+def matched(pr: Profiles, p1: Pass1):
+    """The matched-filter sums of every profile (Σφ·S, Σφ, Σφ² and, for profiles cut by the
+    frame, Σφ·(Φ − ½)): everything of pass 2 that reads the samples."""
     f32 = np.float32
     s, K, h, dirq = p1.blur, pr.K, pr.h, pr.dirq
     c = 1.0 / (s * np.sqrt(2.0))                      # u/√2, so that φ = exp(−(u/√2)²)
@@ -221,6 +214,26 @@ def pass2(pr: Profiles, p1: Pass1, corner_margin: float) -> Pass2:
         den[j] = (phi * phi).sum(0)
         corr = np.zeros(cut.shape, f32)
         corr[j] = (phi * (ndtr(u * f32(np.sqrt(2.0))) - f32(0.5))).sum(0)
+    return num, sphi, den, corr
+
+
+def pass2(pr: Profiles, p1: Pass1, sums=None, ends=None) -> Pass2:
+    """One matched-filter step per profile from the given side lines, pooled in groups.
+
+    The model of a profile is B + A·g·Φ(u), u the inward distance over the blur σ, g the
+    fall-off near the side's ends (the chip is a product of blurred steps). With the start
+    line within a few hundredths of a pixel, one Gauss–Newton step is the maximum-likelihood
+    edge; Σφ·Φ ≈ ½·Σφ over the window, so only exp() is evaluated per sample. Pooling GROUP
+    neighbouring profiles with their information as weights loses nothing on a straight side
+    (the slope information lost is ~3/L² of it), and a notch still shows as outlying groups.
+    sums: matched(pr, p1), when already computed. ends: (half-length, shift of the middle
+    along t, |n_q|) of each side for the fall-off g, when a better rectangle than the one
+    the profiles were read on is known (default: that one).
+    """
+    f32 = np.float32
+    s, h, dirq = p1.blur, pr.h, pr.dirq
+    num, sphi, den, corr = matched(pr, p1) if sums is None else sums
+    hl, dmid, hg = (pr.half_len, None, h) if ends is None else ends
     # levels at each profile: lighting gradient and the fall-off near the corners
     Ac = np.repeat(np.maximum(p1.level_c - p1.level_b, 1e-6), 4).astype(f32)[:, None]
     Bc = np.repeat(p1.level_b, 4).astype(f32)[:, None]
@@ -231,8 +244,8 @@ def pass2(pr: Profiles, p1: Pass1, corner_margin: float) -> Pass2:
     kinfo = (h * h / (2 * np.pi * noise ** 2 * s * s)).astype(f32)[:, None]
     if pr.nsum is not None:
         # bundles: n columns summed; the fall-off near the corners taken column by column
-        hl = pr.half_len.astype(f32)[:, None]
-        d_end = hl - np.abs(pr.tc_cols) / h.astype(f32)[:, None]
+        tcol = pr.tc_cols if dmid is None else pr.tc_cols - dmid.astype(f32)[:, None]
+        d_end = hl.astype(f32)[:, None] - np.abs(tcol) / hg.astype(f32)[:, None]
         near = (d_end < 4.0 * s) & pr.valid_cols
         gsum = pr.nsum
         if near.any():
@@ -240,7 +253,7 @@ def pass2(pr: Profiles, p1: Pass1, corner_margin: float) -> Pass2:
             lack[near] = 1.0 - ndtr(d_end[near] / s)
             gsum = pr.nsum - _pool(lack.reshape(len(h), pr.nsum.shape[1], -1))
         Ac, Bc = Ac * gsum, Bc * pr.nsum
-        num -= (Bc + f32(0.5) * Ac) * sphi
+        num = num - (Bc + f32(0.5) * Ac) * sphi
         if corr is not None:
             num -= Ac * corr
         ok = pr.valid & (Ac > 0)
@@ -248,13 +261,14 @@ def pass2(pr: Profiles, p1: Pass1, corner_margin: float) -> Pass2:
         r = num / (Acd * den) * (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
         info = np.where(ok, Ac * Ac * den * kinfo / np.maximum(pr.nsum, 1), f32(0.0))
         return Pass2(np.where(ok, r, f32(0.0)), info, pr.tc, pr.nsum)
-    d_end = pr.half_len.astype(f32)[:, None] - np.abs(pr.tc) / h.astype(f32)[:, None]
+    tcs = pr.tc if dmid is None else pr.tc - dmid.astype(f32)[:, None]
+    d_end = hl.astype(f32)[:, None] - np.abs(tcs) / hg.astype(f32)[:, None]
     near = (d_end < 4.0 * s) & pr.valid
     if near.any():
         gc = np.ones(pr.tc.shape, f32)
         gc[near] = ndtr(d_end[near] / s)
         Ac = Ac * gc
-    num -= (Bc + f32(0.5) * Ac) * sphi
+    num = num - (Bc + f32(0.5) * Ac) * sphi
     if corr is not None:
         num -= Ac * corr
     # pool: δ = Σ A·num' / Σ A²·den (the information-weighted mean of the profiles' δ)

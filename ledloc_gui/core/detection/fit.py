@@ -93,6 +93,10 @@ def robust_line(t, q, info, a0, b0, iters: int = 3, median_start: bool = True) -
         u += 1.0
         np.maximum(u, 0.0, out=u)
         u *= u
+        if it == iters - 1:
+            # last pass: the biweight has picked the outliers; the accepted points count in full
+            # (Tukey's down-weighting of good points costs ~5 % of the variance)
+            u = (u > 0).astype(u.dtype)
         w = u * info
         a, b, sw, tm, stt = _wls(w, t, q, tt)
         # χ² per point of the accepted ones, weighted alike (k = 1 for pure noise)
@@ -100,6 +104,13 @@ def robust_line(t, q, info, a0, b0, iters: int = 3, median_start: bool = True) -
         if it < iters - 1:
             r = q - (a[:, None] + b[:, None] * t)
     return Lines(a, b, w, k, sw, tm, stt)
+
+
+def refit(ln: Lines, t, q, info) -> Lines:
+    """The weighted least-squares lines of new points (q, info) on the points ln accepted."""
+    w = np.where(ln.w > 0, info, 0.0)
+    a, b, sw, tm, stt = _wls(w, t, q, t * t)
+    return Lines(a, b, w, ln.k, sw, tm, stt)
 
 
 def wrap_half_turn(a: np.ndarray) -> np.ndarray:

@@ -62,6 +62,14 @@ def side_frames(cx, cy, th, hw, hh):
     return nx, ny, nx * px + ny * py + off, hl, nx * off, ny * off, px, py
 
 
+def side_ends(pr: Profiles, cx, cy, th, hw, hh):
+    """(half-length, shift of the middle along t, |n_q|) of each side of new rectangles, in
+    the axes the profiles pr were read in: where the corners' fall-off lies now."""
+    nx, ny, _, hl, ox, oy, px, py = side_frames(cx, cy, th, hw, hh)
+    mid_t = np.where(pr.col, px + ox, py + oy)
+    return hl, mid_t - pr.mid_t, np.abs(np.where(pr.col, ny, nx))
+
+
 def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, stride: int = 1,
                    slots_multiple: int = 1, bundle: int = 1) -> Profiles:
     """Read 2K+1 pixels across every side of every rectangle, centred on the side line,
