@@ -73,6 +73,15 @@ def _gradients(g, n: int) -> np.ndarray:
     return np.broadcast_to(g, (n, 2)) if g.ndim == 1 else g
 
 
+def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Least squares by the normal equations (a handful of well-scaled columns): a tenth of
+    np.linalg.lstsq's overhead, which dominated this fit."""
+    try:
+        return np.linalg.solve(X.T @ X, X.T @ y)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(X, y, rcond=None)[0]
+
+
 def fit_light_gradient(level: np.ndarray, cx, cy) -> np.ndarray:
     """Lighting gradient (of log level, 1/px) at each chip from the chip levels over the frame.
 
@@ -92,7 +101,7 @@ def fit_light_gradient(level: np.ndarray, cx, cy) -> np.ndarray:
     lg = np.log(np.where(ok, level, 1.0))
     keep = ok.copy()
     for _ in range(3):                  # chips that differ (defects, dust) do not bend the field
-        c = np.linalg.lstsq(X[keep], lg[keep], rcond=None)[0]
+        c = _lstsq(X[keep], lg[keep])
         r = lg - X @ c
         keep = ok & (np.abs(r) < 4 * (1.4826 * median(np.abs(r[keep])) + 1e-9))
     gx = c[1] + (2 * c[3] * x + c[4] * y if len(c) > 3 else 0.0)
