@@ -125,7 +125,7 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
     z = np.zeros(len(pr1.a0))
     ln1 = robust_line(pr1.tc, p1.r, p1.info * 1e4, z, z, iters=2)    # 0.01 px nominal: the MAD sets k
     ln1.a, ln1.b = pr1.a0 + ln1.a, pr1.b0 + ln1.b
-    r1, _, _ = rectangle(ln1, pr1.mid_t, pr1.col, th, n)
+    r1, _, _ = rectangle(ln1, pr1.mid_t, pr1.col, th, n, errors=False)
     ok1 = r1["ok"] & np.isfinite(r1["x"]) & (r1["width"] > 2) & (r1["height"] > 2)
     gx = np.where(ok1, r1["x"], cx)
     gy = np.where(ok1, r1["y"], cy)
@@ -178,10 +178,10 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
     return res
 
 
-def _side_rectangle(ln, pr, theta0, n):
+def _side_rectangle(ln, pr, theta0, n, errors: bool = True):
     """rectangle() of lines fitted as offsets from the sides the profiles were read on."""
     abs_ln = replace(ln, a=pr.a0 + ln.a, b=pr.b0 + ln.b)
-    return rectangle(abs_ln, pr.mid_t, pr.col, theta0, n)
+    return rectangle(abs_ln, pr.mid_t, pr.col, theta0, n, errors)
 
 
 def _refine(gray, geom, p1, iterations: int) -> dict:
@@ -200,7 +200,7 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
         p2 = pass2(pr2, p1, sums)
         z = np.zeros(len(pr2.a0))
         ln2 = robust_line(p2.t, p2.r, p2.info, z, z, iters=2)
-        rect, dev_abs, dev_sig = _side_rectangle(ln2, pr2, gt, n)
+        rect, _, _ = _side_rectangle(ln2, pr2, gt, n, errors=False)
         # the corners' fall-off was placed from the start rectangle, whose angle error would leak
         # ~5 % into the slopes (a fall-off shifted along the side reads as edges shifted in
         # opposite senses at its two ends): place it from this rectangle and solve again on the

@@ -118,42 +118,47 @@ def wrap_half_turn(a: np.ndarray) -> np.ndarray:
     return np.pi / 2 - np.mod(np.pi / 2 - a, np.pi)
 
 
-def rectangle(ln: Lines, t_offset, col, theta0, n: int):
+_SIDE_TURN = np.array([np.pi / 2, 0.0, np.pi / 2, 0.0])   # side direction minus the width axis
+
+
+def rectangle(ln: Lines, t_offset, col, theta0, n: int, errors: bool = True):
     """Centre, angle, size and standard errors of each chip from its four fitted sides.
 
     ln holds lines in (t − t_offset, q). The sides share one direction (the weighted mean
     of the four side angles, which is the least-squares common slope) and each keeps its
     own offset through its weighted centroid. Returns a dict of (n,) arrays, and the
-    (n, 4) absolute and σ-scaled deviations of the side angles from the common angle.
+    (n, 4) absolute and σ-scaled deviations of the side angles from the common angle
+    (without errors: the geometry only, and None for both deviations).
     """
     b = ln.b
     tbar = ln.tbar + t_offset
     qbar = ln.a + b * ln.tbar
     px, py = np.where(col, tbar, qbar), np.where(col, qbar, tbar)
-    dx, dy = np.where(col, 1.0, b), np.where(col, b, 1.0)
-    phi = np.arctan2(dy, dx) - np.tile([np.pi / 2, 0.0, np.pi / 2, 0.0], n)
-    th0 = np.repeat(theta0, 4)
-    ths = th0 + wrap_half_turn(phi - th0)
+    one = np.ones_like(b)
+    phi = np.arctan2(np.where(col, b, one), np.where(col, one, b)).reshape(n, 4) - _SIDE_TURN
+    th0 = theta0[:, None]
+    ths4 = th0 + wrap_half_turn(phi - th0)
     good = (ln.sw > 0) & (ln.stt > 0)
-    var_th = np.where(good, ln.k ** 2 / np.where(good, ln.stt, 1.0), np.inf) / (1.0 + b * b) ** 2
-    wt = np.where(good, 1.0 / np.where(good, var_th, 1.0), 0.0).reshape(n, 4)
-    ths4 = ths.reshape(n, 4)
+    bb = 1.0 + b * b
+    # 1/var of each side angle: stt·(1 + b²)² / k²
+    wt = np.where(good, ln.stt * (bb * bb) / (ln.k * ln.k), 0.0).reshape(n, 4)
     swt = wt.sum(1)
-    theta = np.where(swt > 0, (wt * ths4).sum(1) / np.maximum(swt, 1e-300), theta0)
+    theta = np.where(swt > 0, (wt * ths4).sum(1) / np.where(swt > 0, swt, 1.0), theta0)
     ux, uy = np.cos(theta), np.sin(theta)
     px4, py4 = px.reshape(n, 4), py.reshape(n, 4)
     pu = ux[:, None] * px4 + uy[:, None] * py4
-    pv = -uy[:, None] * px4 + ux[:, None] * py4
+    pv = ux[:, None] * py4 - uy[:, None] * px4
     uc, vc = 0.5 * (pu[:, 0] + pu[:, 2]), 0.5 * (pv[:, 1] + pv[:, 3])
-    var_off = np.where(ln.sw > 0, ln.k ** 2 / (1.0 + b * b) / np.where(ln.sw > 0, ln.sw, 1.0), np.inf).reshape(n, 4)
+    out = {"x": uc * ux - vc * uy, "y": uc * uy + vc * ux, "theta": theta,
+           "width": pu[:, 0] - pu[:, 2], "height": pv[:, 1] - pv[:, 3],
+           "ok": (ln.sw.reshape(n, 4) > 0).all(1)}
+    if not errors:
+        return out, None, None
+    var_off = np.where(ln.sw > 0, ln.k ** 2 / bb / np.where(ln.sw > 0, ln.sw, 1.0), np.inf).reshape(n, 4)
     var_u, var_v = 0.25 * (var_off[:, 0] + var_off[:, 2]), 0.25 * (var_off[:, 1] + var_off[:, 3])
-    out = {
-        "x": uc * ux - vc * uy, "y": uc * uy + vc * ux, "theta": theta,
-        "width": pu[:, 0] - pu[:, 2], "height": pv[:, 1] - pv[:, 3],
-        "sigma_x": np.sqrt(ux * ux * var_u + uy * uy * var_v),
-        "sigma_y": np.sqrt(uy * uy * var_u + ux * ux * var_v),
-        "ok": (ln.sw.reshape(n, 4) > 0).all(1),
-    }
+    out["sigma_x"] = np.sqrt(ux * ux * var_u + uy * uy * var_v)
+    out["sigma_y"] = np.sqrt(uy * uy * var_u + ux * ux * var_v)
     dev = np.abs(ths4 - theta[:, None])
-    sd = np.sqrt(np.where(np.isfinite(var_th), var_th, 1e300)).reshape(n, 4)
+    # σ of a side angle; a side without a fit gets a huge one, so its deviation counts as nothing
+    sd = np.where(wt > 0, 1.0 / np.sqrt(np.where(wt > 0, wt, 1.0)), 1e150)
     return out, dev, dev / sd
