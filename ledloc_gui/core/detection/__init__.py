@@ -196,19 +196,19 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
         bundle = GROUP if tilt.max(initial=0.0) <= BUNDLE_MAX_SLOPE else 1
         pr2 = build_profiles(gray, gx, gy, gt, ghw, ghh, K2, margin=CORNER_MARGIN_PX, slots_multiple=GROUP,
                              bundle=bundle)
-        sums = matched(pr2, p1)
-        p2 = pass2(pr2, p1, sums)
+        mf = matched(pr2, p1)
+        p2 = pass2(pr2, p1, mf)
         z = np.zeros(len(pr2.a0))
         ln2 = robust_line(p2.t, p2.r, p2.info, z, z, iters=2)
         rect, _, _ = _side_rectangle(ln2, pr2, gt, n, errors=False)
         # the corners' fall-off was placed from the start rectangle, whose angle error would leak
         # ~5 % into the slopes (a fall-off shifted along the side reads as edges shifted in
         # opposite senses at its two ends): place it from this rectangle and solve again on the
-        # same sums, keeping the points accepted
+        # same matched-filter sums, keeping the points accepted
         okr = rect["ok"]
         ends = side_ends(pr2, *(np.where(okr, rect[k], g) for k, g in (("x", gx), ("y", gy), ("theta", gt))),
                          np.where(okr, 0.5 * rect["width"], ghw), np.where(okr, 0.5 * rect["height"], ghh))
-        p2 = pass2(pr2, p1, sums, ends)
+        p2 = pass2(pr2, p1, mf, ends)
         ln2 = refit(ln2, p2.t, p2.r, p2.info)
         da, db = ln2.a, ln2.b
         rect, dev_abs, dev_sig = _side_rectangle(ln2, pr2, gt, n)

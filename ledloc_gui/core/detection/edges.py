@@ -198,9 +198,21 @@ def _matched_sums(S: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int):
 GROUP = 4   # profiles pooled into one edge point: the line fit then handles a quarter of the points
 
 
-def matched(pr: Profiles, p1: Pass1):
+@dataclass
+class Matched:
+    """What pass 2 needs of the samples and levels, whatever the corners' fall-off."""
+
+    num_b: np.ndarray      # (m, P) Σφ·S minus the background's share, B·Σφ
+    half: np.ndarray       # (m, P) Σφ·Φ of the model per unit chip level (½·Σφ in a whole window)
+    den: np.ndarray        # (m, P) Σφ²
+    Ac: np.ndarray         # (m, P) or (m, 1) chip contrast at each profile (lighting, no fall-off)
+    kinfo: np.ndarray      # (m, 1) information per unit (A²·Σφ²)
+    rscale: np.ndarray     # (m, 1) from the normalised step to the edge offset along q
+
+
+def matched(pr: Profiles, p1: Pass1) -> Matched:
     """The matched-filter sums of every profile (Σφ·S, Σφ, Σφ² and, for profiles cut by the
-    frame, Σφ·(Φ − ½)): everything of pass 2 that reads the samples."""
+    frame, Σφ·(Φ − ½)) and the levels: everything of pass 2 that reads the samples."""
     f32 = np.float32
     s, K, h, dirq = p1.blur, pr.K, pr.h, pr.dirq
     c = 1.0 / (s * np.sqrt(2.0))                      # u/√2, so that φ = exp(−(u/√2)²)
@@ -208,7 +220,7 @@ def matched(pr: Profiles, p1: Pass1):
     # u/√2 of the middle sample; sample i sits at e0 + (i − K)·hc
     e0 = (pr.frac * (dirq * h * c).astype(f32)[:, None])
     num, sphi, den = _matched_sums(pr.S, e0, hc, K)
-    corr = None
+    half = f32(0.5) * sphi
     if pr.smask is not None:
         # profiles cut by the frame: sum over the samples inside only, and since the window is
         # no longer symmetric about the edge, keep the exact Σφ·(Φ − ½) term of the model
@@ -221,12 +233,22 @@ def matched(pr: Profiles, p1: Pass1):
         num[j] = (phi * pr.S[:, j[0], j[1]]).sum(0)
         sphi[j] = phi.sum(0)
         den[j] = (phi * phi).sum(0)
-        corr = np.zeros(cut.shape, f32)
-        corr[j] = (phi * (ndtr(u * f32(np.sqrt(2.0))) - f32(0.5))).sum(0)
-    return num, sphi, den, corr
+        half[j] = (phi * ndtr(u * f32(np.sqrt(2.0)))).sum(0)
+    # levels at each profile: lighting gradient (the fall-off near the corners comes in pass2)
+    Ac = np.repeat(np.maximum(p1.level_c - p1.level_b, 1e-6), 4).astype(f32)[:, None]
+    Bc = np.repeat(p1.level_b, 4).astype(f32)[:, None]
+    f = _light(pr, p1.gradient)
+    if f is not None:
+        Ac, Bc = Ac * f, Bc * f
+    if pr.nsum is not None:
+        Bc = Bc * pr.nsum                              # bundles: n columns summed
+    noise = max(p1.noise, NOISE_FLOOR * median(p1.level_c - p1.level_b))
+    kinfo = (h * h / (2 * np.pi * noise ** 2 * s * s)).astype(f32)[:, None]
+    rscale = (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
+    return Matched(num - Bc * sphi, half, den, Ac, kinfo, rscale)
 
 
-def pass2(pr: Profiles, p1: Pass1, sums=None, ends=None) -> Pass2:
+def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass2:
     """One matched-filter step per profile from the given side lines, pooled in groups.
 
     The model of a profile is B + A·g·Φ(u), u the inward distance over the blur σ, g the
@@ -235,24 +257,16 @@ def pass2(pr: Profiles, p1: Pass1, sums=None, ends=None) -> Pass2:
     edge; Σφ·Φ ≈ ½·Σφ over the window, so only exp() is evaluated per sample. Pooling GROUP
     neighbouring profiles with their information as weights loses nothing on a straight side
     (the slope information lost is ~3/L² of it), and a notch still shows as outlying groups.
-    sums: matched(pr, p1), when already computed. ends: (half-length, shift of the middle
+    mf: matched(pr, p1), when already computed. ends: (half-length, shift of the middle
     along t, |n_q|) of each side for the fall-off g, when a better rectangle than the one
     the profiles were read on is known (default: that one).
     """
     f32 = np.float32
-    s, h, dirq = p1.blur, pr.h, pr.dirq
-    num, sphi, den, corr = matched(pr, p1) if sums is None else sums
+    s, h = p1.blur, pr.h
+    mf = matched(pr, p1) if mf is None else mf
     hl, dmid, hg = (pr.half_len, None, h) if ends is None else ends
-    # levels at each profile: lighting gradient and the fall-off near the corners
-    Ac = np.repeat(np.maximum(p1.level_c - p1.level_b, 1e-6), 4).astype(f32)[:, None]
-    Bc = np.repeat(p1.level_b, 4).astype(f32)[:, None]
-    f = _light(pr, p1.gradient)
-    if f is not None:
-        Ac, Bc = Ac * f, Bc * f
-    noise = max(p1.noise, NOISE_FLOOR * median(p1.level_c - p1.level_b))
-    kinfo = (h * h / (2 * np.pi * noise ** 2 * s * s)).astype(f32)[:, None]
     if pr.nsum is not None:
-        # bundles: n columns summed; the fall-off near the corners taken column by column
+        # bundles: the fall-off near the corners taken column by column
         tcol = pr.tc_cols if dmid is None else pr.tc_cols - dmid.astype(f32)[:, None]
         d_end = hl.astype(f32)[:, None] - np.abs(tcol) / hg.astype(f32)[:, None]
         near = (d_end < 4.0 * s) & pr.valid_cols
@@ -261,36 +275,32 @@ def pass2(pr: Profiles, p1: Pass1, sums=None, ends=None) -> Pass2:
             lack = np.zeros(d_end.shape, f32)
             lack[near] = 1.0 - ndtr(d_end[near] / s)
             gsum = pr.nsum - _pool(lack.reshape(len(h), pr.nsum.shape[1], -1))
-        Ac, Bc = Ac * gsum, Bc * pr.nsum
-        num = num - (Bc + f32(0.5) * Ac) * sphi
-        if corr is not None:
-            num -= Ac * corr
+        Ac = mf.Ac * gsum
         ok = pr.valid & (Ac > 0)
         Acd = np.where(ok, Ac, f32(1.0))
-        r = num / (Acd * den) * (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
-        info = np.where(ok, Ac * Ac * den * kinfo / np.maximum(pr.nsum, 1), f32(0.0))
+        r = (mf.num_b - Ac * mf.half) / (Acd * mf.den) * mf.rscale
+        info = np.where(ok, Ac * Ac * mf.den * mf.kinfo / np.maximum(pr.nsum, 1), f32(0.0))
         return Pass2(np.where(ok, r, f32(0.0)), info, pr.tc, pr.nsum)
     tcs = pr.tc if dmid is None else pr.tc - dmid.astype(f32)[:, None]
     d_end = hl.astype(f32)[:, None] - np.abs(tcs) / hg.astype(f32)[:, None]
     near = (d_end < 4.0 * s) & pr.valid
+    Ac = mf.Ac
     if near.any():
         gc = np.ones(pr.tc.shape, f32)
         gc[near] = ndtr(d_end[near] / s)
         Ac = Ac * gc
-    num = num - (Bc + f32(0.5) * Ac) * sphi
-    if corr is not None:
-        num -= Ac * corr
+    num = mf.num_b - Ac * mf.half
     # pool: δ = Σ A·num' / Σ A²·den (the information-weighted mean of the profiles' δ)
     m, P = num.shape
     G = -(-P // GROUP)
     pad = G * GROUP - P
     Aw = Ac * pr.valid
-    a2d = Aw * Aw * den
+    a2d = Aw * Aw * mf.den
     parts = [Aw * num, a2d, a2d * pr.tc, pr.valid.astype(f32)]
     if pad:                              # build_profiles(slots_multiple=GROUP) avoids this copy
         parts = [np.pad(x, ((0, 0), (0, pad))) for x in parts]
     s1, s2, st, cnt = (_pool(x.reshape(m, G, GROUP)) for x in parts)
     ok = s2 > 0
     s2d = np.where(ok, s2, f32(1.0))
-    r = s1 / s2d * (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
-    return Pass2(np.where(ok, r, f32(0.0)), s2 * kinfo, st / s2d, cnt)
+    r = s1 / s2d * mf.rscale
+    return Pass2(np.where(ok, r, f32(0.0)), s2 * mf.kinfo, st / s2d, cnt)
