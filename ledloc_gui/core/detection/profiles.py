@@ -153,9 +153,10 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
     slot = np.arange(P, dtype=f32)
     tcc = (lo - mid_t).astype(f32)[:, None] + slot                       # every column
     vc = slot < cnt.astype(f32)[:, None]
-    vcf = vc.astype(f32).reshape(m, G, nb)
-    nsum = _pool(vcf)
-    tc = np.where(nsum > 0, _pool(tcc.reshape(m, G, nb) * vcf) / np.maximum(nsum, 1), f32(0))
+    # bundle g holds columns nb·g ... nb·g + nsum − 1 of its side: t is their mean
+    g0 = f32(nb) * np.arange(G, dtype=f32)
+    nsum = np.clip(cnt.astype(f32)[:, None] - g0, 0, nb)
+    tc = np.where(nsum > 0, (lo - mid_t).astype(f32)[:, None] + g0 + f32(0.5) * (nsum - 1), f32(0))
     a_int = np.floor(a0 + b0 * (lo - mid_t))
     qf = (a0 - a_int).astype(f32)[:, None] + b0.astype(f32)[:, None] * tc
     qr = np.rint(qf)
@@ -174,14 +175,21 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
             smask = (np.arange(2 * K + 1)[:, None, None] >= i_lo[None]) & valid[None]
     sq = np.where(col, W, 1).astype(i32)
     st = np.where(col, 1, W).astype(i32)
-    tcol = (lo.astype(i32)[:, None] + np.arange(P, dtype=i32)).reshape(m, G, nb)
-    base = (qi * sq[:, None])[:, :, None] + tcol * st[:, None, None]
-    i = np.arange(2 * K + 1, dtype=i32)[:, None, None, None]
-    x = np.take(img.ravel(), base[None] + (dirq * sq).astype(i32)[None, :, None, None] * i, mode="clip")
-    if not vc.all():
-        x = x * vc.reshape(m, G, nb)[None].astype(x.dtype)
-    acc = x[..., 0].astype(f32)
-    for k in range(1, nb):
-        acc += x[..., k]
+    dq = (dirq * sq).astype(i32)
+    # sample (column k, step i) of bundle g: base of g + k·(column step) + i·(profile step), laid
+    # out column-major so that the columns are summed as whole contiguous slices
+    base = qi * sq[:, None] + (lo.astype(i32)[:, None] + i32(nb) * np.arange(G, dtype=i32)) * st[:, None]
+    kk, ii = np.arange(nb, dtype=i32), np.arange(2 * K + 1, dtype=i32)
+    off = kk[:, None, None] * st + ii[None, :, None] * dq                          # (nb, L, m)
+    flat = img.ravel()
+    x = np.take(flat, base[None, None] + off[..., None], mode="clip")
+    # 8-bit samples summed exactly in 16 bits (SIMD-fast), then one conversion
+    acc = x.sum(0, dtype=np.uint16 if x.dtype == np.uint8 else f32).astype(f32, copy=False)
+    # a side's last bundle may hold fewer columns: the samples past its side taken out again
+    jp = np.flatnonzero((nsum > 0) & (nsum < nb))
+    if len(jp):
+        past = kk[:, None, None] >= nsum.ravel()[jp]
+        xp = np.take(x.reshape(nb, x.shape[1], -1), jp, axis=2)
+        acc.reshape(acc.shape[0], -1)[:, jp] -= (xp * past).sum(0, dtype=f32)
     return Profiles(acc, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K,
                     nsum=nsum, tc_cols=tcc, valid_cols=vc)
