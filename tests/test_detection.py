@@ -151,6 +151,24 @@ def test_seeds_keep_chips_drop_dust_and_flag_the_border():
     assert np.allclose(2 * seeds.half_w[whole], 60, atol=3) and np.allclose(2 * seeds.half_h[whole], 52, atol=3)
 
 
+
+def test_bounding_boxes_of_all_contours_match_opencv():
+    import cv2
+
+    from ledloc_gui.core.detection.segment import _bounding_boxes
+
+    rng = np.random.default_rng(4)
+    img = (rng.random((120, 160)) > 0.93).astype(np.uint8) * 255       # specks, lines, single pixels
+    img[20:60, 30:90] = 255
+    cs, _ = cv2.findContours(img, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    x, y, w, h = _bounding_boxes(cs)
+    for k, c in enumerate(cs):
+        if len(c) >= 3:
+            assert (x[k], y[k], w[k], h[k]) == cv2.boundingRect(c)
+        else:
+            assert w[k] * h[k] == 0
+    assert all(len(v) == 0 for v in _bounding_boxes(()))
+
 # ---- accuracy against the simulator --------------------------------------------------------
 def test_every_whole_chip_found_at_sub_pixel_accuracy():
     img, truth = sim_frame(1, (137.0, -59.0))

@@ -123,6 +123,23 @@ def _blobs(binary: np.ndarray):
     return cs
 
 
+def _bounding_boxes(contours):
+    """(x, y, w, h) int arrays of cv2.boundingRect for every contour, in a few array passes
+    instead of a call per contour; contours of fewer than 3 points get an empty box."""
+    n = len(contours)
+    if not n:
+        z = np.zeros(0, int)
+        return z, z, z, z
+    lens = np.fromiter((len(c) for c in contours), int, n)
+    pts = np.concatenate(contours).reshape(-1, 2)
+    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
+    lo = np.minimum.reduceat(pts, starts, axis=0)
+    hi = np.maximum.reduceat(pts, starts, axis=0)
+    w, h = hi[:, 0] - lo[:, 0] + 1, hi[:, 1] - lo[:, 1] + 1
+    few = lens < 3
+    return lo[:, 0], lo[:, 1], np.where(few, 0, w), np.where(few, 0, h)
+
+
 def _estimate_size(contours, shape) -> tuple[float, float] | None:
     """Typical blob size (full-res px) from the biggest blobs clear of the border."""
     H, W = shape
@@ -179,22 +196,18 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     a0 = W * H / 4.0                      # expected blob area at half resolution
     side_min = 0.6 * min(W, H) / 2.0
     rows, unmatched = [], 0
-    for c in cs:
-        if len(c) < 3:
-            continue
-        x, y, w, h = cv2.boundingRect(c)
-        if w * h < 0.1 * a0:
-            continue                      # dust and noise
-        border = x <= 0 or y <= 0 or x + w >= Wh or y + h >= Hh
-        if border:
-            # a chip cut by the border still shows about its full extent along the border
-            if max(w, h) < side_min or max(w, h) > 1.3 * max(W, H) / 2 + 2:
-                unmatched += 1
-                continue
-        (cx, cy), (rw, rh), ang = cv2.minAreaRect(c)
+    x, y, w, h = _bounding_boxes(cs)
+    big = w * h >= 0.1 * a0               # smaller: dust and noise
+    border = (x <= 0) | (y <= 0) | (x + w >= Wh) | (y + h >= Hh)
+    # a chip cut by the border still shows about its full extent along the border
+    extent = np.maximum(w, h)
+    cut_ok = (extent >= side_min) & (extent <= 1.3 * max(W, H) / 2 + 2)
+    unmatched += int((big & border & ~cut_ok).sum())
+    for k in np.flatnonzero(big & (~border | cut_ok)):
+        (cx, cy), (rw, rh), ang = cv2.minAreaRect(cs[k])
         area = (rw + 1) * (rh + 1)         # the contour runs through the boundary pixels' centres
-        flag = PARTIAL if border else 0
-        if not border:
+        flag = PARTIAL if border[k] else 0
+        if not border[k]:
             if area < 0.5 * a0:
                 unmatched += area > 0.05 * a0
                 continue                  # too small for a chip: dust or debris
