@@ -95,7 +95,7 @@ def _otsu(hist: np.ndarray) -> tuple[int, float, float, float]:
 
 def _hist(img8: np.ndarray) -> np.ndarray:
     """256-bin histogram of every other pixel of every other row (plenty for a threshold)."""
-    return np.bincount(img8[::2, ::2].ravel(), minlength=256)
+    return cv2.calcHist([np.ascontiguousarray(img8[::2, ::2])], [0], None, [256], [0, 256]).ravel()
 
 
 def _half(img8: np.ndarray) -> np.ndarray:
@@ -114,7 +114,9 @@ def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndar
     lo, hi, _, _ = cv2.minMaxLoc(bg)
     if hi - lo <= tolerance:
         return half
-    bg = cv2.resize(bg, (half.shape[1], half.shape[0]), interpolation=cv2.INTER_LINEAR)
+    # pyrUp: a third of INTER_LINEAR's time for this 2x step, and its smoothing is harmless on
+    # a background this smooth
+    bg = cv2.pyrUp(bg, dstsize=(half.shape[1], half.shape[0]))
     return cv2.subtract(half, bg)
 
 
