@@ -60,7 +60,7 @@ def _row_median(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
     xs = np.sort(np.where(valid, x, np.inf), 1)
     n = valid.sum(1)
     k = np.maximum((n - 1) // 2, 0)
-    return np.where(n > 0, np.take_along_axis(xs, k[:, None], 1)[:, 0], 0.0)
+    return np.where(n > 0, xs[np.arange(len(xs)), k], 0.0)
 
 
 def robust_line(t, q, info, a0, b0, iters: int = 3, median_start: bool = True) -> Lines:

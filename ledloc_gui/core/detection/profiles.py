@@ -54,10 +54,11 @@ def side_frames(cx, cy, th, hw, hh):
     """Outward normals, offsets n·p = c, half-lengths and middles of the four sides of each
     chip, in the order +width, +height, −width, −height (arrays of 4n)."""
     c, s = np.cos(th), np.sin(th)
-    nx = np.stack([c, -s, -c, s], 1).ravel()
-    ny = np.stack([s, c, -s, -c], 1).ravel()
-    off = np.stack([hw, hh, hw, hh], 1).ravel()
-    hl = np.stack([hh, hw, hh, hw], 1).ravel()
+    # (4, n) built and transposed: a few µs, where np.stack's checks cost ten times that
+    nx = np.array([c, -s, -c, s]).T.ravel()
+    ny = np.array([s, c, -s, -c]).T.ravel()
+    off = np.array([hw, hh, hw, hh]).T.ravel()
+    hl = np.array([hh, hw, hh, hw]).T.ravel()
     px, py = np.repeat(cx, 4), np.repeat(cy, 4)
     return nx, ny, nx * px + ny * py + off, hl, nx * off, ny * off, px, py
 
@@ -101,7 +102,7 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]            # sample 0
     valid = slot < cnt.astype(f32)[:, None]
     # sides whose window may leave the frame (rare): check them slot by slot
-    q_ends = a0[:, None] + b0[:, None] * (np.stack([lo, lo + stride * (cnt - 1)], 1) - mid_t[:, None])
+    q_ends = a0[:, None] + b0[:, None] * (np.array([lo, lo + stride * (cnt - 1)]).T - mid_t[:, None])
     edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
     smask = None
     if edge.any():
@@ -163,7 +164,7 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
     frac = qr - qf
     qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]          # sample 0 of each bundle
     valid = nsum > 0
-    q_ends = a0[:, None] + b0[:, None] * (np.stack([lo, hi], 1) - mid_t[:, None])
+    q_ends = a0[:, None] + b0[:, None] * (np.array([lo, hi]).T - mid_t[:, None])
     edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
     smask = None
     if edge.any():
