@@ -54,12 +54,21 @@ def side_frames(cx, cy, th, hw, hh):
     """Outward normals, offsets n·p = c, half-lengths and middles of the four sides of each
     chip, in the order +width, +height, −width, −height (arrays of 4n)."""
     c, s = np.cos(th), np.sin(th)
-    nx = np.stack([c, -s, -c, s], 1).ravel()
-    ny = np.stack([s, c, -s, -c], 1).ravel()
-    off = np.stack([hw, hh, hw, hh], 1).ravel()
-    hl = np.stack([hh, hw, hh, hw], 1).ravel()
+    # (4, n) built and transposed: a few µs, where np.stack's checks cost ten times that
+    nx = np.array([c, -s, -c, s]).T.ravel()
+    ny = np.array([s, c, -s, -c]).T.ravel()
+    off = np.array([hw, hh, hw, hh]).T.ravel()
+    hl = np.array([hh, hw, hh, hw]).T.ravel()
     px, py = np.repeat(cx, 4), np.repeat(cy, 4)
     return nx, ny, nx * px + ny * py + off, hl, nx * off, ny * off, px, py
+
+
+def side_ends(pr: Profiles, cx, cy, th, hw, hh):
+    """(half-length, shift of the middle along t, |n_q|) of each side of new rectangles, in
+    the axes the profiles pr were read in: where the corners' fall-off lies now."""
+    nx, ny, _, hl, ox, oy, px, py = side_frames(cx, cy, th, hw, hh)
+    mid_t = np.where(pr.col, px + ox, py + oy)
+    return hl, mid_t - pr.mid_t, np.abs(np.where(pr.col, ny, nx))
 
 
 def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, stride: int = 1,
@@ -93,7 +102,7 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]            # sample 0
     valid = slot < cnt.astype(f32)[:, None]
     # sides whose window may leave the frame (rare): check them slot by slot
-    q_ends = a0[:, None] + b0[:, None] * (np.stack([lo, lo + stride * (cnt - 1)], 1) - mid_t[:, None])
+    q_ends = a0[:, None] + b0[:, None] * (np.array([lo, lo + stride * (cnt - 1)]).T - mid_t[:, None])
     edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
     smask = None
     if edge.any():
@@ -145,16 +154,17 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
     slot = np.arange(P, dtype=f32)
     tcc = (lo - mid_t).astype(f32)[:, None] + slot                       # every column
     vc = slot < cnt.astype(f32)[:, None]
-    vcf = vc.astype(f32).reshape(m, G, nb)
-    nsum = _pool(vcf)
-    tc = np.where(nsum > 0, _pool(tcc.reshape(m, G, nb) * vcf) / np.maximum(nsum, 1), f32(0))
+    # bundle g holds columns nb·g ... nb·g + nsum − 1 of its side: t is their mean
+    g0 = f32(nb) * np.arange(G, dtype=f32)
+    nsum = np.clip(cnt.astype(f32)[:, None] - g0, 0, nb)
+    tc = np.where(nsum > 0, (lo - mid_t).astype(f32)[:, None] + g0 + f32(0.5) * (nsum - 1), f32(0))
     a_int = np.floor(a0 + b0 * (lo - mid_t))
     qf = (a0 - a_int).astype(f32)[:, None] + b0.astype(f32)[:, None] * tc
     qr = np.rint(qf)
     frac = qr - qf
     qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]          # sample 0 of each bundle
     valid = nsum > 0
-    q_ends = a0[:, None] + b0[:, None] * (np.stack([lo, hi], 1) - mid_t[:, None])
+    q_ends = a0[:, None] + b0[:, None] * (np.array([lo, hi]).T - mid_t[:, None])
     edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
     smask = None
     if edge.any():
@@ -166,14 +176,21 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
             smask = (np.arange(2 * K + 1)[:, None, None] >= i_lo[None]) & valid[None]
     sq = np.where(col, W, 1).astype(i32)
     st = np.where(col, 1, W).astype(i32)
-    tcol = (lo.astype(i32)[:, None] + np.arange(P, dtype=i32)).reshape(m, G, nb)
-    base = (qi * sq[:, None])[:, :, None] + tcol * st[:, None, None]
-    i = np.arange(2 * K + 1, dtype=i32)[:, None, None, None]
-    x = np.take(img.ravel(), base[None] + (dirq * sq).astype(i32)[None, :, None, None] * i, mode="clip")
-    if not vc.all():
-        x = x * vc.reshape(m, G, nb)[None].astype(x.dtype)
-    acc = x[..., 0].astype(f32)
-    for k in range(1, nb):
-        acc += x[..., k]
+    dq = (dirq * sq).astype(i32)
+    # sample (column k, step i) of bundle g: base of g + k·(column step) + i·(profile step), laid
+    # out column-major so that the columns are summed as whole contiguous slices
+    base = qi * sq[:, None] + (lo.astype(i32)[:, None] + i32(nb) * np.arange(G, dtype=i32)) * st[:, None]
+    kk, ii = np.arange(nb, dtype=i32), np.arange(2 * K + 1, dtype=i32)
+    off = kk[:, None, None] * st + ii[None, :, None] * dq                          # (nb, L, m)
+    flat = img.ravel()
+    x = np.take(flat, base[None, None] + off[..., None], mode="clip")
+    # 8-bit samples summed exactly in 16 bits (SIMD-fast), then one conversion
+    acc = x.sum(0, dtype=np.uint16 if x.dtype == np.uint8 else f32).astype(f32, copy=False)
+    # a side's last bundle may hold fewer columns: the samples past its side taken out again
+    jp = np.flatnonzero((nsum > 0) & (nsum < nb))
+    if len(jp):
+        past = kk[:, None, None] >= nsum.ravel()[jp]
+        xp = np.take(x.reshape(nb, x.shape[1], -1), jp, axis=2)
+        acc.reshape(acc.shape[0], -1)[:, jp] -= (xp * past).sum(0, dtype=f32)
     return Profiles(acc, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K,
                     nsum=nsum, tc_cols=tcc, valid_cols=vc)
