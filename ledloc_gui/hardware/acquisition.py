@@ -2,8 +2,9 @@
 
 The live view pulls ``latest()`` on its own timer, so a slow consumer never builds a
 queue of stale frames and the camera never waits for the screen. A paced grabber (for
-the simulated camera, whose frames cost this process the time to draw them) takes the
-next frame only once the last one has been taken, so no frame is drawn only to be dropped.
+the simulated camera, whose frames cost this process the time to draw them) keeps at most
+one frame ahead of the consumer: a fresh frame is ready when the view asks, yet frames
+nobody will show are not drawn.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ class FrameGrabber:
         self.camera = camera
         self.paced = paced
         self._taken = threading.Event()
+        self._untaken = 0
         self._name = name
         self._lock = threading.Lock()
         self._latest: Frame | None = None
@@ -62,9 +64,12 @@ class FrameGrabber:
                 self._latest = f
                 self.frames += 1
                 self._times.append(time.monotonic())
-                self._taken.clear()
+                self._untaken += 1
+                ahead = self._untaken >= 2
+                if ahead:
+                    self._taken.clear()
             self.error = None
-            if self.paced:
+            if self.paced and ahead:
                 self._taken.wait(self.PACE_TIMEOUT_S)
 
     def pause(self) -> None:
@@ -83,6 +88,7 @@ class FrameGrabber:
 
     def latest(self) -> Frame | None:
         with self._lock:
+            self._untaken = 0
             self._taken.set()
             return self._latest
 
