@@ -99,3 +99,15 @@ def test_inspection_table_follows_the_overlay_both_ways_and_exports(window, qtbo
     window.inspection.export_csv(str(out))
     lines = out.read_text().splitlines()
     assert lines[0].startswith("id,x_px,y_px,table_x_um") and len(lines) == model.rowCount() + 1
+
+
+def test_chip_ids_are_laid_out_once_per_detection_not_per_frame(window, qtbot):
+    labels = window.overlay.labels
+    window.live_detector.set_enabled(False)         # no new detections: the ids stand still
+    qtbot.wait(500)
+    r0, p0 = labels.recorded, labels.painted
+    shown = window.frames_shown
+    qtbot.waitUntil(lambda: window.frames_shown >= shown + 5 and labels.painted >= p0 + 5, timeout=5000)
+    assert labels.recorded == r0, "repainting with new frames replays the ids"
+    window.live.view.scaleBy((0.5, 0.5))             # zoomed: the ids move on screen, laid out again
+    qtbot.waitUntil(lambda: labels.recorded == r0 + 1, timeout=3000)

@@ -55,6 +55,17 @@ class ErrorMap(pg.PlotWidget):
         self.addItem(self.dots)
         self.cmap = pg.colormap.get("viridis")
         self.scale = 1.0
+        self._field: tuple[float, float] | None = None
+
+    def set_field(self, size: tuple[float, float]) -> None:
+        """Show the whole camera field, fixed: the axes then stay as they are from run to run
+        (re-laying their ticks is most of a plot's repaint)."""
+        if self._field == tuple(size):
+            return
+        self._field = tuple(size)
+        w, h = size
+        self.getPlotItem().disableAutoRange()
+        self.setRange(xRange=(0, w), yRange=(0, h), padding=0.05)
 
     def set_errors(self, pos_px: np.ndarray, err_um: np.ndarray, scale: float, vmax_um: float | None = None) -> None:
         pos_px = np.asarray(pos_px, float).reshape(-1, 2)
@@ -123,8 +134,11 @@ class ErrorComparison(QtWidgets.QWidget):
             self.set_runs(*self._last)
 
     def set_runs(self, pos_before, err_before, pos_after=None, err_after=None, field_px: float = 1280.0,
-                 budget_um: float | None = None) -> None:
-        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um)
+                 budget_um: float | None = None, field_size: tuple[float, float] | None = None) -> None:
+        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um, field_size)
+        if field_size is not None:
+            self.before.set_field(field_size)
+            self.after.set_field(field_size)
         sets = [err_before] + ([err_after] if err_after is not None else [])
         same = self.same_scale.isChecked()
         scale = auto_scale(sets, field_px)

@@ -70,10 +70,13 @@ def build_menus(win) -> None:
     tb.addAction(fit)
     tb.addAction(win.overlay_action)
     tb.addAction(srun)
+    # fixed sizes, never hidden: a toolbar that changes its layout re-lays the whole window,
+    # which costs the GUI thread tens of milliseconds at the end of every job
     win.progress_bar = QtWidgets.QProgressBar()
-    win.progress_bar.setMaximumWidth(220)
-    win.progress_bar.setVisible(False)
+    win.progress_bar.setFixedWidth(220)
+    win.progress_bar.setEnabled(False)
     win.progress_label = QtWidgets.QLabel("")
+    win.progress_label.setFixedWidth(360)
     tb.addSeparator()
     tb.addWidget(win.progress_label)
     tb.addWidget(win.progress_bar)

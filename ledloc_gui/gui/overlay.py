@@ -44,7 +44,11 @@ def reading_order(res: DetectionResult) -> np.ndarray:
 
 
 class ChipLabels(QtWidgets.QGraphicsObject):
-    """All chip ids in one item, drawn at a fixed screen size whatever the zoom."""
+    """All chip ids in one item, drawn at a fixed screen size whatever the zoom.
+
+    The texts are recorded once into a QPicture per set of labels and view transform and
+    replayed on every paint: the camera repaints the view 30 times a second while the ids
+    change only with a new detection, and replaying is C++ work with no Python loop."""
 
     def __init__(self):
         super().__init__()
@@ -53,12 +57,17 @@ class ChipLabels(QtWidgets.QGraphicsObject):
         self._rect = QtCore.QRectF()
         self.font = QtGui.QFont()
         self.font.setPointSize(8)
+        self._picture: QtGui.QPicture | None = None
+        self._key: tuple | None = None
+        self.recorded = 0                 # how many times the labels were laid out, and painted
+        self.painted = 0
 
     def set_labels(self, pts: np.ndarray, texts: list[str]) -> None:
         self.prepareGeometryChange()
-        self._pts, self._text = pts, texts
+        self._pts, self._text = np.asarray(pts, float).reshape(-1, 2), texts
+        self._key = None
         if len(pts):
-            lo, hi = pts.min(0), pts.max(0)
+            lo, hi = self._pts.min(0), self._pts.max(0)
             self._rect = QtCore.QRectF(lo[0] - 50, lo[1] - 50, hi[0] - lo[0] + 100, hi[1] - lo[1] + 100)
         else:
             self._rect = QtCore.QRectF()
@@ -67,16 +76,29 @@ class ChipLabels(QtWidgets.QGraphicsObject):
     def boundingRect(self) -> QtCore.QRectF:
         return self._rect
 
+    def _record(self, tr: QtGui.QTransform) -> QtGui.QPicture:
+        pic = QtGui.QPicture()
+        q = QtGui.QPainter(pic)
+        q.setFont(self.font)
+        q.setPen(QtGui.QColor("#ffffff"))
+        m = np.array([[tr.m11(), tr.m12()], [tr.m21(), tr.m22()]])
+        xy = self._pts @ m + np.array([tr.dx() + 4, tr.dy() - 4])
+        for (x, y), t in zip(xy.tolist(), self._text):
+            q.drawText(QtCore.QPointF(x, y), t)
+        q.end()
+        self.recorded += 1
+        return pic
+
     def paint(self, p: QtGui.QPainter, *args) -> None:
         if not self._text:
             return
+        self.painted += 1
         tr = p.transform()
+        key = (tr.m11(), tr.m12(), tr.m21(), tr.m22(), tr.dx(), tr.dy())
+        if key != self._key or self._picture is None:
+            self._picture, self._key = self._record(tr), key
         p.resetTransform()
-        p.setFont(self.font)
-        p.setPen(QtGui.QColor("#ffffff"))
-        for (x, y), t in zip(self._pts, self._text):
-            q = tr.map(QtCore.QPointF(float(x), float(y)))
-            p.drawText(q + QtCore.QPointF(4, -4), t)
+        p.drawPicture(0, 0, self._picture)
 
 
 class ChipOverlay:

@@ -50,8 +50,10 @@ class StationActions(QtCore.QObject):
         return job
 
     def _ended(self, *_):
-        self.w.grabber.resume()
         self.w.show_progress("", 1.0)
+        # the results are painted first: a resumed camera and live detection compete for the
+        # interpreter, and every Qt call of the GUI thread would wait for it
+        QtCore.QTimer.singleShot(30, self.w.grabber.resume)
 
     def cancel(self) -> None:
         if self.busy:
@@ -94,7 +96,7 @@ class StationActions(QtCore.QObject):
         self.w.errors.set_runs(before.uv_px + pt, before.errors_um,
                                None if after is None else after.uv_px + pt,
                                None if after is None else after.errors_um,
-                               field_px=float(w), budget_um=self.w.station.systematic_error_um)
+                               field_px=float(w), budget_um=self.w.station.systematic_error_um, field_size=(w, h))
         self.w.errors_dock.raise_()
         self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
                       f"over {len(run.results)} chips.")
