@@ -107,6 +107,7 @@ def test_wizard_full_pass_after_a_wafer_swap(qtbot, tmp_path, preset, limit_um):
         rows = next((tmp_path / "reports").glob("*.csv")).read_text().splitlines()
         assert rows[0].startswith("chip,u_px") and len(rows) == 26
         assert "saved and active" in win.log.toPlainText()
+        assert Settings.load().data["ui"]["report_folder"] == str(tmp_path / "reports"), "offered next time"
         assert "calibrated" in win.calibration_label.text()
     finally:
         win.shutdown()
@@ -305,3 +306,18 @@ def test_wizard_model_comparison_shows_why_the_choice_was_made(window, qtbot):
     assert "held out" in dlg.view.texts[2].text()
     dlg.close()
     wiz.button(Btn.CancelButton).click()
+
+
+def test_wizard_keeps_the_lighting_in_the_recipe_and_sets_it_when_used(window, qtbot):
+    wiz = open_wizard(window, qtbot)
+    next_page(wiz)
+    cam = window.devices.camera
+    cam.set("exposure_ms", 3.5)
+    wiz.focus_page.camera.set_camera(cam)
+    assert wiz.focus_page.keep_lighting() and "exposure 3.5 ms" in wiz.focus_page.kept.text()
+    assert RecipeStore().get("25mil").exposure_ms == 3.5
+    wiz.button(Btn.CancelButton).click()
+    cam.set("exposure_ms", 9.0)
+    window.use_recipe("25mil")
+    assert cam.settings()["exposure_ms"] == pytest.approx(3.5)
+    assert window.camera_panel.exposure.value() == pytest.approx(3.5)

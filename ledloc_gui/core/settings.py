@@ -35,6 +35,7 @@ DEFAULTS: dict[str, Any] = {
         "jog_step_um": 100.0,
         "jog_speed_um_s": 10_000.0,
         "move_speed_um_s": 100_000.0,
+        "report_folder": "",
     },
 }
 

@@ -89,6 +89,8 @@ class MainWindow(QtWidgets.QMainWindow):
         w, h = devices.camera.sensor_size
         self.live.set_localization_point((w - 1) / 2, (h - 1) / 2)
         self.live.set_scale(devices.station.camera.scale_um_per_px if devices.station is not None else None)
+        for m in (self.errors.before, self.errors.after):
+            m.set_field((w, h))      # laid out now, not in the middle of the first run's results
         if not reuse_stage:
             self.stage = StageAdapter(devices.stage, self)
             self.stage_panel = StagePanel(self.stage)
@@ -299,9 +301,11 @@ class MainWindow(QtWidgets.QMainWindow):
 
     def show_progress(self, step: str, fraction: float) -> None:
         running = bool(step) and fraction < 1.0
-        self.progress_bar.setVisible(running)
-        self.progress_label.setText(step if running else "")
-        self.progress_bar.setValue(int(100 * fraction))
+        self.progress_bar.setEnabled(running)
+        lab = self.progress_label
+        lab.setText(lab.fontMetrics().elidedText(step, QtCore.Qt.TextElideMode.ElideRight, lab.width())
+                    if running else "")
+        self.progress_bar.setValue(int(100 * fraction) if running else 0)
 
     def update_station_status(self) -> None:
         st = self.station
@@ -350,7 +354,19 @@ class MainWindow(QtWidgets.QMainWindow):
         except OSError as exc:
             self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
         self.report(f"Recipe {name}: chip {station.recipe.chip_width_um:g} x {station.recipe.chip_height_um:g} µm.")
+        self.apply_lighting(station.recipe)
         self.update_station_status()
+
+    def apply_lighting(self, recipe) -> None:
+        """The recipe's exposure and gain, where it has them and the camera takes them."""
+        cam = self.devices.camera
+        for key, value in (("exposure_ms", recipe.exposure_ms), ("gain", recipe.gain)):
+            if value:
+                try:
+                    cam.set(key, value)
+                except Exception as exc:   # told, and the camera keeps its own setting
+                    self.report(f"The recipe's {key.replace('_ms', '')} ({value:g}) could not be set: {exc}")
+        self.camera_panel.set_camera(cam)
 
     def recalibrated(self, session) -> None:
         self.calibration.recalibrated(session)

@@ -120,7 +120,7 @@ class Recalibration:
         fs = FlowSettings(st.recipe.nominal_scale_um_per_px, self.budget_um,
                           working_distance_um=st.working_distance_um)
         flow = CalibrationFlow(st.positioner(), fs, self.previous, progress, cancel)
-        self._run(flow.collect)
+        self._run(flow.collect, flow.cancel)
         self.flow, self.collected = flow, len(flow.uv)
 
     def _prepare(self, progress, cancel) -> CalibrationFlow:
@@ -141,7 +141,7 @@ class Recalibration:
         self.clear_from("solve")
         f = self._prepare(progress, cancel)
         step1, said = f.solve_first()
-        check, needs_full, said2 = self._run(lambda: f.check(step1))
+        check, needs_full, said2 = self._run(lambda: f.check(step1), f.cancel)
         decisions = [said, said2]
         step2 = f.solve_full() if needs_full else None
         if step2 is not None:
@@ -161,15 +161,16 @@ class Recalibration:
         for r in check.results:
             f.uv.append(np.asarray(r.uv_px, float))
             f.w.append(centring_displacement(r))
-        self.verification = self._run(lambda: f.verify_again(self.solution.final, "Final verification"))
+        self.verification = self._run(lambda: f.verify_again(self.solution.final, "Final verification"), f.cancel)
         return self.verification
 
-    def _run(self, fn):
-        """Record a fault or cancel in the results store, as the station's own jobs do."""
+    def _run(self, fn, cancel: CancelToken):
+        """Record a fault or cancel in the results store, as the station's own jobs do (a move
+        that the cancel's stop cut short is the cancel, not a fault)."""
         try:
             return fn()
         except BaseException as exc:
-            status = "cancelled" if isinstance(exc, Cancelled) else "failed"
+            status = "cancelled" if isinstance(exc, Cancelled) or cancel.cancelled else "failed"
             self.station._record(Run("calibration", self.station.recipe.name, status=status, started=self.started,
                                      note=f"guided recalibration: {exc}; the previous profile is kept"))
             raise

@@ -90,6 +90,7 @@ class SolvePage(WorkPage):
             rows.append("<b>The check misses the budget, so beta, gamma and the rest were solved too:</b> "
                         f"model {sol.step2.model}.")
             rows.append(_param_table(s.parameter_table(sol.step2)))
+            rows += [f"<i>Note: {w}.</i>" for w in sol.step2.warnings[:3]]
         else:
             rows.append("<b>Within the budget: beta and gamma are not needed.</b> Solving them from so few points "
                         "would add their noise to every move.")
@@ -154,7 +155,7 @@ class VerifyPage(WorkPage):
             return
         self.map.finish()
         pt = s.station.ctx.point
-        w, _ = s.station.camera.sensor_size
+        w, h = s.station.camera.sensor_size
         self.plots.before.setTitle("Before (previous calibration)")
         self.plots.after.setTitle("After (new calibration)")
         before = s.before_errors_um(v)
@@ -162,7 +163,7 @@ class VerifyPage(WorkPage):
         ratio = np.hypot(*before.T).max() / max(float(np.hypot(*v.errors_um.T).max()), 1e-9)
         self.plots.same_scale.setChecked(bool(ratio < 10))
         self.plots.set_runs(v.uv_px + pt, before, v.uv_px + pt, v.errors_um, field_px=float(w),
-                            budget_um=s.budget_um)
+                            budget_um=s.budget_um, field_size=(w, h))
         if s.passed:
             _verdict(self.verdict, True, f"PASS: every chip within {v.max_error_um:.2f} µm (RMS {v.rms_error_um:.2f} "
                                          f"µm), inside the error budget of {s.budget_um:.2f} µm.")
@@ -193,7 +194,8 @@ class SavePage(QtWidgets.QWizardPage):
         self.write_report.setChecked(True)
         lay.addWidget(self.write_report)
         row = QtWidgets.QHBoxLayout()
-        self.folder = QtWidgets.QLineEdit(str(data_dir() / "reports"))
+        self.folder = QtWidgets.QLineEdit(wizard.host.settings.data["ui"].get("report_folder")
+                                          or str(data_dir() / "reports"))
         browse = QtWidgets.QPushButton("Choose folder…")
         browse.clicked.connect(self._browse)
         row.addWidget(QtWidgets.QLabel("Report folder:"))
@@ -244,4 +246,10 @@ class SavePage(QtWidgets.QWizardPage):
                 self.problem.setText(f"The profile is saved, but the report could not be written to "
                                      f"{self.folder.text()}: {exc}. Choose another folder and press Finish again.")
                 return False
+            settings = self.wiz.host.settings
+            settings.data["ui"]["report_folder"] = self.folder.text()      # offered again next time
+            try:
+                settings.save()
+            except OSError:
+                pass      # the folder is only a convenience; the report itself is written
         return True

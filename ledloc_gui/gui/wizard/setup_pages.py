@@ -201,6 +201,13 @@ class FocusPage(QtWidgets.QWizardPage):
         right.addWidget(self.verdict)
         self.camera = CameraPanel()
         right.addWidget(self.camera)
+        self.keep = QtWidgets.QPushButton("Keep this lighting in the recipe")
+        self.keep.setToolTip("Store the exposure and gain in the recipe, so they are set whenever it is used")
+        self.keep.clicked.connect(self.keep_lighting)
+        right.addWidget(self.keep)
+        self.kept = QtWidgets.QLabel("")
+        self.kept.setWordWrap(True)
+        right.addWidget(self.kept)
         right.addStretch(1)
         lay.addLayout(right, 2)
         self.reading = None
@@ -216,6 +223,32 @@ class FocusPage(QtWidgets.QWizardPage):
             self._was_enabled = host.live_detector.enabled
             host.live_detector.set_enabled(True)
         self._timer.start(250)
+
+    def keep_lighting(self) -> bool:
+        host = self.wiz.host
+        try:
+            s = host.devices.camera.settings()
+        except Exception:
+            s = {}
+        exposure, gain = s.get("exposure_ms"), s.get("gain")
+        if not isinstance(exposure, (int, float)) and not isinstance(gain, (int, float)):
+            self.kept.setText("This camera does not report its exposure or gain; there is nothing to keep.")
+            return False
+        st = host.station
+        recipe = st.recipe.with_(exposure_ms=float(exposure) if isinstance(exposure, (int, float)) else None,
+                                 gain=float(gain) if isinstance(gain, (int, float)) else None)
+        # the station's recipe carries this station's lens scale; the stored one keeps its own
+        stored = RecipeStore().get(recipe.name).with_(exposure_ms=recipe.exposure_ms, gain=recipe.gain)
+        try:
+            RecipeStore().save(stored)
+        except OSError as exc:
+            self.kept.setText(f"The recipe could not be saved: {exc}")
+            return False
+        st.recipe = recipe
+        what = [f"exposure {recipe.exposure_ms:g} ms"] if recipe.exposure_ms else []
+        what += [f"gain {recipe.gain:g}×"] if recipe.gain else []
+        self.kept.setText(f"Kept in {recipe.name}: {', '.join(what)}.")
+        return True
 
     def leave(self) -> None:
         self._timer.stop()
