@@ -3,7 +3,11 @@ repeatability measured by vision, and the error budget (systematic error) they g
 
 Budget: the errors a perfect calibration still leaves after a coarse move, added as the
 paper adds them (image ±3σ, table ±3σ, plus the table's stated accuracy, i.e. the
-repeatable screw error that out-and-back moves cannot see).
+repeatable screw error that out-and-back moves cannot see). Each σ is that of the error
+of a coarse move, which is a difference: the chip is seen in one frame before the move
+and again after it (over the frames the verification averages), and the table's random
+error enters at the start and at the end of the move. The paper adds single σs and so
+undercounts both by up to √2.
 """
 
 from __future__ import annotations
@@ -65,18 +69,28 @@ class TableRepeatability:
 
 @dataclass
 class ErrorBudget:
-    image_sigma_um: float
-    table_sigma_um: float
+    image_sigma_um: float          # one frame's spread of a chip centre, per axis
+    table_sigma_um: float          # one move's random error, per axis
     table_accuracy_um: float
+    frames_after: int = 3          # frames averaged when the error after the move is measured
+
+    @property
+    def image_um(self) -> float:
+        return K_SIGMA * self.image_sigma_um * float(np.sqrt(1.0 + 1.0 / self.frames_after))
+
+    @property
+    def table_um(self) -> float:
+        return K_SIGMA * self.table_sigma_um * float(np.sqrt(2.0))
 
     @property
     def systematic_error_um(self) -> float:
-        return K_SIGMA * self.image_sigma_um + K_SIGMA * self.table_sigma_um + self.table_accuracy_um
+        return self.image_um + self.table_um + self.table_accuracy_um
 
     def as_dict(self) -> dict[str, Any]:
-        return {"image_um": K_SIGMA * self.image_sigma_um, "table_um": K_SIGMA * self.table_sigma_um,
+        return {"image_um": self.image_um, "table_um": self.table_um,
                 "table_accuracy_um": self.table_accuracy_um, "systematic_error_um": self.systematic_error_um,
-                "k_sigma": K_SIGMA}
+                "k_sigma": K_SIGMA, "image_sigma_um": self.image_sigma_um, "table_sigma_um": self.table_sigma_um,
+                "frames_after": self.frames_after}
 
 
 def image_repeatability(pos: Positioner, scale_um_per_px: float, frames: int = 10,

@@ -43,7 +43,7 @@ class ImagePage(WorkPage):
             f"<b>Spread of a chip's centre: σ = {img.sigma_px:.4f} px = {img.sigma_um:.3f} µm per axis</b><br>"
             f"over {len(r.x)} chips seen in every frame; the worst chip {worst:.4f} px "
             f"({worst * img.scale_um_per_px:.3f} µm).<br>"
-            f"In the error budget this counts ±{K_SIGMA:g}σ = {K_SIGMA * img.sigma_um:.2f} µm.")
+            f"In the error budget it counts ±{K_SIGMA:g}σ, for the frame before a move and the frames after it.")
 
 
 class TablePage(WorkPage):
@@ -82,6 +82,7 @@ class TablePage(WorkPage):
             f"Table: σ = {t.sigma_um:.3f} µm after the image noise is taken out (seen {t.measured_sigma_um:.3f} µm, "
             f"range {t.range_um:.2f} µm over {len(t.offsets_um)} returns).<br><br>"
             f"<b>Error budget = {d['systematic_error_um']:.2f} µm</b><br>"
-            f"&nbsp;&nbsp;image ±{K_SIGMA:g}σ {d['image_um']:.2f} µm<br>"
-            f"&nbsp;&nbsp;+ table ±{K_SIGMA:g}σ {d['table_um']:.2f} µm<br>"
+            f"&nbsp;&nbsp;image ±{K_SIGMA:g}σ {d['image_um']:.2f} µm (seen once before the move and over "
+            f"{d['frames_after']} frames after it)<br>"
+            f"&nbsp;&nbsp;+ table ±{K_SIGMA:g}σ {d['table_um']:.2f} µm (its random error at both ends of a move)<br>"
             f"&nbsp;&nbsp;+ table accuracy (data sheet) {d['table_accuracy_um']:.2f} µm")
