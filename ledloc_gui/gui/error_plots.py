@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 import pyqtgraph as pg
-from PySide6 import QtWidgets
+from PySide6 import QtCore, QtWidgets
 
 HEAD_FRACTION = 0.28     # arrow-head stroke length relative to the arrow
 HEAD_ANGLE = np.deg2rad(25)
+COLOUR_STEPS = 9         # colour levels of the error magnitude
 
 
 def quiver_segments(pos: np.ndarray, vec: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
@@ -54,6 +55,11 @@ class ErrorMap(pg.PlotWidget):
         self.addItem(self.arrows)
         self.addItem(self.dots)
         self.cmap = pg.colormap.get("viridis")
+        # magnitudes in a few colour steps: every new brush is a symbol the scatter item must
+        # draw into its atlas (tens of ms), so a fixed set is drawn once, here, at start-up
+        self._brushes = [pg.mkBrush(c) for c in self.cmap.map(np.linspace(0, 1, COLOUR_STEPS), mode="qcolor")]
+        self.dots.setData(pos=np.zeros((COLOUR_STEPS, 2)), brush=self._brushes)
+        self.dots.setData(pos=np.zeros((0, 2)))
         self.scale = 1.0
         self._field: tuple[float, float] | None = None
 
@@ -75,8 +81,8 @@ class ErrorMap(pg.PlotWidget):
         self.arrows.setData(x, y)
         mag = np.hypot(err_um[:, 0], err_um[:, 1])
         top = vmax_um if vmax_um else (float(mag.max()) if mag.size else 1.0)
-        colours = self.cmap.map(np.clip(mag / max(top, 1e-12), 0, 1), mode="qcolor")
-        self.dots.setData(pos=pos_px, brush=colours)
+        step = np.rint(np.clip(mag / max(top, 1e-12), 0, 1) * (COLOUR_STEPS - 1)).astype(int)
+        self.dots.setData(pos=pos_px, brush=[self._brushes[k] for k in step])
 
 
 class ErrorHistogram(pg.PlotWidget):
@@ -115,6 +121,10 @@ class ErrorComparison(QtWidgets.QWidget):
         self.hist = ErrorHistogram()
         self.summary = QtWidgets.QLabel("No positioning run yet.")
         self.summary.setWordWrap(True)
+        # room for every line from the start: a label that grows re-lays the plots, and
+        # re-laying a plot is most of its repaint
+        self.summary.setMinimumHeight(7 * self.summary.fontMetrics().lineSpacing())
+        self.summary.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop)
         self.same_scale = QtWidgets.QCheckBox("Same arrow scale for both")
         self.same_scale.setChecked(True)
         self.same_scale.setToolTip("Off: each plot scales its own arrows, to show the pattern of small errors")

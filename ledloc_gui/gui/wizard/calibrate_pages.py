@@ -25,12 +25,13 @@ class CollectPage(WorkPage):
 
     def __init__(self, wizard):
         super().__init__(wizard, "5. Collect",
-                         "The table centres five well-spread chips of one image, nearest to the crosshair first "
-                         "(the map is refined after each, so even a large rotation after the swap cannot make it "
-                         "centre a neighbour). Each gives a pair: where the chip was in the image, and the table "
-                         "move that centred it.")
+                         "The table centres five well-spread chips of one image, nearest to the crosshair first, "
+                         "after one a couple of chips out that fixes the rotation well enough to find the far ones. "
+                         "The map is refined after each, so even a large rotation after the swap cannot make it "
+                         "centre a neighbour. Each chip gives a pair: where it was in the image, and the table move "
+                         "that centred it.")
         self.map = ChipMap()
-        self.body.insertWidget(0, self.map, 1)
+        self.body.insertWidget(0, self.map, 4)
 
     def work(self, progress, cancel):
         return self.session.collect(progress, cancel)
@@ -130,11 +131,18 @@ class VerifyPage(WorkPage):
         self.plots.setMinimumHeight(420)
         self.verdict = QtWidgets.QLabel("")
         self.verdict.setWordWrap(True)
+        self.verdict.setMinimumHeight(3 * self.verdict.fontMetrics().lineSpacing())   # no re-layout when it fills
         self.body.insertWidget(0, self.verdict)
         row = QtWidgets.QHBoxLayout()
         row.addWidget(self.plots, 4)
         row.addWidget(self.map, 1)
         self.body.insertLayout(1, row, 3)
+
+    def initializePage(self) -> None:
+        w, h = self.session.station.camera.sensor_size
+        for m in (self.plots.before, self.plots.after):
+            m.set_field((w, h))      # the axes laid out now, not when the results arrive
+        super().initializePage()
 
     def work(self, progress, cancel):
         return self.session.verify(progress, cancel)
@@ -190,6 +198,9 @@ class SavePage(QtWidgets.QWizardPage):
         self.summary = QtWidgets.QLabel("")
         self.summary.setWordWrap(True)
         lay.addWidget(self.summary)
+        self.decisions = QtWidgets.QLabel("")
+        self.decisions.setWordWrap(True)
+        lay.addWidget(self.decisions)
         self.write_report = QtWidgets.QCheckBox("Also save a report: the plots as PNG, the numbers as JSON and CSV")
         self.write_report.setChecked(True)
         lay.addWidget(self.write_report)
@@ -223,7 +234,9 @@ class SavePage(QtWidgets.QWizardPage):
                 f"The {sol.final.model} calibration passed its verification (max {s.verification.max_error_um:.2f} µm, "
                 f"budget {s.budget_um:.2f} µm). Finish makes it the active profile of the recipe "
                 f"{s.station.recipe.name}" + (" and keeps the error budget measured today." if s.budget else "."))
+            self.decisions.setText("How it was decided:\n" + "\n".join(f"• {d}" for d in sol.decisions))
         else:
+            self.decisions.setText("")
             self.summary.setText("The calibration did not pass its verification, so it cannot be saved. "
                                  "Go Back and redo the step that failed, or Cancel to keep the previous profile.")
         self.completeChanged.emit()
