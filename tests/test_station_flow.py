@@ -148,3 +148,12 @@ def test_cancel_during_the_error_budget_stops_and_keeps_the_old_budget(tmp_path,
         st.measure_budget(frames=5, returns=5, progress=_cancel_when(token, needle), cancel=token)
     assert not sim.table.is_moving()
     assert st.systematic_error_um == before and st.profiles.load_budget() is None
+
+
+def test_a_pattern_the_tilts_explain_is_solved_even_within_a_loose_budget(tmp_path):
+    st, sim = make_station(tmp_path, "paper", seed=1, width=1280, height=1024)
+    st.systematic_error_um = 9.0            # loose: the check alone would pass
+    res = st.calibrate()
+    assert res.verification1.max_error_um <= 9.0
+    assert res.step2 is not None and "show a pattern" in res.decisions[1]
+    assert res.verification2.max_error_um < res.verification1.max_error_um

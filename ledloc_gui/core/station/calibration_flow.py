@@ -29,6 +29,8 @@ from .sorder import grid_chips, spread_chips
 
 
 GUIDE_PITCHES = 2.0     # how far out the first chip is when the plan would jump to the corners
+EDGE_SHIFT_FRACTION = 0.25   # a richer model that moves the field corners by more than this share
+                             # of the budget is taken even when the check is within the budget
 
 
 @dataclass
@@ -270,11 +272,35 @@ class CalibrationFlow:
         v1 = self.verify(step1, "Verification", np.array(self.uv))
         b = self.s.systematic_error_um
         if v1.max_error_um <= b:
+            # within the budget; yet with the check's 25 chips the pairs may show a pattern the
+            # tilts explain (a budget is a bound, the pattern is evidence): take them then too
+            shift, model = self._edge_shift(step1)
+            if shift > EDGE_SHIFT_FRACTION * b:
+                return v1, True, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
+                                  f"{b:.2f} µm, but the {len(self.uv)} pairs show a pattern the {model} model "
+                                  f"explains better, and it moves the field corners by {shift:.2f} µm: solving "
+                                  f"the tilts and the rest ({self.s.full_model}) on them.")
             return v1, False, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
                                f"{b:.2f} µm: beta and gamma are not needed.")
         return v1, True, (f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error "
                           f"{b:.2f} µm: solving the tilts and the rest ({self.s.full_model}) on all "
                           f"{len(self.uv)} correspondences.")
+
+    def _edge_shift(self, step1: CalibrationResult) -> tuple[float, str]:
+        """How far the model the information criterion prefers on every pair so far moves the
+        field corners from step 1's prediction (0 when it prefers step 1's own model)."""
+        try:
+            full = self.solve_full()
+        except CalibrationError:
+            return 0.0, step1.model
+        if full.model == step1.model:
+            return 0.0, full.model
+        W, H = self.pos.ctx.camera.sensor_size
+        hx, hy = (W - 1) / 2, (H - 1) / 2
+        c = np.array([[-hx, -hy], [hx, -hy], [-hx, hy], [hx, hy]])
+        d = (full.map.pixel_to_table(c) - full.map.pixel_to_table(np.zeros((1, 2)))) \
+            - (step1.map.pixel_to_table(c) - step1.map.pixel_to_table(np.zeros((1, 2))))
+        return float(np.max(np.hypot(*d.T))), full.model
 
     def solve_full(self) -> CalibrationResult:
         # with the verification's 25 chips there are points enough to see lens distortion too

@@ -61,9 +61,10 @@ class SolvePage(WorkPage):
         super().__init__(wizard, "6. Solve",
                          "First the camera rotation alpha and the scale are solved from the collected chips and "
                          "compensated. The result is checked by positioning 25 other chips: if the largest error "
-                         "stays inside the error budget, that is the calibration. Only if it does not are the "
-                         "tilts beta and gamma (and lens distortion) solved as well, because they matter far less "
-                         "than alpha and need more points to be seen at all.")
+                         "stays inside the error budget, and the 30 chips show no pattern that a richer model "
+                         "would explain by more than a quarter of the budget at the field corners, that is the "
+                         "calibration. Only otherwise are the tilts beta and gamma (and lens distortion) solved as "
+                         "well: they matter far less than alpha and need more points to be seen at all.")
         self.compare = QtWidgets.QPushButton("Compare models…")
         self.compare.setToolTip("The same pairs fitted by the common, the paper's and the chosen model")
         self.compare.clicked.connect(self.wiz.compare_models)
@@ -88,8 +89,10 @@ class SolvePage(WorkPage):
                 f"Check on {len(c.errors_um)} other chips: max error {c.max_error_um:.2f} µm, RMS "
                 f"{c.rms_error_um:.2f} µm, against the budget of {s.budget_um:.2f} µm ({s.budget_source})."]
         if sol.needs_full:
-            rows.append("<b>The check misses the budget, so beta, gamma and the rest were solved too:</b> "
-                        f"model {sol.step2.model}.")
+            why = ("The check misses the budget" if c.max_error_um > s.budget_um else
+                   "The check is within the budget, but its chips show a pattern that moves the field corners by "
+                   "more than a quarter of the budget")
+            rows.append(f"<b>{why}, so beta, gamma and the rest were solved too:</b> model {sol.step2.model}.")
             rows.append(_param_table(s.parameter_table(sol.step2)))
             rows += [f"<i>Note: {w}.</i>" for w in sol.step2.warnings[:3]]
         else:
