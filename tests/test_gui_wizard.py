@@ -14,6 +14,7 @@ from ledloc_gui.gui.main_window import MainWindow
 from ledloc_gui.gui.wizard import PAGES
 from ledloc_gui.hardware.devices import open_devices
 from ledloc_gui.hardware.sim.clock import VirtualClock
+from ledloc_gui.hardware.sim.protocol_simgrbl import board_for
 
 Btn = QtWidgets.QWizard.WizardButton
 WORK = ("image", "table", "collect", "solve", "verify")
@@ -198,7 +199,8 @@ def test_wizard_table_alarm_mid_collection_is_told_in_plain_words(window, qtbot)
 
     def alarm(p):
         if "Centring calibration chip 3" in p.step:
-            sim(window).table.abort("hard limit")
+            # the controller raises a hard-limit alarm in the middle of the next move
+            board_for(sim(window)).faults.alarm_after_s = 0.05
     page.start_button.click()
     page.job.progressed.connect(alarm)
     qtbot.waitUntil(lambda: not page.running, timeout=30_000)

@@ -15,12 +15,15 @@ class StationActions(QtCore.QObject):
         super().__init__(window)
         self.w = window
         self.job: Job | None = None
+        self._active = False
         self.last_centring = None
         self.runs: list = []            # S-order runs, newest last
 
     @property
     def busy(self) -> bool:
-        return self.job is not None and self.job.running
+        """From the start of a job until its end has been handled here (its thread may take a
+        moment longer to finish, but it does nothing more)."""
+        return self.job is not None and self._active and self.job.running
 
     def _start(self, name: str, fn, done) -> bool:
         return self.run_job(name, fn, done) is not None
@@ -39,17 +42,20 @@ class StationActions(QtCore.QObject):
         job.progress.connect(self.w.show_progress)
         if progress is not None:
             job.progressed.connect(progress)
+        # the window hears first that the job is over, so whoever is told next may start another
+        for sig in (job.finished, job.failed, job.cancelled):
+            sig.connect(self._ended)
         job.finished.connect(done)
         job.failed.connect(failed or self.w.report)
         job.cancelled.connect(cancelled or (lambda: self.w.report(f"{name} cancelled; the table was stopped.")))
-        for sig in (job.finished, job.failed, job.cancelled):
-            sig.connect(self._ended)
         self.job = job
+        self._active = True
         self.w.show_progress(name, 0.0)
         job.start()
         return job
 
     def _ended(self, *_):
+        self._active = False
         self.w.show_progress("", 1.0)
         # the results are painted first: a resumed camera and live detection compete for the
         # interpreter, and every Qt call of the GUI thread would wait for it

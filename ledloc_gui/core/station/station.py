@@ -111,7 +111,9 @@ class Station:
                              note="cancelled; the previous profile is kept"))
             raise
         except Exception as exc:
-            self._record(Run("calibration", self.recipe.name, status="failed", started=started, note=str(exc)))
+            # a move that the cancel's stop cut short is the cancel, not a fault
+            status = "cancelled" if cancel is not None and cancel.cancelled else "failed"
+            self._record(Run("calibration", self.recipe.name, status=status, started=started, note=str(exc)))
             raise
         ver = res.final_verification
         chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in ver.results]
@@ -148,7 +150,7 @@ class Station:
                 out.append(r)
                 self.drift.add(self.pixel_to_table(uv_all[i][None, :])[0], r.positioning_error_um)
         except BaseException as exc:
-            status = "cancelled" if isinstance(exc, Cancelled) else "failed"
+            status = "cancelled" if isinstance(exc, Cancelled) or cancel.cancelled else "failed"
             self._record(self._position_record(out, started, status, str(exc)))
             raise
         self.stage.move_to(*origin, wait=True)
