@@ -320,6 +320,6 @@ def test_wizard_keeps_the_lighting_in_the_recipe_and_sets_it_when_used(window, q
     assert RecipeStore().get("25mil").exposure_ms == 3.5
     wiz.button(Btn.CancelButton).click()
     cam.set("exposure_ms", 9.0)
-    window.use_recipe("25mil")
+    window.calibration.use_recipe("25mil")
     assert cam.settings()["exposure_ms"] == pytest.approx(3.5)
     assert window.camera_panel.exposure.value() == pytest.approx(3.5)

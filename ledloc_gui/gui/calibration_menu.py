@@ -6,6 +6,7 @@ from __future__ import annotations
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from ..core.station.drift import where_to_recalibrate
+from ..station_setup import build_station
 
 
 class CalibrationActions(QtCore.QObject):
@@ -51,9 +52,45 @@ class CalibrationActions(QtCore.QObject):
     def show_drift(self, recalibrate: bool) -> None:
         self.drift_button.setVisible(recalibrate)
 
+    # ---- the wizard's hooks into the window ------------------------------------------------------
+    def use_recipe(self, name: str) -> None:
+        """Rebuild the station for another recipe (its profiles and budget) and remember it."""
+        w = self.w
+        station = build_station(w.devices, name)
+        if w.station is not None and w.station.results is not None:
+            w.station.results.close()
+        w.station = station
+        for m in station.messages:
+            w.report(m)
+        w.live_detector.chip_size_px = station.ctx.chip_size_px
+        w.settings.data["hardware"]["recipe"] = name
+        try:
+            w.settings.save()
+        except OSError as exc:
+            w.report(f"The settings could not be saved to {w.settings.path}: {exc}")
+        w.report(f"Recipe {name}: chip {station.recipe.chip_width_um:g} x {station.recipe.chip_height_um:g} µm.")
+        self.apply_lighting(station.recipe)
+        w.update_station_status()
+
+    def apply_lighting(self, recipe) -> None:
+        """The recipe's exposure and gain, where it has them and the camera takes them."""
+        cam = self.w.devices.camera
+        for key, value in (("exposure_ms", recipe.exposure_ms), ("gain", recipe.gain)):
+            if value:
+                try:
+                    cam.set(key, value)
+                except Exception as exc:   # told, and the camera keeps its own setting
+                    self.w.report(f"The recipe's {key.replace('_ms', '')} ({value:g}) could not be set: {exc}")
+        self.w.camera_panel.set_camera(cam)
+
     def recalibrated(self, session) -> None:
         self.last_session = session
         self.compare_action.setEnabled(session.flow is not None)
+        v = session.verification
+        self.w.report(f"Calibration wizard: profile {session.saved_path.name} saved and active "
+                      f"({session.solution.final.model}, verified max {v.max_error_um:.2f} µm, budget "
+                      f"{session.budget_um:.2f} µm).")
+        self.w.update_station_status()
 
     def compare_last(self):
         from .model_comparison import ModelComparisonDialog

@@ -338,44 +338,6 @@ class MainWindow(QtWidgets.QMainWindow):
         if d.recalibrate:
             self.report(d.message + " Press RECALIBRATE… in the status bar to open the wizard.")
 
-    # ---- the wizard's host ----------------------------------------------------------------------
-    def use_recipe(self, name: str) -> None:
-        """Rebuild the station for another recipe (its profiles and budget) and remember it."""
-        station = build_station(self.devices, name)
-        if self.station is not None and self.station.results is not None:
-            self.station.results.close()
-        self.station = station
-        for m in station.messages:
-            self.report(m)
-        self.live_detector.chip_size_px = station.ctx.chip_size_px
-        self.settings.data["hardware"]["recipe"] = name
-        try:
-            self.settings.save()
-        except OSError as exc:
-            self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
-        self.report(f"Recipe {name}: chip {station.recipe.chip_width_um:g} x {station.recipe.chip_height_um:g} µm.")
-        self.apply_lighting(station.recipe)
-        self.update_station_status()
-
-    def apply_lighting(self, recipe) -> None:
-        """The recipe's exposure and gain, where it has them and the camera takes them."""
-        cam = self.devices.camera
-        for key, value in (("exposure_ms", recipe.exposure_ms), ("gain", recipe.gain)):
-            if value:
-                try:
-                    cam.set(key, value)
-                except Exception as exc:   # told, and the camera keeps its own setting
-                    self.report(f"The recipe's {key.replace('_ms', '')} ({value:g}) could not be set: {exc}")
-        self.camera_panel.set_camera(cam)
-
-    def recalibrated(self, session) -> None:
-        self.calibration.recalibrated(session)
-        v = session.verification
-        self.report(f"Calibration wizard: profile {session.saved_path.name} saved and active "
-                    f"({session.solution.final.model}, verified max {v.max_error_um:.2f} µm, budget "
-                    f"{session.budget_um:.2f} µm).")
-        self.update_station_status()
-
     def _update_status(self) -> None:
         self.fps_label.setText(f"camera {self.grabber.fps():.0f} fps")
         if self.grabber.error:

@@ -162,7 +162,7 @@ class RecipePage(QtWidgets.QWizardPage):
         if host.station is not None and self.chosen == host.station.recipe.name:
             return True
         try:
-            host.use_recipe(self.chosen)
+            host.calibration.use_recipe(self.chosen)
         except (ValueError, OSError) as exc:
             self.problem.setText(f"The station cannot use this recipe: {exc}")
             return False

@@ -86,4 +86,4 @@ class CalibrationWizard(QtWidgets.QWizard):
     def _finished(self) -> None:
         self.focus_page.leave()
         if self.session.saved_path is not None:
-            self.host.recalibrated(self.session)
+            self.host.calibration.recalibrated(self.session)
