@@ -15,7 +15,7 @@ class CalibrationActions(QtCore.QObject):
         self.w = win
         self.wizard = None
         self.last_session = None
-        menu = win.menuBar().addMenu("&Calibration")
+        menu = win.calibration_menu
         wiz = menu.addAction("Calibration &wizard…")
         wiz.setShortcut(QtGui.QKeySequence("Ctrl+K"))
         wiz.triggered.connect(lambda: self.open_wizard())

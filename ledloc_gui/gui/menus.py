@@ -54,6 +54,7 @@ def build_menus(win) -> None:
     for d in (win.stage_dock, win.camera_dock, win.log_dock, win.errors_dock, win.inspection_dock):
         view_menu.addAction(d.toggleViewAction())
 
+    win.calibration_menu = mb.addMenu("&Calibration")     # filled by CalibrationActions
     help_menu = mb.addMenu("&Help")
     about = help_menu.addAction("&About ledloc")
     about.triggered.connect(win.show_about)

@@ -29,6 +29,9 @@ from .control import CancelToken, Cancelled, ProgressFn, no_progress
 from .positioning import anchored
 
 STAGES = ("image", "table", "collect", "solve", "verify")
+# model parameters under the names a person reads them by
+READABLE = {"alpha": "alpha_deg", "scale": "scale_um_per_px", "beta": "beta_deg", "gamma": "gamma_deg",
+            "psi": "nonorthogonality_deg", "ky": "y_scale_ratio", "k1": "k1"}
 
 
 @dataclass
@@ -184,16 +187,26 @@ class Recalibration:
         return anchored(self._old_map)(uv) - need
 
     def parameter_table(self, res: CalibrationResult) -> list[dict[str, Any]]:
-        """Each estimated parameter with its uncertainty and what that means at the field edge."""
-        effects = edge_effects(res, self.station.camera.sensor_size)
-        readable_for = {"alpha": "alpha_deg", "scale": "scale_um_per_px", "beta": "beta_deg",
-                        "gamma": "gamma_deg", "psi": "nonorthogonality_deg", "ky": "y_scale_ratio",
-                        "k1": "k1"}
+        """Each estimated parameter, in readable units, with its uncertainty and what a one-sigma
+        change of it moves at the field edge (None where no simple figure exists)."""
+        W, H = self.station.camera.sensor_size
+        from_theta = {READABLE.get(k, k): v for k, v in edge_effects(res, (W, H)).items()}
+        s = float(res.params.get("scale_um_per_px") or self.station.recipe.nominal_scale_um_per_px)
+        r_um = float(np.hypot((W - 1) / 2, (H - 1) / 2)) * s
+        geometric = {"alpha_deg": lambda e: np.deg2rad(e) * r_um,
+                     "nonorthogonality_deg": lambda e: np.deg2rad(e) * r_um,
+                     "scale_um_per_px": lambda e: e / s * r_um,
+                     "y_scale_ratio": lambda e: e * (H - 1) / 2 * s,
+                     "keystone_u_ppm_per_mm": lambda e: e * 1e-9 * r_um ** 2,
+                     "keystone_v_ppm_per_mm": lambda e: e * 1e-9 * r_um ** 2}
         rows = []
-        for name, um in effects.items():
-            key = readable_for.get(name, name)
-            rows.append({"name": key, "value": res.params.get(key), "stderr": res.stderr.get(key),
-                         "edge_effect_um": um})
+        for key, err in res.stderr.items():
+            if err is None or key in ("tx_um", "ty_um") or not isinstance(res.params.get(key), float):
+                continue
+            um = from_theta.get(key)
+            if um is None and key in geometric:
+                um = float(geometric[key](err))
+            rows.append({"name": key, "value": res.params[key], "stderr": err, "edge_effect_um": um})
         return rows
 
     # ---- save and report ----------------------------------------------------------------------

@@ -104,15 +104,20 @@ class SolvePage(WorkPage):
 PLAIN_NAMES = {"alpha_deg": "alpha, camera rotation (°)", "scale_um_per_px": "scale (µm/px)",
                "beta_deg": "beta, tilt about x (°)", "gamma_deg": "gamma, tilt about y (°)",
                "nonorthogonality_deg": "table axes out of square (°)", "y_scale_ratio": "y scale / x scale",
-               "k1": "lens distortion k1"}
+               "k1": "lens distortion k1", "keystone_u_ppm_per_mm": "keystone along u (ppm/mm)",
+               "keystone_v_ppm_per_mm": "keystone along v (ppm/mm)"}
 
 
 def _param_table(rows) -> str:
     cells = "".join(
         f"<tr><td>{PLAIN_NAMES.get(r['name'], r['name'])}</td><td>{_num(r['value'])}</td><td>± {_num(r['stderr'])}</td>"
-        f"<td>{r['edge_effect_um']:.3f} µm</td></tr>" for r in rows)
+        f"<td>{_um(r['edge_effect_um'])}</td></tr>" for r in rows)
     return ("<table cellspacing='6'><tr><th align='left'>parameter</th><th>value</th><th>uncertainty</th>"
             f"<th>what ±1 uncertainty moves at the field edge</th></tr>{cells}</table>")
+
+
+def _um(v) -> str:
+    return "—" if v is None else f"{v:.3f} µm"
 
 
 def _num(v) -> str:
