@@ -60,7 +60,6 @@ def test_a_failed_verification_is_not_saved(tmp_path):
     rc.collect()
     rc.solve()
     rc.verify()
-    rc.budget_um  # noqa: B018
     st.systematic_error_um = 0.01      # a budget no calibration meets
     assert not rc.passed
     with pytest.raises(RuntimeError, match="missed the error budget"):

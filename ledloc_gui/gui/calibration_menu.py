@@ -93,17 +93,11 @@ class CalibrationActions(QtCore.QObject):
         self.w.update_station_status()
 
     def compare_last(self):
-        from .model_comparison import ModelComparisonDialog
+        from .model_comparison import compare_session
 
         s = self.last_session
         if s is None or s.flow is None:
             self.w.report("No calibration made in this session yet: run the calibration wizard first.")
             return None
-        st = s.station
-        dlg = ModelComparisonDialog(self.w)
-        dlg.compare(s.flow.uv, s.flow.w, st.recipe.nominal_scale_um_per_px, s.budget_um, st.ctx.point,
-                    st.camera.sensor_size, st.working_distance_um,
-                    chosen=s.solution.final.model if s.solution else None)
-        dlg.open()
-        self.dialog = dlg
-        return dlg
+        self.dialog = compare_session(s, self.w)
+        return self.dialog

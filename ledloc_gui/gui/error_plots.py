@@ -139,6 +139,11 @@ class ErrorComparison(QtWidgets.QWidget):
         lay.addLayout(side, 1, 1)
         self._last: tuple | None = None
 
+    def set_field(self, size: tuple[float, float]) -> None:
+        """Both maps on the whole camera field (see ErrorMap.set_field)."""
+        self.before.set_field(size)
+        self.after.set_field(size)
+
     def _redraw(self) -> None:
         if self._last is not None:
             self.set_runs(*self._last)
@@ -147,8 +152,7 @@ class ErrorComparison(QtWidgets.QWidget):
                  budget_um: float | None = None, field_size: tuple[float, float] | None = None) -> None:
         self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um, field_size)
         if field_size is not None:
-            self.before.set_field(field_size)
-            self.after.set_field(field_size)
+            self.set_field(field_size)
         sets = [err_before] + ([err_after] if err_after is not None else [])
         same = self.same_scale.isChecked()
         scale = auto_scale(sets, field_px)

@@ -89,8 +89,7 @@ class MainWindow(QtWidgets.QMainWindow):
         w, h = devices.camera.sensor_size
         self.live.set_localization_point((w - 1) / 2, (h - 1) / 2)
         self.live.set_scale(devices.station.camera.scale_um_per_px if devices.station is not None else None)
-        for m in (self.errors.before, self.errors.after):
-            m.set_field((w, h))      # laid out now, not in the middle of the first run's results
+        self.errors.set_field((w, h))      # laid out now, not in the middle of the first run's results
         if not reuse_stage:
             self.stage = StageAdapter(devices.stage, self)
             self.stage_panel = StagePanel(self.stage)

@@ -81,6 +81,17 @@ class ModelComparison(QtWidgets.QWidget):
         self._uv = np.asarray(uv, float)
 
 
+def compare_session(session, parent: QtWidgets.QWidget) -> "ModelComparisonDialog":
+    """Open the comparison over the pairs a recalibration session gathered."""
+    st = session.station
+    dlg = ModelComparisonDialog(parent)
+    dlg.compare(session.flow.uv, session.flow.w, st.recipe.nominal_scale_um_per_px, session.budget_um,
+                st.ctx.point, st.camera.sensor_size, st.working_distance_um,
+                chosen=session.solution.final.model if session.solution else None)
+    dlg.open()
+    return dlg
+
+
 class ModelComparisonDialog(QtWidgets.QDialog):
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)

@@ -23,7 +23,7 @@ class StationActions(QtCore.QObject):
     def busy(self) -> bool:
         """From the start of a job until its end has been handled here (its thread may take a
         moment longer to finish, but it does nothing more)."""
-        return self.job is not None and self._active and self.job.running
+        return self._active
 
     def _start(self, name: str, fn, done) -> bool:
         return self.run_job(name, fn, done) is not None

@@ -102,22 +102,30 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]            # sample 0
     valid = slot < cnt.astype(f32)[:, None]
     # sides whose window may leave the frame (rare): check them slot by slot
-    q_ends = a0[:, None] + b0[:, None] * (np.array([lo, lo + stride * (cnt - 1)]).T - mid_t[:, None])
-    edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
-    smask = None
-    if edge.any():
-        lo_q = np.where(dirq > 0, -K, 2 * K)[edge, None]
-        hi_q = np.where(dirq > 0, qmax - 2 * K, qmax + K)[edge, None]
-        valid[edge] &= (qi[edge] >= lo_q) & (qi[edge] <= hi_q)
-        i_lo = np.where((dirq > 0)[:, None], -qi, qi - qmax[:, None])     # first sample in the frame
-        if (valid & (i_lo > 0)).any():
-            smask = (np.arange(2 * K + 1)[:, None, None] >= i_lo[None]) & valid[None]
+    smask = _frame_edges(valid, qi, a0, b0, lo, lo + stride * (cnt - 1), mid_t, cnt, dirq, qmax, K)
     sq = np.where(col, W, 1).astype(i32)
     st = np.where(col, 1, W).astype(i32)
     base = qi * sq[:, None] + (lo.astype(i32)[:, None] + i32(stride) * np.arange(P, dtype=i32)) * st[:, None]
     i = np.arange(2 * K + 1, dtype=i32)[:, None, None]
     S = np.take(img.ravel(), base[None] + (dirq * sq).astype(i32)[None, :, None] * i, mode="clip")
     return Profiles(S, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K)
+
+
+def _frame_edges(valid, qi, a0, b0, t_first, t_last, mid_t, cnt, dirq, qmax, K: int):
+    """Sides whose window may leave the frame (rare), checked slot by slot: slots whose edge
+    falls outside are made invalid in place; returns the (L, m, P) mask of samples inside the
+    frame where a valid window is cut by it, else None."""
+    q_ends = a0[:, None] + b0[:, None] * (np.array([t_first, t_last]).T - mid_t[:, None])
+    edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
+    if not edge.any():
+        return None
+    lo_q = np.where(dirq > 0, -K, 2 * K)[edge, None]
+    hi_q = np.where(dirq > 0, qmax - 2 * K, qmax + K)[edge, None]
+    valid[edge] &= (qi[edge] >= lo_q) & (qi[edge] <= hi_q)
+    i_lo = np.where((dirq > 0)[:, None], -qi, qi - qmax[:, None])     # first sample in the frame
+    if (valid & (i_lo > 0)).any():
+        return (np.arange(2 * K + 1)[:, None, None] >= i_lo[None]) & valid[None]
+    return None
 
 
 def _side_lines(shape, cx, cy, th, hw, hh, K: int, margin: float):
@@ -164,16 +172,7 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
     frac = qr - qf
     qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]          # sample 0 of each bundle
     valid = nsum > 0
-    q_ends = a0[:, None] + b0[:, None] * (np.array([lo, hi]).T - mid_t[:, None])
-    edge = ((q_ends.min(1) < 2 * K + 1) | (q_ends.max(1) > qmax - 2 * K - 1)) & (cnt > 0)
-    smask = None
-    if edge.any():
-        lo_q = np.where(dirq > 0, -K, 2 * K)[edge, None]
-        hi_q = np.where(dirq > 0, qmax - 2 * K, qmax + K)[edge, None]
-        valid[edge] &= (qi[edge] >= lo_q) & (qi[edge] <= hi_q)
-        i_lo = np.where((dirq > 0)[:, None], -qi, qi - qmax[:, None])
-        if (valid & (i_lo > 0)).any():
-            smask = (np.arange(2 * K + 1)[:, None, None] >= i_lo[None]) & valid[None]
+    smask = _frame_edges(valid, qi, a0, b0, lo, hi, mid_t, cnt, dirq, qmax, K)
     sq = np.where(col, W, 1).astype(i32)
     st = np.where(col, 1, W).astype(i32)
     dq = (dirq * sq).astype(i32)

@@ -22,6 +22,7 @@ from .control import CancelToken, Progress, ProgressFn, no_progress
 from .positioning import Positioner
 
 K_SIGMA = 3.0
+VERIFY_FRAMES = 3      # frames averaged when a chip's error after a coarse move is measured
 
 
 @dataclass
@@ -72,7 +73,7 @@ class ErrorBudget:
     image_sigma_um: float          # one frame's spread of a chip centre, per axis
     table_sigma_um: float          # one move's random error, per axis
     table_accuracy_um: float
-    frames_after: int = 3          # frames averaged when the error after the move is measured
+    frames_after: int = VERIFY_FRAMES
 
     @property
     def image_um(self) -> float:

@@ -23,8 +23,9 @@ from typing import Any
 import numpy as np
 
 from ..calibration import CalibrationError, CalibrationResult, fit
+from .analysis import VERIFY_FRAMES
 from .control import CancelToken, Progress, ProgressFn, no_progress
-from .positioning import ChipLost, ErrorSummary, Positioner, PositioningResult
+from .positioning import ChipLost, ErrorSummary, Positioner, PositioningResult, anchored
 from .sorder import grid_chips, spread_chips
 
 
@@ -44,7 +45,7 @@ class FlowSettings:
     method: str = "chips"                  # "chips" (centre chips of one image) or "track" (one chip, known steps)
     track_k: int = 5                       # track method: k x k table steps
     margin_px: float = 60.0                # keep chosen chips this far from the image border
-    frames_per_point: int = 3              # frames averaged for each calibration correspondence
+    frames_per_point: int = VERIFY_FRAMES  # frames averaged for each calibration correspondence
     working_distance_um: float | None = None
 
 
@@ -267,40 +268,40 @@ class CalibrationFlow:
         return step1, (f"Step 1 ({step1.model}) on {len(self.uv)} chips: alpha = {a:.4f}°, "
                        f"scale = {step1.params.get('scale_um_per_px', float('nan')):.5f} µm/px.")
 
-    def check(self, step1: CalibrationResult) -> tuple[Verification, bool, str]:
-        """Verify step 1 on chips not used to solve it; True when the tilts and the rest are needed."""
+    def check(self, step1: CalibrationResult) -> tuple[Verification, CalibrationResult | None, str]:
+        """Verify step 1 on chips not used to solve it; with the fit of the tilts and the rest
+        when they are needed (None when they are not), and why."""
         v1 = self.verify(step1, "Verification", np.array(self.uv))
         b = self.s.systematic_error_um
-        if v1.max_error_um <= b:
-            # within the budget; yet with the check's 25 chips the pairs may show a pattern the
-            # tilts explain (a budget is a bound, the pattern is evidence): take them then too
-            shift, model = self._edge_shift(step1)
-            if shift > EDGE_SHIFT_FRACTION * b:
-                return v1, True, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
-                                  f"{b:.2f} µm, but the {len(self.uv)} pairs show a pattern the {model} model "
-                                  f"explains better, and it moves the field corners by {shift:.2f} µm: solving "
-                                  f"the tilts and the rest ({self.s.full_model}) on them.")
-            return v1, False, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
-                               f"{b:.2f} µm: beta and gamma are not needed.")
-        return v1, True, (f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error "
-                          f"{b:.2f} µm: solving the tilts and the rest ({self.s.full_model}) on all "
-                          f"{len(self.uv)} correspondences.")
+        if v1.max_error_um > b:
+            return v1, self.solve_full(), (
+                f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error {b:.2f} µm: "
+                f"solving the tilts and the rest ({self.s.full_model}) on all {len(self.uv)} correspondences.")
+        # within the budget; yet with the check's 25 chips the pairs may show a pattern the
+        # tilts explain (a budget is a bound, the pattern is evidence): take them then too
+        full, shift = self._edge_shift(step1)
+        if shift > EDGE_SHIFT_FRACTION * b:
+            return v1, full, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
+                              f"{b:.2f} µm, but the {len(self.uv)} pairs show a pattern the {full.model} model "
+                              f"explains better, and it moves the field corners by {shift:.2f} µm: solving "
+                              f"the tilts and the rest ({self.s.full_model}) on them.")
+        return v1, None, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
+                          f"{b:.2f} µm: beta and gamma are not needed.")
 
-    def _edge_shift(self, step1: CalibrationResult) -> tuple[float, str]:
-        """How far the model the information criterion prefers on every pair so far moves the
-        field corners from step 1's prediction (0 when it prefers step 1's own model)."""
+    def _edge_shift(self, step1: CalibrationResult) -> tuple[CalibrationResult | None, float]:
+        """The model the information criterion prefers on every pair so far, and how far it moves
+        the field corners from step 1's prediction (0 when it prefers step 1's own model)."""
         try:
             full = self.solve_full()
         except CalibrationError:
-            return 0.0, step1.model
+            return None, 0.0
         if full.model == step1.model:
-            return 0.0, full.model
+            return full, 0.0
         W, H = self.pos.ctx.camera.sensor_size
         hx, hy = (W - 1) / 2, (H - 1) / 2
         c = np.array([[-hx, -hy], [hx, -hy], [-hx, hy], [hx, hy]])
-        d = (full.map.pixel_to_table(c) - full.map.pixel_to_table(np.zeros((1, 2)))) \
-            - (step1.map.pixel_to_table(c) - step1.map.pixel_to_table(np.zeros((1, 2))))
-        return float(np.max(np.hypot(*d.T))), full.model
+        d = anchored(full.map.pixel_to_table)(c) - anchored(step1.map.pixel_to_table)(c)
+        return full, float(np.max(np.hypot(*d.T)))
 
     def solve_full(self) -> CalibrationResult:
         # with the verification's 25 chips there are points enough to see lens distortion too
@@ -315,11 +316,10 @@ class CalibrationFlow:
         self.collect()
         step1, said = self.solve_first()
         decisions = [said]
-        v1, needs_full, said = self.check(step1)
+        v1, step2, said = self.check(step1)
         decisions.append(said)
         res = FlowResult(step1, v1, budget_um=s.systematic_error_um, decisions=decisions)
-        if needs_full:
-            step2 = self.solve_full()
+        if step2 is not None:
             v2 = self.verify_again(step2)
             res.step2, res.verification2 = step2, v2
             decisions.append(f"Step 2 ({step2.model}): verification max error {v2.max_error_um:.2f} µm, "

@@ -51,7 +51,7 @@ class FocusReading:
 def focus_reading(det: DetectionResult, image: np.ndarray, scale_um_per_px: float | None = None) -> FocusReading:
     full = 65535 if image.dtype == np.uint16 else 255
     saturated = float(np.count_nonzero(image >= full)) / max(image.size, 1)
-    ok = np.flatnonzero(det.whole) if len(det) else np.zeros(0, int)
+    ok = np.flatnonzero(det.whole)
     contrast = float(np.nanmedian(det.contrast[ok])) if len(ok) else float("nan")
     blur, noise = float(det.blur_px), float(det.noise_sigma)
     advice = []

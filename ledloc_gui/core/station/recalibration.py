@@ -38,9 +38,12 @@ READABLE = {"alpha": "alpha_deg", "scale": "scale_um_per_px", "beta": "beta_deg"
 class Solution:
     step1: CalibrationResult
     check: Verification              # step 1 verified on chips not used to solve it
-    needs_full: bool
-    step2: CalibrationResult | None
+    step2: CalibrationResult | None  # the tilts and the rest, when the check called for them
     decisions: list[str]
+
+    @property
+    def needs_full(self) -> bool:
+        return self.step2 is not None
 
     @property
     def final(self) -> CalibrationResult:
@@ -58,6 +61,7 @@ class Recalibration:
         self.budget: ErrorBudget | None = None
         self.flow: CalibrationFlow | None = None
         self.collected = 0                    # correspondences from the collect stage
+        self.checked = 0                      # ... and with the solve stage's check
         self.solution: Solution | None = None
         self.verification: Verification | None = None
         self.saved_path: Path | None = None
@@ -111,9 +115,8 @@ class Recalibration:
 
     def measure_table(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
         self.clear_from("table")
-        img_sigma = self.image.sigma_um if self.image is not None else 0.0
-        self.table = self.station.table_repeatability(self.returns, img_sigma, progress, cancel)
         img = self.image.sigma_um if self.image is not None else 0.0
+        self.table = self.station.table_repeatability(self.returns, img, progress, cancel)
         self.budget = ErrorBudget(img, self.table.sigma_um, self.station.recipe.table_accuracy_um)
         return self.budget
 
@@ -126,12 +129,13 @@ class Recalibration:
         self._run(flow.collect, flow.cancel)
         self.flow, self.collected = flow, len(flow.uv)
 
-    def _prepare(self, progress, cancel) -> CalibrationFlow:
-        """The collected correspondences only, with this run's progress and cancel."""
+    def _prepare(self, keep: int, progress, cancel) -> CalibrationFlow:
+        """The first keep correspondences only (those of the stages before this one), with this
+        run's progress and cancel."""
         f = self.flow
         if f is None:
             raise RuntimeError("collect the chips first")
-        del f.uv[self.collected:], f.w[self.collected:]
+        del f.uv[keep:], f.w[keep:]
         f.progress = progress
         f.cancel = cancel or CancelToken()
         f.cancel.on_cancel.append(self.station.stage.stop)
@@ -142,28 +146,23 @@ class Recalibration:
         """Alpha and scale from the collected chips, checked on 25 others; the tilts and the
         rest only when the check misses the budget (the paper's Fig. 15)."""
         self.clear_from("solve")
-        f = self._prepare(progress, cancel)
+        f = self._prepare(self.collected, progress, cancel)
         step1, said = f.solve_first()
-        check, needs_full, said2 = self._run(lambda: f.check(step1), f.cancel)
+        check, step2, said2 = self._run(lambda: f.check(step1), f.cancel)
         decisions = [said, said2]
-        step2 = f.solve_full() if needs_full else None
         if step2 is not None:
             decisions.append(f"Step 2 chose the {step2.model} model"
                              + (f" ({step2.selection['reason']})." if step2.selection else "."))
-        self.solution = Solution(step1, check, needs_full, step2, decisions)
-        self.used = len(f.uv)
+        self.solution = Solution(step1, check, step2, decisions)
+        self.checked = len(f.uv)          # the collected chips and the check's
         return self.solution
 
     def verify(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> Verification:
         if self.solution is None:
             raise RuntimeError("solve the calibration first")
         self.clear_from("verify")
-        f = self._prepare(progress, cancel)
-        # keep the check's chips in the list so the final verification uses others
-        check = self.solution.check
-        for r in check.results:
-            f.uv.append(np.asarray(r.uv_px, float))
-            f.w.append(centring_displacement(r))
+        # the check's chips stay in the list, so the final verification uses others
+        f = self._prepare(self.checked, progress, cancel)
         self.verification = self._run(lambda: f.verify_again(self.solution.final, "Final verification"), f.cancel)
         return self.verification
 

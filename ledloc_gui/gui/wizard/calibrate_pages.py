@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from PySide6 import QtCore, QtGui, QtWidgets
+from PySide6 import QtCore, QtWidgets
 
 from ...core.settings import data_dir
 from ..error_plots import ErrorComparison
@@ -37,11 +37,7 @@ class CollectPage(WorkPage):
         return self.session.collect(progress, cancel)
 
     def on_progress(self, p) -> None:
-        d = p.data or {}
-        if "plan_px" in d:
-            self.map.set_plan(d.get("image"), d["plan_px"])
-        elif "visit" in d:
-            self.map.visit(d["visit"])
+        self.map.follow(p)
 
     def show_result(self) -> None:
         s = self.session
@@ -89,10 +85,7 @@ class SolvePage(WorkPage):
                 f"Check on {len(c.errors_um)} other chips: max error {c.max_error_um:.2f} µm, RMS "
                 f"{c.rms_error_um:.2f} µm, against the budget of {s.budget_um:.2f} µm ({s.budget_source})."]
         if sol.needs_full:
-            why = ("The check misses the budget" if c.max_error_um > s.budget_um else
-                   "The check is within the budget, but its chips show a pattern that moves the field corners by "
-                   "more than a quarter of the budget")
-            rows.append(f"<b>{why}, so beta, gamma and the rest were solved too:</b> model {sol.step2.model}.")
+            rows.append(f"<b>{sol.decisions[1]}</b> Model chosen: {sol.step2.model}.")
             rows.append(_param_table(s.parameter_table(sol.step2)))
             rows += [f"<i>Note: {w}.</i>" for w in sol.step2.warnings[:3]]
         else:
@@ -147,20 +140,14 @@ class VerifyPage(WorkPage):
         self.body.insertLayout(1, row, 3)
 
     def initializePage(self) -> None:
-        w, h = self.session.station.camera.sensor_size
-        for m in (self.plots.before, self.plots.after):
-            m.set_field((w, h))      # the axes laid out now, not when the results arrive
+        self.plots.set_field(self.session.station.camera.sensor_size)   # laid out now, not with the results
         super().initializePage()
 
     def work(self, progress, cancel):
         return self.session.verify(progress, cancel)
 
     def on_progress(self, p) -> None:
-        d = p.data or {}
-        if "plan_px" in d:
-            self.map.set_plan(d.get("image"), d["plan_px"])
-        elif "visit" in d:
-            self.map.visit(d["visit"])
+        self.map.follow(p)
 
     def show_result(self) -> None:
         s = self.session

@@ -48,6 +48,14 @@ class ChipMap(pg.GraphicsLayoutWidget):
         self.visited, self.current = -1, -1
         self._paint()
 
+    def follow(self, p) -> None:
+        """Follow a job's progress: the chips it plans, the one it is centring."""
+        d = p.data or {}
+        if "plan_px" in d:
+            self.set_plan(d.get("image"), d["plan_px"])
+        elif "visit" in d:
+            self.visit(d["visit"])
+
     def visit(self, k: int) -> None:
         """Chip k is being centred: the ones before it are done."""
         self.current, self.visited = k, k - 1

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from PySide6 import QtWidgets
 
 from ...core.station.analysis import K_SIGMA
 from .work_page import WorkPage
@@ -19,13 +18,7 @@ class ImagePage(WorkPage):
                          "The table stands still while the camera takes a series of frames. How far each chip's "
                          "measured centre wanders from frame to frame is the image's own noise: no calibration "
                          "can be better than this.")
-        self.frames = QtWidgets.QSpinBox()
-        self.frames.setRange(2, 100)
-        self.frames.setValue(wizard.session.frames)
-        self.frames.setSuffix(" frames")
-        self.options.addWidget(QtWidgets.QLabel("Still frames:"))
-        self.options.addWidget(self.frames)
-        self.options.addStretch(1)
+        self.frames = self.count_option("Still frames:", wizard.session.frames, " frames")
 
     def work(self, progress, cancel):
         self.session.frames = self.frames.value()
@@ -57,13 +50,7 @@ class TablePage(WorkPage):
                          "sees where the chip comes back to. Together with the image noise and the table's stated "
                          "accuracy this gives the error budget (the systematic error): a calibration is good when "
                          "its positioning errors stay inside it.")
-        self.returns = QtWidgets.QSpinBox()
-        self.returns.setRange(2, 100)
-        self.returns.setValue(wizard.session.returns)
-        self.returns.setSuffix(" returns")
-        self.options.addWidget(QtWidgets.QLabel("Out-and-back moves:"))
-        self.options.addWidget(self.returns)
-        self.options.addStretch(1)
+        self.returns = self.count_option("Out-and-back moves:", wizard.session.returns, " returns")
 
     def work(self, progress, cancel):
         self.session.returns = self.returns.value()

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
-import pyqtgraph as pg
 from PySide6 import QtCore, QtWidgets
 
 from ...core.recipe_store import RecipeStore
 from ...core.recipes import ProfileStore
 from ...core.station.focus import focus_reading
 from ..camera_panel import CameraPanel
+from ..live_view import LiveView
 from ..recipe_dialog import RecipeDialog
 
 
@@ -185,10 +184,7 @@ class FocusPage(QtWidgets.QWizardPage):
                                  "picture.")
         intro.setWordWrap(True)
         left.addWidget(intro)
-        self.view = pg.ImageView()
-        self.view.ui.histogram.hide()
-        self.view.ui.roiBtn.hide()
-        self.view.ui.menuBtn.hide()
+        self.view = LiveView()          # the operator's view: crosshair and scale bar to focus by
         left.addWidget(self.view, 1)
         lay.addLayout(left, 3)
         right = QtWidgets.QVBoxLayout()
@@ -214,11 +210,14 @@ class FocusPage(QtWidgets.QWizardPage):
         self._timer = QtCore.QTimer(self)
         self._timer.timeout.connect(self.refresh)
         self._was_enabled = True
-        self._last = -1
+        self._last = self._last_det = -1
 
     def initializePage(self) -> None:
         host = self.wiz.host
         self.camera.set_camera(host.devices.camera)
+        if host.station is not None:
+            self.view.set_localization_point(*host.station.ctx.point)
+            self.view.set_scale(host.station.recipe.nominal_scale_um_per_px)
         if host.live_detector is not None:
             self._was_enabled = host.live_detector.enabled
             host.live_detector.set_enabled(True)
@@ -267,13 +266,12 @@ class FocusPage(QtWidgets.QWizardPage):
         host = self.wiz.host
         live = host.live_detector.latest() if host.live_detector is not None else None
         frame = host.grabber.latest()
-        if frame is not None and frame.offset == (0, 0):
-            self.view.setImage(frame.image.T if frame.image.ndim == 2 else frame.image.transpose(1, 0, 2),
-                               autoRange=self._last < 0, autoLevels=False,
-                               levels=(0, 65535) if frame.image.dtype == np.uint16 else (0, 255))
+        if frame is not None and frame.offset == (0, 0) and frame.index != self._last:
+            self.view.show_frame(frame.image)
             self._last = frame.index
-        if live is None or frame is None:
-            return
+        if live is None or frame is None or live.frame_index == self._last_det:
+            return                      # nothing new to read
+        self._last_det = live.frame_index
         scale = host.station.recipe.nominal_scale_um_per_px if host.station else None
         self.reading = focus_reading(live.result, frame.image, scale)
         self.readout.setText("\n".join(self.reading.lines()))

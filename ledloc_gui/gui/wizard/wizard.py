@@ -40,7 +40,6 @@ class CalibrationWizard(QtWidgets.QWizard):
             self.setPage(i, p)
         if start is not None:
             self.setStartId(PAGES.index(start))
-        self.reason = reason
         if reason:
             self.page(self.startId()).setSubTitle(reason)
         self.comparison = None
@@ -58,17 +57,11 @@ class CalibrationWizard(QtWidgets.QWizard):
         return p if isinstance(p, WorkPage) and p.running else None
 
     def compare_models(self):
-        from ..model_comparison import ModelComparisonDialog
+        from ..model_comparison import compare_session
 
-        s = self.session
-        if s.flow is None or not len(s.flow.uv):
+        if self.session.flow is None or not len(self.session.flow.uv):
             return None
-        st = s.station
-        self.comparison = ModelComparisonDialog(self)
-        self.comparison.compare(s.flow.uv, s.flow.w, st.recipe.nominal_scale_um_per_px, s.budget_um,
-                                st.ctx.point, st.camera.sensor_size, st.working_distance_um,
-                                chosen=s.solution.final.model if s.solution else None)
-        self.comparison.open()
+        self.comparison = compare_session(self.session, self)
         return self.comparison
 
     def reject(self) -> None:

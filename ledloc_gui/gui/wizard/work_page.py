@@ -72,6 +72,17 @@ class WorkPage(QtWidgets.QWizardPage):
         self.result_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop)
         self.body.addWidget(self.result_label, 1)
 
+    def count_option(self, label: str, value: int, suffix: str) -> QtWidgets.QSpinBox:
+        """A count the step takes (frames, moves), shown before its Start button."""
+        box = QtWidgets.QSpinBox()
+        box.setRange(2, 100)
+        box.setValue(value)
+        box.setSuffix(suffix)
+        self.options.addWidget(QtWidgets.QLabel(label))
+        self.options.addWidget(box)
+        self.options.addStretch(1)
+        return box
+
     @property
     def session(self):
         return self.wiz.session
