@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.special import ndtr
 
 from ledloc_gui.core.detection import (CHIPPED, LOW_CONTRAST, MISSHAPEN, PARTIAL, TOUCHING, ImageError,
-                                       crb_angle_deg, crb_centre, detect, detect_near, repeatability,
+                                       crb_angle_deg, crb_angle_exact_deg, crb_centre, detect, detect_near, repeatability,
                                        roi_around)
 from ledloc_gui.core.detection.segment import _otsu, find_seeds, flatten, to_8bit, to_gray
 from ledloc_gui.hardware.sim.scenes import DETECTION_SCALE_UM_PER_PX, detection_station
@@ -86,6 +86,22 @@ def test_cramer_rao_bound_is_the_design_example():
     assert 0.005 < crb_angle_deg(60, 52, 100, 2, 0.9) < 0.012
 
 
+def test_exact_angle_bound_counts_the_corners():
+    # the straight-sides formula leaves out the corners, where a turn moves the two blurred
+    # edges against each other: the bound of the whole blurred chip is higher
+    straight, exact = crb_angle_deg(60, 52, 100, 2, 0.9), crb_angle_exact_deg(60, 52, 100, 2, 0.9)
+    assert 1.04 * straight < exact < 1.15 * straight
+    # the softer the edge, the more of each side the corners spoil
+    r12 = crb_angle_exact_deg(60, 52, 100, 2, 1.2) / crb_angle_deg(60, 52, 100, 2, 1.2)
+    assert r12 > exact / straight
+    # long sides: the corners matter less and the two agree
+    assert crb_angle_exact_deg(400, 350, 100, 2, 0.9) == pytest.approx(crb_angle_deg(400, 350, 100, 2, 0.9), rel=0.02)
+    # an isotropic blur: the bound does not depend on the chip's angle; 2x noise, 2x bound
+    assert crb_angle_exact_deg(60, 52, 100, 2, 0.9, angle_deg=45) == pytest.approx(exact, rel=0.01)
+    assert crb_angle_exact_deg(60, 52, 100, 4, 0.9, bits=None) == pytest.approx(
+        2 * crb_angle_exact_deg(60, 52, 100, 2, 0.9, bits=None), rel=1e-6)
+
+
 # ---- grey conversion and segmentation ----------------------------------------------------
 def test_to_gray_accepts_grey_colour_and_depths():
     g = np.random.default_rng(0).integers(0, 255, (20, 30)).astype(np.uint8)
@@ -129,6 +145,28 @@ def test_flattening_removes_a_strong_lighting_gradient():
     flat = flatten(half, 40)
     bg = flat[flat < 60]
     assert bg.size and np.ptp(np.percentile(bg, [5, 95])) < 12       # was 60 grey levels across
+
+
+def test_flattening_keeps_a_chip_cut_by_the_frame_corner():
+    # a chip cut by a frame corner is no bigger than the opening's window: it must not pass
+    # for background, or flattening erases it and what is left looks like a small whole chip
+    img = render((240, 320), [(100, 100, 0, 60, 52), (294, 212, 0, 60, 52)], noise=5.0, seed=2)
+    half = cv2_half(img)
+    flat = flatten(half, 60)
+    corner = flat[-10:, -12:]                      # inside the cut chip
+    assert np.median(corner) > 0.7 * (np.median(flat[40:60, 40:60]))
+
+
+def test_a_chip_cut_by_the_frame_corner_is_partial_not_a_false_chip():
+    lit = np.linspace(0, 30, 320)[None, :] + np.zeros((240, 1))          # enough shading to flatten
+    img = render((240, 320), [(100, 100, 0, 60, 52), (205, 100, 0, 60, 52), (294, 212, 0, 60, 52)],
+                 noise=5.0, seed=4)
+    img = np.clip(img + lit, 0, 255).astype(np.uint8)
+    res = detect(img, (60, 52))
+    whole = np.flatnonzero(res.whole)
+    assert len(whole) == 2 and np.all(res.x[whole] < 250)
+    cut = np.flatnonzero((res.flags & PARTIAL) != 0)
+    assert len(cut) == 1 and res.x[cut[0]] > 270 and res.y[cut[0]] > 195
 
 
 def cv2_half(img):

@@ -19,14 +19,14 @@ import numpy as np
 from .edges import GROUP, matched, pass1, pass2
 from .profiles import build_profiles, side_ends
 from .fit import median, rectangle, refit, robust_line
-from .limits import crb_angle_deg, crb_centre, effective_edge_width
+from .limits import crb_angle_deg, crb_angle_exact_deg, crb_centre, effective_edge_width
 from .repeatability import RepeatabilityResult, repeatability
 from .segment import ImageError, find_seeds, to_8bit, to_gray
 from .types import (CHIPPED, FLAG_NAMES, LOW_CONTRAST, MISSHAPEN, PARTIAL, TOUCHING, DetectionResult,
                     flag_names)
 
 __all__ = ["detect", "detect_near", "roi_around", "DetectionResult", "ImageError", "repeatability",
-           "RepeatabilityResult", "crb_centre", "crb_angle_deg", "effective_edge_width", "flag_names",
+           "RepeatabilityResult", "crb_centre", "crb_angle_deg", "crb_angle_exact_deg", "effective_edge_width", "flag_names",
            "FLAG_NAMES", "PARTIAL", "CHIPPED", "MISSHAPEN", "LOW_CONTRAST", "TOUCHING"]
 
 CHIPPED_MIN_POINTS = 3        # profiles rejected on one side (by their groups) that make a chip "chipped"
@@ -35,6 +35,8 @@ LOW_CONTRAST_FRACTION = 0.7   # ... or below this fraction of the frame's typica
 WHOLE_MARGIN_PX = 1.5         # a chip whose corner comes closer to the frame edge than this is partial
 SEED_ERROR_PX = 1.5           # how far a half-resolution minimum-area rectangle can be off
 PASS1_STRIDE = 5              # pass 1 only needs robust lines: every fifth profile is enough
+PASS1_STRIDE_SLANTED = 2      # ... but a side far off its pixel axis spans fewer columns, and its
+                              # windows stop further from the corners: every second one there
 LOW_CNR_SECOND_PASS = 25.0    # below this contrast-to-noise ratio pass 2 runs twice
 BUNDLE_MAX_SLOPE = 0.1        # sides tilted less than this (5.7°) are read in bundles of columns
 CORNER_MARGIN_PX = 1.0        # pass 2 stops this short of the corners (fall-off modelled)
@@ -117,7 +119,8 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
     for attempt in range(2):
         worst = float(np.min(np.maximum(np.abs(np.cos(th)), np.abs(np.sin(th)))))
         K1 = int(np.ceil((3.0 * s + SEED_ERROR_PX) / worst))
-        pr1 = build_profiles(gray, cx, cy, th, hw, hh, K1, margin=3.0 * s + SEED_ERROR_PX, stride=PASS1_STRIDE)
+        pr1 = build_profiles(gray, cx, cy, th, hw, hh, K1, margin=3.0 * s + SEED_ERROR_PX,
+                             stride=PASS1_STRIDE if worst > 0.9 else PASS1_STRIDE_SLANTED)
         p1 = pass1(pr1, n, cx, cy, s, gradient, fit_g)
         if blur_px or p1.blur <= 1.15 * s or attempt:
             break
@@ -195,7 +198,7 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
         tilt = np.abs(np.tan(np.pi / 4 - np.abs(np.mod(gt, np.pi / 2) - np.pi / 4)))
         bundle = GROUP if tilt.max(initial=0.0) <= BUNDLE_MAX_SLOPE else 1
         pr2 = build_profiles(gray, gx, gy, gt, ghw, ghh, K2, margin=CORNER_MARGIN_PX, slots_multiple=GROUP,
-                             bundle=bundle)
+                             bundle=bundle, clear_corners=False)
         mf = matched(pr2, p1)
         p2 = pass2(pr2, p1, mf)
         z = np.zeros(len(pr2.a0))

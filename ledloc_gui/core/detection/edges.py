@@ -208,6 +208,7 @@ class Matched:
     Ac: np.ndarray         # (m, P) or (m, 1) chip contrast at each profile (lighting, no fall-off)
     kinfo: np.ndarray      # (m, 1) information per unit (A²·Σφ²)
     rscale: np.ndarray     # (m, 1) from the normalised step to the edge offset along q
+    Bc: np.ndarray         # (m, P) or (m, 1) background at each profile (lighting; × columns in bundles)
 
 
 def matched(pr: Profiles, p1: Pass1) -> Matched:
@@ -245,7 +246,38 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
     noise = max(p1.noise, NOISE_FLOOR * median(p1.level_c - p1.level_b))
     kinfo = (h * h / (2 * np.pi * noise ** 2 * s * s)).astype(f32)[:, None]
     rscale = (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
-    return Matched(num - Bc * sphi, half, den, Ac, kinfo, rscale)
+    return Matched(num - Bc * sphi, half, den, Ac, kinfo, rscale, Bc)
+
+
+SLANT_EXACT_PX = 0.2   # profiles whose window runs further along the side get the fall-off per sample
+
+
+def _slanted_corners(pr: Profiles, mf: Matched, s: float, j, tcs, hl, hg, s1p, a2d) -> None:
+    """Matched-filter sums of the profiles j near a corner whose window runs along the side
+    (steep sides): the fall-off g is taken at each sample's own place along the side, and the
+    samples weighed by g·φ (the model's derivative), so these profiles can reach the corners.
+    Writes their A·num' and A²·den into s1p and a2d."""
+    f32 = np.float32
+    K, L = pr.K, pr.L
+    c = 1.0 / (s * np.sqrt(2.0))
+    r, k = j
+    h = pr.h[r].astype(f32)
+    i = np.arange(L, dtype=f32)[:, None] - f32(K)
+    dq = pr.frac[j][None] + pr.dirq[r].astype(f32)[None] * i          # sample q minus the line's q
+    u = (dq * pr.dirq[r].astype(f32)[None]) * (h * f32(c))[None]        # inward distance / (σ√2)
+    tau = tcs[j][None] / hg[r].astype(f32)[None] + dq * (pr.b0[r] * pr.h[r]).astype(f32)[None]
+    g = ndtr((hl[r].astype(f32)[None] - np.abs(tau)) / f32(s))
+    phi = np.exp(-u * u)
+    if pr.smask is not None:
+        phi = phi * pr.smask[:, r, k]
+    A = np.broadcast_to(mf.Ac, s1p.shape)[j]
+    B = np.broadcast_to(mf.Bc, s1p.shape)[j]
+    gphi = g * phi
+    w1 = (gphi * (pr.S[:, r, k] - B[None])).sum(0)
+    mm = (gphi * g * ndtr(u * f32(np.sqrt(2.0)))).sum(0)
+    qq = (gphi * gphi).sum(0)
+    s1p[j] = A * w1 - A * A * mm
+    a2d[j] = A * A * qq
 
 
 def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass2:
@@ -283,11 +315,15 @@ def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass
         return Pass2(np.where(ok, r, f32(0.0)), info, pr.tc, pr.nsum)
     tcs = pr.tc if dmid is None else pr.tc - dmid.astype(f32)[:, None]
     d_end = hl.astype(f32)[:, None] - np.abs(tcs) / hg.astype(f32)[:, None]
-    near = (d_end < 4.0 * s) & pr.valid
+    # a profile slanted to the normal runs along the side by up to this over its window
+    drift = (np.abs(pr.b0) * h * pr.K).astype(f32)[:, None]
+    near = (d_end - drift < 4.0 * s) & pr.valid
     Ac = mf.Ac
-    if near.any():
+    slanted = near & (drift > SLANT_EXACT_PX)
+    plain = near & ~slanted
+    if plain.any():
         gc = np.ones(pr.tc.shape, f32)
-        gc[near] = ndtr(d_end[near] / s)
+        gc[plain] = ndtr(d_end[plain] / s)
         Ac = Ac * gc
     num = mf.num_b - Ac * mf.half
     # pool: δ = Σ A·num' / Σ A²·den (the information-weighted mean of the profiles' δ)
@@ -296,7 +332,10 @@ def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass
     pad = G * GROUP - P
     Aw = Ac * pr.valid
     a2d = Aw * Aw * mf.den
-    parts = [Aw * num, a2d, a2d * pr.tc, pr.valid.astype(f32)]
+    s1p = Aw * num
+    if slanted.any():
+        _slanted_corners(pr, mf, s, np.nonzero(slanted), tcs, hl, hg, s1p, a2d)
+    parts = [s1p, a2d, a2d * pr.tc, pr.valid.astype(f32)]
     if pad:                              # build_profiles(slots_multiple=GROUP) avoids this copy
         parts = [np.pad(x, ((0, 0), (0, pad))) for x in parts]
     s1, s2, st, cnt = (_pool(x.reshape(m, G, GROUP)) for x in parts)

@@ -14,6 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 TUKEY_C = 4.685
+# a side's residual scale k below this is what noise alone gives over ~20 points (χ² spread):
+# weighing the sides by such a k when combining their angles only adds noise
+K_NOISE_MAX = 1.25
 
 
 @dataclass
@@ -140,8 +143,8 @@ def rectangle(ln: Lines, t_offset, col, theta0, n: int, errors: bool = True):
     ths4 = th0 + wrap_half_turn(phi - th0)
     good = (ln.sw > 0) & (ln.stt > 0)
     bb = 1.0 + b * b
-    # 1/var of each side angle: stt·(1 + b²)² / k²
-    wt = np.where(good, ln.stt * (bb * bb) / (ln.k * ln.k), 0.0).reshape(n, 4)
+    # 1/var of each side angle: stt·(1 + b²)² / k² (k only where it shows a real model error)
+    wt = np.where(good, ln.stt * (bb * bb) / np.where(ln.k > K_NOISE_MAX, ln.k * ln.k, 1.0), 0.0).reshape(n, 4)
     swt = wt.sum(1)
     theta = np.where(swt > 0, (wt * ths4).sum(1) / np.where(swt > 0, swt, 1.0), theta0)
     ux, uy = np.cos(theta), np.sin(theta)

@@ -45,3 +45,39 @@ def crb_angle_deg(width_px: float, height_px: float, contrast: float, noise_sigm
     v_edge = (sn / contrast) ** 2 * effective_edge_width(blur_px)
     info = 2.0 * (width_px ** 3 + height_px ** 3) / 12.0 / v_edge
     return float(np.rad2deg(1.0 / np.sqrt(info)))
+
+
+def crb_angle_exact_deg(width_px: float, height_px: float, contrast: float, noise_sigma: float,
+                        blur_px: float, angle_deg: float = 0.0, bits: int | None = 8) -> float:
+    """Lower bound in degrees of the chip angle for the whole blurred rectangle, corners included.
+
+    crb_angle_deg treats the four sides as straight edges of full length; near a corner the
+    two sides' blurred edges overlap and a turn moves them against each other, so the true
+    bound is higher (about 8 % for a 60 x 52 px chip at blur 0.9 px). Here the Fisher
+    information Σ (∂I/∂θ)² / σ_n² is summed over the pixels of the image model itself, a
+    product of two blurred boxes in the chip's axes, averaged over four sub-pixel phases.
+    """
+    from scipy.special import ndtr
+
+    sn = noise_with_quantization(noise_sigma, bits)
+    s = float(np.sqrt(blur_px ** 2 + 1.0 / 12.0))
+    a, b = 0.5 * width_px, 0.5 * height_px
+    r = int(np.ceil(np.hypot(a, b) + 6 * s)) + 1
+    th = np.deg2rad(angle_deg)
+    c, si = np.cos(th), np.sin(th)
+    grid = np.arange(-r, r + 1, dtype=float)
+    info = 0.0
+    for ph in ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.25, 0.75)):
+        X, Y = np.meshgrid(grid - ph[0], grid - ph[1])
+        xl, yl = X * c + Y * si, -X * si + Y * c
+
+        def box(x, h):
+            return ndtr((h - x) / s) - ndtr((-h - x) / s)
+
+        def dbox(x, h):      # d box / dx
+            return (np.exp(-0.5 * ((-h - x) / s) ** 2) - np.exp(-0.5 * ((h - x) / s) ** 2)) / (s * np.sqrt(2 * np.pi))
+
+        # ∂xl/∂θ = yl, ∂yl/∂θ = −xl
+        d = contrast * (dbox(xl, a) * yl * box(yl, b) - box(xl, a) * dbox(yl, b) * xl)
+        info += float(np.sum(d * d)) / (sn * sn) / 4
+    return float(np.rad2deg(1.0 / np.sqrt(info)))

@@ -72,7 +72,7 @@ def side_ends(pr: Profiles, cx, cy, th, hw, hh):
 
 
 def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, stride: int = 1,
-                   slots_multiple: int = 1, bundle: int = 1) -> Profiles:
+                   slots_multiple: int = 1, bundle: int = 1, clear_corners: bool = True) -> Profiles:
     """Read 2K+1 pixels across every side of every rectangle, centred on the side line,
     every stride-th column (or row), stopping margin px short of the corners.
 
@@ -80,12 +80,17 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     on their mean line position: for a side within a few degrees of its axis the columns'
     edges differ by less than a few tenths of a pixel, symmetrically, so the sum is the
     blurred step at the mean position with all of the columns' information, and every
-    later step handles a quarter of the profiles."""
+    later step handles a quarter of the profiles.
+
+    clear_corners: keep every sample of a slanted profile (one not along the side's normal)
+    margin px short of the corners; False lets the windows run up to that margin from their
+    edge point, for a caller that models the corners' fall-off sample by sample."""
     if bundle > 1:
         return _build_bundles(img, cx, cy, th, hw, hh, K, margin, bundle)
     H, W = img.shape
     f32, i32 = np.float32, np.int32
-    col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh, K, margin)
+    col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh,
+                                                                            K if clear_corners else 0, margin)
     lo = np.ceil(mid_t - reach)
     lo = lo + np.maximum(np.ceil(-lo / stride), 0) * stride             # first slot inside the frame
     hi = np.minimum(np.floor(mid_t + reach), tmax)

@@ -109,7 +109,10 @@ def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndar
     q = _half(half)
     k = int(np.ceil(chip_px / 4 * 1.3)) | 1
     k = max(3, min(k, 2 * (min(q.shape) // 2) - 1))
-    bg = cv2.morphologyEx(q, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)))
+    # dark beyond the frame: a chip cut by the frame edge is no wider than a chip from inside,
+    # so it must not pass for background (it would be flattened away and cut into a fake blob)
+    bg = cv2.morphologyEx(q, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)),
+                          borderType=cv2.BORDER_CONSTANT, borderValue=0)
     bg = cv2.blur(bg, (k, k))
     lo, hi, _, _ = cv2.minMaxLoc(bg)
     if hi - lo <= tolerance:
