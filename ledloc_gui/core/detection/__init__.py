@@ -125,8 +125,7 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
         if blur_px or p1.blur <= 1.15 * s or attempt:
             break
         s = p1.blur                        # a softer image than guessed: widen the windows
-    z = np.zeros(len(pr1.a0))
-    ln1 = robust_line(pr1.tc, p1.r, p1.info * 1e4, z, z, iters=2)    # 0.01 px nominal: the MAD sets k
+    ln1 = robust_line(pr1.tc, p1.r, p1.info * np.float32(1e4))    # 0.01 px nominal: the MAD sets k
     ln1.a, ln1.b = pr1.a0 + ln1.a, pr1.b0 + ln1.b
     r1, _, _ = rectangle(ln1, pr1.mid_t, pr1.col, th, n, errors=False)
     ok1 = r1["ok"] & np.isfinite(r1["x"]) & (r1["width"] > 2) & (r1["height"] > 2)
@@ -201,8 +200,7 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
                              bundle=bundle, clear_corners=False)
         mf = matched(pr2, p1)
         p2 = pass2(pr2, p1, mf)
-        z = np.zeros(len(pr2.a0))
-        ln2 = robust_line(p2.t, p2.r, p2.info, z, z, iters=2)
+        ln2 = robust_line(p2.t, p2.r, p2.info)
         rect, _, _ = _side_rectangle(ln2, pr2, gt, n, errors=False)
         # the corners' fall-off was placed from the start rectangle, whose angle error would leak
         # ~5 % into the slopes (a fall-off shifted along the side reads as edges shifted in

@@ -44,10 +44,15 @@ def _dot(a, b):
     return np.einsum("ij,ij->i", a, b)
 
 
-def _wls(w, t, q, tt):
-    """Weighted least-squares line of every row."""
+def _products(t, q) -> np.ndarray:
+    """(4, m, P) t, q, t², t·q: what every weighted line fit of these points sums."""
+    return np.stack([t, q, t * t, t * q])
+
+
+def _wls(w, prods):
+    """Weighted least-squares line of every row, from the stacked products of _products."""
     sw = w.sum(1)
-    swt, swq, swtt, swtq = _dot(w, t), _dot(w, q), _dot(w, tt), _dot(w * t, q)
+    swt, swq, swtt, swtq = np.einsum("kij,ij->ki", prods, w)
     ok = sw > 0
     swd = np.where(ok, sw, 1.0)
     tm, qm = swt / swd, swq / swd
@@ -66,53 +71,43 @@ def _row_median(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return np.where(n > 0, xs[np.arange(len(xs)), k], 0.0)
 
 
-def robust_line(t, q, info, a0, b0, iters: int = 3, median_start: bool = True) -> Lines:
-    """Tukey IRLS line fit per row.
+def robust_line(t, q, info, iters: int = 2) -> Lines:
+    """Tukey IRLS line fit per row, starting from the row median and MAD (a notch cannot
+    pull them).
 
     info: inverse variance of each point (0 = no point). Residuals are scaled by the point's
     own standard deviation times a per-row factor k ≥ 1 (re-estimated from the accepted
-    points: model errors widen the acceptance instead of rejecting everything). With
-    median_start the offset and scale start from the row median and MAD (a notch cannot
-    pull them); otherwise the start line must already be close (a refinement) and one
-    robust scale for all rows, from a subsample, starts the iteration.
+    points: model errors widen the acceptance instead of rejecting everything).
     """
     valid = info > 0
     sdinv = np.sqrt(info)                       # 1/σ of each point, 0 where none
-    tt = t * t
-    a, b = a0, b0
-    r = q - (a[:, None] + b[:, None] * t)
-    if median_start:
-        a = a + _row_median(r, valid)
-        r = q - (a[:, None] + b[:, None] * t)
-        k = np.maximum(1.4826 * _row_median(np.abs(r * sdinv), valid), 1.0)
-    else:
-        zs = np.abs(r[:, ::5] * sdinv[:, ::5])[valid[:, ::5]]
-        k = np.full(len(a), max(1.4826 * median(zs), 1.0) if zs.size else 1.0)
-    c2 = 1.0 / (TUKEY_C * TUKEY_C)
+    prods = _products(t, q)
+    a = _row_median(q, valid)
+    b = np.zeros_like(a)
+    z = (q - a[:, None]) * sdinv
+    k = np.maximum(1.4826 * _row_median(np.abs(z), valid), 1.0)
     for it in range(iters):
-        z2 = r * sdinv
-        z2 *= z2
-        u = z2 * (-c2 / (k * k))[:, None]
-        u += 1.0
-        np.maximum(u, 0.0, out=u)
-        u *= u
+        z2 = z * z
         if it == iters - 1:
             # last pass: the biweight has picked the outliers; the accepted points count in full
             # (Tukey's down-weighting of good points costs ~5 % of the variance)
-            u = (u > 0).astype(u.dtype)
+            u = (z2 < ((TUKEY_C * k) ** 2)[:, None]).astype(np.float32)
+        else:
+            u = np.maximum(1.0 - z2 * (1.0 / (TUKEY_C * k) ** 2)[:, None], 0.0)
+            u *= u
         w = u * info
-        a, b, sw, tm, stt = _wls(w, t, q, tt)
+        a, b, sw, tm, stt = _wls(w, prods)
         # χ² per point of the accepted ones, weighted alike (k = 1 for pure noise)
         k = np.maximum(np.sqrt(_dot(u, z2) / np.maximum(u.sum(1), 1e-12)), 1.0)
         if it < iters - 1:
-            r = q - (a[:, None] + b[:, None] * t)
+            z = (q - (a[:, None] + b[:, None] * t)) * sdinv
     return Lines(a, b, w, k, sw, tm, stt)
 
 
 def refit(ln: Lines, t, q, info) -> Lines:
     """The weighted least-squares lines of new points (q, info) on the points ln accepted."""
     w = np.where(ln.w > 0, info, 0.0)
-    a, b, sw, tm, stt = _wls(w, t, q, t * t)
+    a, b, sw, tm, stt = _wls(w, _products(t, q))
     return Lines(a, b, w, ln.k, sw, tm, stt)
 
 

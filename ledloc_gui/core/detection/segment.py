@@ -200,33 +200,30 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     cs = _blobs(cv2.threshold(flat, t, 255, cv2.THRESH_BINARY)[1])
     a0 = W * H / 4.0                      # expected blob area at half resolution
     side_min = 0.6 * min(W, H) / 2.0
-    rows, unmatched = [], 0
     x, y, w, h = _bounding_boxes(cs)
     big = w * h >= 0.1 * a0               # smaller: dust and noise
     border = (x <= 0) | (y <= 0) | (x + w >= Wh) | (y + h >= Hh)
     # a chip cut by the border still shows about its full extent along the border
     extent = np.maximum(w, h)
     cut_ok = (extent >= side_min) & (extent <= 1.3 * max(W, H) / 2 + 2)
-    unmatched += int((big & border & ~cut_ok).sum())
-    for k in np.flatnonzero(big & (~border | cut_ok)):
-        (cx, cy), (rw, rh), ang = cv2.minAreaRect(cs[k])
-        area = (rw + 1) * (rh + 1)         # the contour runs through the boundary pixels' centres
-        flag = PARTIAL if border[k] else 0
-        if not border[k]:
-            if area < 0.5 * a0:
-                unmatched += area > 0.05 * a0
-                continue                  # too small for a chip: dust or debris
-            if area > 1.6 * a0 or max(rw, rh) > 1.5 * max(W, H) / 2 + 2:
-                flag |= TOUCHING
-        rows.append((cx, cy, rw, rh, ang, flag))
-    if unmatched and not any(r[5] == 0 for r in rows):
+    unmatched = int((big & border & ~cut_ok).sum())
+    cand = np.flatnonzero(big & (~border | cut_ok))
+    rects = [cv2.minAreaRect(cs[k]) for k in cand]
+    r = np.array([(c[0], c[1], sz[0], sz[1], a) for c, sz, a in rects], float).reshape(-1, 5)
+    area = (r[:, 2] + 1) * (r[:, 3] + 1)   # the contour runs through the boundary pixels' centres
+    inner = ~border[cand]
+    small = inner & (area < 0.5 * a0)      # too small for a chip: dust or debris
+    unmatched += int((small & (area > 0.05 * a0)).sum())
+    touching = inner & ((area > 1.6 * a0) | (np.maximum(r[:, 2], r[:, 3]) > 1.5 * max(W, H) / 2 + 2))
+    flags = np.where(inner, 0, PARTIAL) | np.where(touching, TOUCHING, 0)
+    r, flags = r[~small], flags[~small]
+    if unmatched and not (flags == 0).any():
         est = _estimate_size(cs, half.shape)
         if est is not None and abs(est[0] * est[1] / (W * H) - 1) > 0.3:
             seeds.warnings.append(f"no chip of {W:g} x {H:g} px found; the blobs in the image measure "
                                   f"about {est[0]:.0f} x {est[1]:.0f} px (check the chip size)")
-    if not rows:
+    if not len(r):
         return seeds
-    r = np.array(rows, float)
     # half-res pixel i covers full-res 2i and 2i+1; the contour runs through boundary pixel centres
     cx, cy = 2 * r[:, 0] + 0.5, 2 * r[:, 1] + 0.5
     rw, rh = 2 * (r[:, 2] + 1), 2 * (r[:, 3] + 1)
@@ -236,5 +233,5 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     rw, rh = np.where(swap, rh, rw), np.where(swap, rw, rh)
     th = np.pi / 2 - np.mod(np.pi / 2 - th, np.pi)   # (-90°, 90°]
     seeds.cx, seeds.cy, seeds.theta, seeds.half_w, seeds.half_h = cx, cy, th, rw / 2, rh / 2
-    seeds.flags = r[:, 5].astype(int)
+    seeds.flags = flags.astype(int)
     return seeds
