@@ -249,6 +249,17 @@ def test_rotated_chips(angle):
     assert np.abs(res.angle_deg[ri] - ta[ti]).max() < 0.06
 
 
+def test_steep_sides_are_modelled_up_to_their_corners():
+    # at 45° each profile's window runs along the side as it crosses it; the windows reach
+    # the corners, so the corners' fall-off must be taken at each sample's own place
+    img = render((200, 200), [(100.3, 99.6, 45.0, 60, 52)], bits=16)      # noise-free
+    res = detect(img, (60, 52))
+    assert len(res) == 1 and res.usable[0]
+    assert abs(res.angle_deg[0] - 45.0) < 0.0005            # a profile's own fall-off: ~1e-5°
+    assert res.residual[0] < 0.0015                          # the model fits to the corners
+    assert np.hypot(res.x[0] - 100.3, res.y[0] - 99.6) < 0.003
+
+
 def test_same_answer_for_8_bit_16_bit_colour_and_without_size():
     img, truth = sim_frame(4, (-80.0, 33.0))
     ref = detect(img, SIZE)
