@@ -40,6 +40,7 @@ PASS1_STRIDE_SLANTED = 2      # ... but a side far off its pixel axis spans fewe
 LOW_CNR_SECOND_PASS = 25.0    # below this contrast-to-noise ratio pass 2 runs twice
 BUNDLE_MAX_SLOPE = 0.1        # sides tilted less than this (5.7°) are read in bundles of columns
 CORNER_MARGIN_PX = 1.0        # pass 2 stops this short of the corners (fall-off modelled)
+PASS2_REACH_SIGMA = 2.5       # pass 2 windows reach this many edge σ beyond the edge
 
 
 def _parse_size(chip_size_px):
@@ -192,7 +193,9 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
     n = len(gx)
     for _ in range(max(iterations, 1)):
         worst = float(np.min(np.maximum(np.abs(np.cos(gt)), np.abs(np.sin(gt)))))
-        K2 = max(2, int(np.ceil(3.0 * p1.blur / worst - 0.1)))
+        # the first sample left out is (K + ½)·h from the edge at worst: 2.5 σ leaves < 0.1 % of
+        # the information out (the window's asymmetry is in the model: edges._half_window)
+        K2 = max(2, int(np.ceil(PASS2_REACH_SIGMA * p1.blur / worst - 0.5)))
         # sides within a few degrees of their axis: bundle columns before the matched filter
         tilt = np.abs(np.tan(np.pi / 4 - np.abs(np.mod(gt, np.pi / 2) - np.pi / 4)))
         bundle = GROUP if tilt.max(initial=0.0) <= BUNDLE_MAX_SLOPE else 1

@@ -195,6 +195,25 @@ def _matched_sums(S: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int):
     return acc_s * scale, acc_1 * scale, acc_2 * (scale * scale)
 
 
+def _half_window(sphi: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int) -> np.ndarray:
+    """Σφᵢ·Φᵢ over the window, for the model's step Φ at the start edge.
+
+    Over all samples Σφ·(Φ − ½) vanishes (an odd function on a fine lattice), so over the
+    window it is minus the samples just outside it, where Φ is 0 or 1 to within 0.5 %:
+    Σ_window φΦ = ½·(Σ_window φ − Σ_{j>K} (φⱼ − φ₋ⱼ)). Three samples on each side are enough
+    (the next ones weigh < 1e-5). With this the window can be as narrow as the information
+    allows, whatever the edge's sub-pixel phase."""
+    f32 = np.float32
+    x = np.exp(f32(-2.0) * e0 * hc)
+    p = np.exp(f32(-2 * (K + 1)) * e0 * hc)        # x^(K+1)
+    q = f32(1.0) / p
+    tail = np.zeros(np.broadcast_shapes(e0.shape, hc.shape), f32)
+    for j in range(K + 1, K + 4):
+        tail += np.exp(-(f32(j) * hc) ** 2) * (p - q)
+        p, q = p * x, q / x
+    return f32(0.5) * (sphi - np.exp(-e0 * e0) * tail)
+
+
 GROUP = 4   # profiles pooled into one edge point: the line fit then handles a quarter of the points
 
 
@@ -221,7 +240,7 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
     # u/√2 of the middle sample; sample i sits at e0 + (i − K)·hc
     e0 = (pr.frac * (dirq * h * c).astype(f32)[:, None])
     num, sphi, den = _matched_sums(pr.S, e0, hc, K)
-    half = f32(0.5) * sphi
+    half = _half_window(sphi, e0, hc, K)
     if pr.smask is not None:
         # profiles cut by the frame: sum over the samples inside only, and since the window is
         # no longer symmetric about the edge, keep the exact Σφ·(Φ − ½) term of the model
