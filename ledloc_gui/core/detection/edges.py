@@ -73,13 +73,14 @@ def _gradients(g, n: int) -> np.ndarray:
     return np.broadcast_to(g, (n, 2)) if g.ndim == 1 else g
 
 
-def _lstsq(X: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """Least squares by the normal equations (a handful of well-scaled columns): a tenth of
-    np.linalg.lstsq's overhead, which dominated this fit."""
+def _lstsq(X: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Weighted least squares by the normal equations (a handful of well-scaled columns). The
+    products are einsums, not BLAS: waking BLAS threads for a 6 x 6 system costs more than it."""
+    Xw = X * w[:, None]
     try:
-        return np.linalg.solve(X.T @ X, X.T @ y)
+        return np.linalg.solve(np.einsum("ni,nj->ij", Xw, X), np.einsum("ni,n->i", Xw, y))
     except np.linalg.LinAlgError:
-        return np.linalg.lstsq(X, y, rcond=None)[0]
+        return np.linalg.lstsq(X[w > 0], y[w > 0], rcond=None)[0]
 
 
 def fit_light_gradient(level: np.ndarray, cx, cy) -> np.ndarray:
@@ -101,8 +102,8 @@ def fit_light_gradient(level: np.ndarray, cx, cy) -> np.ndarray:
     lg = np.log(np.where(ok, level, 1.0))
     keep = ok.copy()
     for _ in range(3):                  # chips that differ (defects, dust) do not bend the field
-        c = _lstsq(X[keep], lg[keep])
-        r = lg - X @ c
+        c = _lstsq(X, lg, keep.astype(float))
+        r = lg - np.einsum("ni,i->n", X, c)
         keep = ok & (np.abs(r) < 4 * (1.4826 * median(np.abs(r[keep])) + 1e-9))
     gx = c[1] + (2 * c[3] * x + c[4] * y if len(c) > 3 else 0.0)
     gy = c[2] + (c[4] * x + 2 * c[5] * y if len(c) > 3 else 0.0)
