@@ -145,16 +145,20 @@ def run_condition(cam, wafer, frames, seed, width, height, baseline=False):
         ea += list((d + 90) % 180 - 90)
         flagged += int((r.flags[dj] != 0).sum())
     cam_p = st.camera
+    # the noise where the edge is, halfway between background and chip (shot noise grows with
+    # the level; quantization is added by the bound itself)
+    mid = 0.5 * (cam_p.chip_level + cam_p.background)
+    shot = cam_p.gain * mid / cam_p.electrons_per_level if cam_p.electrons_per_level > 0 else 0.0
     return dict(ex=np.array(ex), ey=np.array(ey), ea=np.array(ea), n_true=n_true, missed=missed, false=false,
-                flagged=flagged, contrast=cam_p.chip_level - cam_p.background, noise=cam_p.noise_sigma,
+                flagged=flagged, contrast=cam_p.chip_level - cam_p.background,
+                noise=float(np.sqrt(cam_p.read_noise ** 2 + shot)),
                 read_noise=cam_p.read_noise, blur=cam_p.blur_px, bits=cam_p.bit_depth,
                 angle=st.config.wafer.rotation_deg, t=t_det / max(frames, 1))
 
 
 def row(name, r, baseline=False):
     ex, ey, ea = r["ex"], r["ey"], r["ea"]
-    # the bound at the condition's own noise (read noise; shot noise at the chip edge for 16-bit)
-    sn = r["noise"] if r["bits"] != 8 else np.sqrt(max(r["noise"] ** 2 - 1 / 12, 0))
+    sn = r["noise"]                  # the bound at the condition's own noise at the edge
     bx, by = crb_centre(W_PX, H_PX, r["contrast"], sn, r["blur"], r["angle"], bits=r["bits"])
     # the angle's bound for the whole blurred rectangle, corners included (limits.py)
     ba = crb_angle_exact_deg(W_PX, H_PX, r["contrast"], sn, r["blur"], r["angle"], bits=r["bits"])
