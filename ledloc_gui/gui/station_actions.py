@@ -42,17 +42,28 @@ class StationActions(QtCore.QObject):
         job.progress.connect(self.w.show_progress)
         if progress is not None:
             job.progressed.connect(progress)
-        # the window hears first that the job is over, so whoever is told next may start another
+        # the window's own messages are written before the job counts as over (whoever waits for
+        # the end finds them); then the window hears that it is over, so whoever is told next may
+        # start another
+        if failed is None:
+            job.failed.connect(self.w.report)
+        if cancelled is None:
+            job.cancelled.connect(self._report_cancel)
         for sig in (job.finished, job.failed, job.cancelled):
             sig.connect(self._ended)
         job.finished.connect(done)
-        job.failed.connect(failed or self.w.report)
-        job.cancelled.connect(cancelled or (lambda: self.w.report(f"{name} cancelled; the table was stopped.")))
+        if failed is not None:
+            job.failed.connect(failed)
+        if cancelled is not None:
+            job.cancelled.connect(cancelled)
         self.job = job
         self._active = True
         self.w.show_progress(name, 0.0)
         job.start()
         return job
+
+    def _report_cancel(self) -> None:
+        self.w.report(f"{self.job.name} cancelled; the table was stopped.")
 
     def _ended(self, *_):
         self._active = False
