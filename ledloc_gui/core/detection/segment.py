@@ -7,7 +7,7 @@ again on the full-resolution image.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -71,25 +71,28 @@ class Seeds:
         return len(self.cx)
 
 
+_GREY = np.arange(256.0)
+_GREY2 = _GREY * _GREY
+
+
 def _otsu(hist: np.ndarray) -> tuple[int, float, float, float]:
     """Otsu threshold of a 256-bin histogram, with both class means and the pooled spread."""
     h = hist.astype(np.float64).ravel()
-    n = h.sum()
+    w0 = np.cumsum(h)
+    n = w0[-1]                      # counts are whole numbers: the sums are exact
     if n <= 0:
         return 0, 0.0, 0.0, 0.0
-    g = np.arange(256.0)
-    w0 = np.cumsum(h)
-    m0 = np.cumsum(h * g)
+    m0 = np.cumsum(h * _GREY)
     w1 = n - w0
     mt = m0[-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        between = (mt * w0 - m0 * n) ** 2 / (w0 * w1)
-    between[~np.isfinite(between)] = -1
+    # where one class is empty the split means nothing: -1, below every real split
+    den = w0 * w1
+    between = np.divide((mt * w0 - m0 * n) ** 2, den, out=np.full(256, -1.0), where=den > 0)
     t = int(np.argmax(between))
     if w0[t] <= 0 or w1[t] <= 0:
         return t, float(mt / n), float(mt / n), 0.0
     mu0, mu1 = m0[t] / w0[t], (mt - m0[t]) / w1[t]
-    var = (np.sum(h * g * g) - w0[t] * mu0 ** 2 - w1[t] * mu1 ** 2) / n
+    var = (h @ _GREY2 - w0[t] * mu0 ** 2 - w1[t] * mu1 ** 2) / n
     return t, float(mu0), float(mu1), float(np.sqrt(max(var, 0.0)))
 
 
@@ -135,14 +138,13 @@ def _bounding_boxes(contours):
     if not n:
         z = np.zeros(0, int)
         return z, z, z, z
-    lens = np.fromiter((len(c) for c in contours), int, n)
-    pts = np.concatenate(contours).reshape(-1, 2)
-    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    lo = np.minimum.reduceat(pts, starts, axis=0)
-    hi = np.maximum.reduceat(pts, starts, axis=0)
-    w, h = hi[:, 0] - lo[:, 0] + 1, hi[:, 1] - lo[:, 1] + 1
-    few = lens < 3
-    return lo[:, 0], lo[:, 1], np.where(few, 0, w), np.where(few, 0, h)
+    lens = np.fromiter(map(len, contours), int, n)
+    pts = np.concatenate(contours)           # (points, 1, 2)
+    starts = np.cumsum(lens) - lens
+    lo = np.minimum.reduceat(pts, starts)[:, 0]
+    hi = np.maximum.reduceat(pts, starts)[:, 0]
+    wh = np.where((lens >= 3)[:, None], hi - lo + 1, 0)
+    return lo[:, 0], lo[:, 1], wh[:, 0], wh[:, 1]
 
 
 def _estimate_size(contours, shape) -> tuple[float, float] | None:
@@ -165,24 +167,27 @@ def _estimate_size(contours, shape) -> tuple[float, float] | None:
     return float(2 * (w + 1)), float(2 * (h + 1))
 
 
+def _no_seeds(chip_size_px=None) -> Seeds:
+    return Seeds(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, int), chip_size_px)
+
+
 def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = None,
                min_separation: float = 4.0) -> Seeds:
     """Blobs that look like chips, with their minimum-area rectangles as seeds."""
-    empty = Seeds(*(np.zeros(0) for _ in range(5)), flags=np.zeros(0, int), chip_size_px=chip_size_px)
     half = _half(gray8)
     Hh, Wh = half.shape
+    otsu = _otsu(_hist(half))
     if chip_size_px is None:
-        t, mu0, mu1, spread = _otsu(_hist(half))
+        t, mu0, mu1, spread = otsu
         if (mu1 - mu0) / max(spread, 0.5) < min_separation:
-            return empty
+            return _no_seeds()
         est = _estimate_size(_blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1]), half.shape)
         if est is None:
-            return empty
+            return _no_seeds()
         chip_size_px = est
     W, H = (float(v) for v in chip_size_px)
-    seeds = replace(empty, warnings=[], chip_size_px=(W, H))
+    seeds = _no_seeds((W, H))
     # a background even to a tenth of the contrast needs no flattening for a threshold
-    otsu = _otsu(_hist(half))
     seeds.threshold, seeds.separation = float(otsu[0]), float((otsu[2] - otsu[1]) / max(otsu[3], 0.5))
     if seeds.separation < min_separation:
         return seeds           # one grey level plus noise (or a smooth shading): no chips
@@ -208,7 +213,7 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     cut_ok = (extent >= side_min) & (extent <= 1.3 * max(W, H) / 2 + 2)
     unmatched = int((big & border & ~cut_ok).sum())
     cand = np.flatnonzero(big & (~border | cut_ok))
-    rects = [cv2.minAreaRect(cs[k]) for k in cand]
+    rects = [cv2.minAreaRect(cs[k]) for k in cand.tolist()]
     r = np.array([(c[0], c[1], sz[0], sz[1], a) for c, sz, a in rects], float).reshape(-1, 5)
     area = (r[:, 2] + 1) * (r[:, 3] + 1)   # the contour runs through the boundary pixels' centres
     inner = ~border[cand]
