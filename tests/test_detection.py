@@ -147,6 +147,17 @@ def test_flattening_removes_a_strong_lighting_gradient():
     assert bg.size and np.ptp(np.percentile(bg, [5, 95])) < 12       # was 60 grey levels across
 
 
+def test_flattening_leaves_an_even_background_alone_but_not_a_gradient():
+    # the first look at eighth resolution may skip the work only where the lighting is even
+    img = render((240, 320), [(100, 120, 0, 40, 34), (220, 120, 0, 40, 34)], noise=2.0, seed=5)
+    half = cv2_half(img)
+    assert flatten(half, 40, tolerance=10) is half
+    ramp = np.linspace(0, 60, 320)[None, :] + np.zeros((240, 1))
+    half = cv2_half(np.clip(img + ramp, 0, 255).astype(np.uint8))
+    flat = flatten(half, 40, tolerance=10)
+    assert flat is not half and np.ptp(np.percentile(flat[flat < 60], [5, 95])) < 12
+
+
 def test_flattening_keeps_a_chip_cut_by_the_frame_corner():
     # a chip cut by a frame corner is no bigger than the opening's window: it must not pass
     # for background, or flattening erases it and what is left looks like a small whole chip

@@ -105,20 +105,35 @@ def _half(img8: np.ndarray) -> np.ndarray:
     return cv2.resize(img8, ((img8.shape[1] + 1) // 2, (img8.shape[0] + 1) // 2), interpolation=cv2.INTER_AREA)
 
 
-def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndarray:
-    """Subtract a smooth background: a morphological opening wider than a chip removes the
-    chips, a blur smooths what is left (done at quarter resolution, where it is cheap).
-    A background that varies by no more than tolerance grey levels is left alone."""
-    q = _half(half)
-    k = int(np.ceil(chip_px / 4 * 1.3)) | 1
-    k = max(3, min(k, 2 * (min(q.shape) // 2) - 1))
+def _background(img: np.ndarray, chip_px: float) -> np.ndarray:
+    """Smooth background of img (chip_px: the chip's size in img's pixels): a morphological
+    opening wider than a chip removes the chips, a box blur smooths what is left."""
+    k = int(np.ceil(chip_px * 1.3)) | 1
+    k = max(3, min(k, 2 * (min(img.shape) // 2) - 1))
     # dark beyond the frame: a chip cut by the frame edge is no wider than a chip from inside,
     # so it must not pass for background (it would be flattened away and cut into a fake blob)
-    bg = cv2.morphologyEx(q, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)),
+    bg = cv2.morphologyEx(img, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)),
                           borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    bg = cv2.blur(bg, (k, k))
-    lo, hi, _, _ = cv2.minMaxLoc(bg)
-    if hi - lo <= tolerance:
+    return cv2.blur(bg, (k, k))
+
+
+def _spread(img: np.ndarray) -> float:
+    lo, hi, _, _ = cv2.minMaxLoc(img)
+    return hi - lo
+
+
+def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndarray:
+    """Subtract a smooth background, made at quarter resolution (where it is cheap).
+    A background that varies by no more than tolerance grey levels is left alone."""
+    q = _half(half)
+    # most frames need no flattening: look first at eighth resolution (a sixth of the time);
+    # only where the frame is several openings wide, or the clamped window would see nothing
+    # but the dark beyond the frame and call any background even
+    e = _half(q)
+    if tolerance > 0 and min(e.shape) > 3 * chip_px / 8 * 1.3 and _spread(_background(e, chip_px / 8)) <= tolerance:
+        return half
+    bg = _background(q, chip_px / 4)
+    if _spread(bg) <= tolerance:
         return half
     # pyrUp: a third of INTER_LINEAR's time for this 2x step, and its smoothing is harmless on
     # a background this smooth
