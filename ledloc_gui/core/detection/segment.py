@@ -98,7 +98,13 @@ def _otsu(hist: np.ndarray) -> tuple[int, float, float, float]:
 
 def _hist(img8: np.ndarray) -> np.ndarray:
     """256-bin histogram of every other pixel of every other row (plenty for a threshold)."""
-    return cv2.calcHist([np.ascontiguousarray(img8[::2, ::2])], [0], None, [256], [0, 256]).ravel()
+    H, W = img8.shape
+    # the even columns are channel 0 of a two-channel view of the rows: no strided copy
+    pairs = img8[:, :W - W % 2].reshape(H, W // 2, 2)[::2]
+    hist = cv2.calcHist([pairs], [0], None, [256], [0, 256]).ravel()
+    if W % 2:
+        hist += np.bincount(img8[::2, -1], minlength=256)
+    return hist
 
 
 def _half(img8: np.ndarray) -> np.ndarray:
