@@ -168,23 +168,32 @@ def _bounding_boxes(contours):
     return lo[:, 0], lo[:, 1], wh[:, 0], wh[:, 1]
 
 
+def _areas(contours, lens: np.ndarray) -> np.ndarray:
+    """cv2.contourArea of every contour (shoelace sums in integers: exact), in a few array passes."""
+    pts = np.concatenate(contours).reshape(-1, 2).astype(np.int64)
+    x, y = pts[:, 0], pts[:, 1]
+    ends = np.cumsum(lens)
+    starts, last = ends - lens, ends - 1
+    run = np.concatenate([[0], np.cumsum(x[:-1] * y[1:] - x[1:] * y[:-1])])
+    # the terms inside each contour, plus the one that closes it (last point to first)
+    twice = run[last] - run[starts] + x[last] * y[starts] - x[starts] * y[last]
+    return np.abs(twice) / 2.0
+
+
 def _estimate_size(contours, shape) -> tuple[float, float] | None:
     """Typical blob size (full-res px) from the biggest blobs clear of the border."""
     H, W = shape
-    rects = []
-    for c in contours:
-        if len(c) < 4:
-            continue
-        x, y, w, h = cv2.boundingRect(c)
-        if x <= 0 or y <= 0 or x + w >= W or y + h >= H or w * h < 12:
-            continue
-        rects.append((cv2.contourArea(c), cv2.minAreaRect(c)[1]))
-    if not rects:
+    if not len(contours):
         return None
-    areas = np.array([r[0] for r in rects])
-    big = areas >= 0.3 * np.percentile(areas, 90)
-    sizes = np.array([sorted(r[1], reverse=True) for r, b in zip(rects, big) if b])
-    w, h = np.median(sizes, 0)
+    x, y, w, h = _bounding_boxes(contours)
+    lens = np.fromiter(map(len, contours), int, len(contours))
+    keep = np.flatnonzero((lens >= 4) & (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (w * h >= 12))
+    if not len(keep):
+        return None
+    areas = _areas([contours[k] for k in keep.tolist()], lens[keep])
+    big = keep[areas >= 0.3 * np.percentile(areas, 90)]
+    sizes = np.array([cv2.minAreaRect(contours[k])[1] for k in big.tolist()])
+    w, h = np.median(np.sort(sizes, 1)[:, ::-1], 0)
     return float(2 * (w + 1)), float(2 * (h + 1))
 
 
@@ -198,11 +207,13 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     half = _half(gray8)
     Hh, Wh = half.shape
     otsu = _otsu(_hist(half))
+    known = None                          # (threshold, contours of half cut there), if made
     if chip_size_px is None:
         t, mu0, mu1, spread = otsu
         if (mu1 - mu0) / max(spread, 0.5) < min_separation:
             return _no_seeds()
-        est = _estimate_size(_blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1]), half.shape)
+        known = t, _blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1])
+        est = _estimate_size(known[1], half.shape)
         if est is None:
             return _no_seeds()
         chip_size_px = est
@@ -223,7 +234,10 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     seeds.threshold, seeds.separation = float(t), float(sep)
     if sep < min_separation:
         return seeds           # one grey level plus noise: no chips
-    cs = _blobs(cv2.threshold(flat, t, 255, cv2.THRESH_BINARY)[1])
+    if known is not None and flat is half and known[0] == t:
+        cs = known[1]                     # the size estimate cut the same image at the same level
+    else:
+        cs = _blobs(cv2.threshold(flat, t, 255, cv2.THRESH_BINARY)[1])
     a0 = W * H / 4.0                      # expected blob area at half resolution
     side_min = 0.6 * min(W, H) / 2.0
     x, y, w, h = _bounding_boxes(cs)
