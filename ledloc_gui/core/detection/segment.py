@@ -132,12 +132,12 @@ def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndar
     """Subtract a smooth background, made at quarter resolution (where it is cheap).
     A background that varies by no more than tolerance grey levels is left alone."""
     q = _half(half)
-    # most frames need no flattening: look first at eighth resolution (a sixth of the time);
-    # only where the frame is several openings wide, or the clamped window would see nothing
-    # but the dark beyond the frame and call any background even
-    e = _half(q)
-    if tolerance > 0 and min(e.shape) > 3 * chip_px / 8 * 1.3 and _spread(_background(e, chip_px / 8)) <= tolerance:
-        return half
+    # most frames need none, and a look at eighth resolution (a sixth of the work) tells; only
+    # on a frame several windows wide: a window clamped to a small frame sees mostly the dark
+    # beyond it and would call any background even
+    if tolerance > 0 and (min(q.shape) + 1) // 2 > 3 * chip_px / 8 * 1.3:
+        if _spread(_background(_half(q), chip_px / 8)) <= tolerance:
+            return half
     bg = _background(q, chip_px / 4)
     if _spread(bg) <= tolerance:
         return half
