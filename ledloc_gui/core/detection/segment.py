@@ -77,23 +77,24 @@ _GREY2 = _GREY * _GREY
 
 def _otsu(hist: np.ndarray) -> tuple[int, float, float, float]:
     """Otsu threshold of a 256-bin histogram, with both class means and the pooled spread."""
-    h = hist.astype(np.float64).ravel()
-    w0 = np.cumsum(h)
-    n = w0[-1]                      # counts are whole numbers: the sums are exact
+    h = np.ravel(hist)
+    w0 = np.cumsum(h, dtype=np.float64)   # counts are whole numbers: every sum here is exact
+    n = float(w0[-1])
     if n <= 0:
         return 0, 0.0, 0.0, 0.0
     m0 = np.cumsum(h * _GREY)
-    w1 = n - w0
-    mt = m0[-1]
-    # where one class is empty the split means nothing: -1, below every real split
-    den = w0 * w1
-    between = np.divide((mt * w0 - m0 * n) ** 2, den, out=np.full(256, -1.0), where=den > 0)
+    mt = float(m0[-1])
+    d = mt * w0 - m0 * n
+    # where a class is empty d is 0 too: those splits score 0, and win only if nothing scores more
+    between = d * d / np.maximum(w0 * (n - w0), 1.0)
     t = int(np.argmax(between))
-    if w0[t] <= 0 or w1[t] <= 0:
-        return t, float(mt / n), float(mt / n), 0.0
-    mu0, mu1 = m0[t] / w0[t], (mt - m0[t]) / w1[t]
-    var = (h @ _GREY2 - w0[t] * mu0 ** 2 - w1[t] * mu1 ** 2) / n
-    return t, float(mu0), float(mu1), float(np.sqrt(max(var, 0.0)))
+    w0t, m0t = float(w0[t]), float(m0[t])
+    w1t = n - w0t
+    if w0t <= 0 or w1t <= 0:
+        return t, mt / n, mt / n, 0.0
+    mu0, mu1 = m0t / w0t, (mt - m0t) / w1t
+    var = (float(h @ _GREY2) - w0t * mu0 ** 2 - w1t * mu1 ** 2) / n
+    return t, mu0, mu1, float(np.sqrt(max(var, 0.0)))
 
 
 def _hist(img8: np.ndarray) -> np.ndarray:
