@@ -129,15 +129,26 @@ def _spread(img: np.ndarray) -> float:
     return hi - lo
 
 
+def _min_half(img: np.ndarray) -> np.ndarray:
+    """Half-size copy holding the darkest pixel of each 2 x 2 block (an odd last row or
+    column left out)."""
+    H, W = img.shape
+    img = img[:H - H % 2, :W - W % 2]
+    rows = cv2.min(img[0::2], img[1::2])
+    return np.minimum(rows[:, 0::2], rows[:, 1::2])
+
+
 def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndarray:
     """Subtract a smooth background, made at quarter resolution (where it is cheap).
     A background that varies by no more than tolerance grey levels is left alone."""
     q = _half(half)
-    # most frames need none, and a look at eighth resolution (a sixth of the work) tells; only
-    # on a frame several windows wide: a window clamped to a small frame sees mostly the dark
-    # beyond it and would call any background even
-    if tolerance > 0 and (min(q.shape) + 1) // 2 > 3 * chip_px / 8 * 1.3:
-        if _spread(_background(_half(q), chip_px / 8)) <= tolerance:
+    # Most frames need none, and a look at eighth resolution (a third of the work) tells: the
+    # darkest of each 2 x 2 block keeps the streets between chips, so the opening there sees
+    # the background the quarter-resolution one sees. Only where a chip still spans 3 px and
+    # the frame several windows (a window clamped to a small frame sees mostly the dark
+    # beyond it and would call any background even).
+    if tolerance > 0 and chip_px >= 24 and min(q.shape) // 2 > 3 * chip_px / 8 * 1.3:
+        if _spread(_background(_min_half(q), chip_px / 8)) <= tolerance:
             return half
     bg = _background(q, chip_px / 4)
     if _spread(bg) <= tolerance:
