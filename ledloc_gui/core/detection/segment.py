@@ -278,13 +278,12 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
         return seeds
     # half-res pixel i covers full-res 2i and 2i+1; the contour runs through boundary pixel centres
     c = 2 * r[:, :2] + 0.5
-    half_sides = r[:, 2:4] + 1            # full-res half sides
-    rw, rh = half_sides[:, 0], half_sides[:, 1]
-    th = np.deg2rad(r[:, 4])              # OpenCV: the rw side runs along (cos a, sin a)
-    swap = (rw >= rh) != (W >= H)         # make "width" the side that matches the recipe's width
+    hw, hh = r[:, 2] + 1, r[:, 3] + 1     # full-res half sides
+    th = np.deg2rad(r[:, 4])              # OpenCV: the first side runs along (cos a, sin a)
+    swap = (hw >= hh) != (W >= H)         # make "width" the side that matches the recipe's width
     th = np.where(swap, th + np.pi / 2, th)
     th = np.pi / 2 - np.mod(np.pi / 2 - th, np.pi)   # (-90°, 90°]
     seeds.cx, seeds.cy, seeds.theta = c[:, 0], c[:, 1], th
-    seeds.half_w, seeds.half_h = np.where(swap, rh, rw), np.where(swap, rw, rh)
+    seeds.half_w, seeds.half_h = np.where(swap, hh, hw), np.where(swap, hw, hh)
     seeds.flags = flags.astype(int)
     return seeds
