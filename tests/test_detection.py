@@ -218,6 +218,22 @@ def test_bounding_boxes_of_all_contours_match_opencv():
             assert w[k] * h[k] == 0
     assert all(len(v) == 0 for v in _bounding_boxes(()))
 
+
+def test_histogram_and_areas_match_their_plain_definitions():
+    import cv2
+
+    from ledloc_gui.core.detection.segment import _areas, _hist
+
+    rng = np.random.default_rng(5)
+    for shape in [(9, 12), (10, 13), (31, 8), (8, 31)]:             # odd and even widths
+        img = rng.integers(0, 256, shape).astype(np.uint8)
+        assert np.array_equal(_hist(img), np.bincount(img[::2, ::2].ravel(), minlength=256))
+    img = (cv2.GaussianBlur(rng.random((120, 160)), (0, 0), 2.0) > 0.5).astype(np.uint8) * 255
+    cs, _ = cv2.findContours(img, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    lens = np.array([len(c) for c in cs])
+    assert len(cs) > 5 and np.array_equal(_areas(cs, lens), [cv2.contourArea(c) for c in cs])
+
+
 # ---- accuracy against the simulator --------------------------------------------------------
 def test_every_whole_chip_found_at_sub_pixel_accuracy():
     img, truth = sim_frame(1, (137.0, -59.0))
