@@ -147,6 +147,17 @@ def test_flattening_removes_a_strong_lighting_gradient():
     assert bg.size and np.ptp(np.percentile(bg, [5, 95])) < 12       # was 60 grey levels across
 
 
+def test_flattening_leaves_an_even_background_alone_but_not_a_gradient():
+    # the first look at eighth resolution may skip the work only where the lighting is even
+    img = render((240, 320), [(100, 120, 0, 40, 34), (220, 120, 0, 40, 34)], noise=2.0, seed=5)
+    half = cv2_half(img)
+    assert flatten(half, 40, tolerance=10) is half
+    ramp = np.linspace(0, 60, 320)[None, :] + np.zeros((240, 1))
+    half = cv2_half(np.clip(img + ramp, 0, 255).astype(np.uint8))
+    flat = flatten(half, 40, tolerance=10)
+    assert flat is not half and np.ptp(np.percentile(flat[flat < 60], [5, 95])) < 12
+
+
 def test_flattening_keeps_a_chip_cut_by_the_frame_corner():
     # a chip cut by a frame corner is no bigger than the opening's window: it must not pass
     # for background, or flattening erases it and what is left looks like a small whole chip
@@ -206,6 +217,22 @@ def test_bounding_boxes_of_all_contours_match_opencv():
         else:
             assert w[k] * h[k] == 0
     assert all(len(v) == 0 for v in _bounding_boxes(()))
+
+
+def test_histogram_and_areas_match_their_plain_definitions():
+    import cv2
+
+    from ledloc_gui.core.detection.segment import _areas, _hist
+
+    rng = np.random.default_rng(5)
+    for shape in [(9, 12), (10, 13), (31, 8), (8, 31)]:             # odd and even widths
+        img = rng.integers(0, 256, shape).astype(np.uint8)
+        assert np.array_equal(_hist(img), np.bincount(img[::2, ::2].ravel(), minlength=256))
+    img = (cv2.GaussianBlur(rng.random((120, 160)), (0, 0), 2.0) > 0.5).astype(np.uint8) * 255
+    cs, _ = cv2.findContours(img, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    lens = np.array([len(c) for c in cs])
+    assert len(cs) > 5 and np.array_equal(_areas(cs, lens), [cv2.contourArea(c) for c in cs])
+
 
 # ---- accuracy against the simulator --------------------------------------------------------
 def test_every_whole_chip_found_at_sub_pixel_accuracy():

@@ -7,7 +7,7 @@ again on the full-resolution image.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -71,51 +71,87 @@ class Seeds:
         return len(self.cx)
 
 
+_GREY = np.arange(256.0)
+_GREY2 = _GREY * _GREY
+
+
 def _otsu(hist: np.ndarray) -> tuple[int, float, float, float]:
     """Otsu threshold of a 256-bin histogram, with both class means and the pooled spread."""
-    h = hist.astype(np.float64).ravel()
-    n = h.sum()
+    h = np.ravel(hist)
+    w0 = np.cumsum(h, dtype=np.float64)   # counts are whole numbers: every sum here is exact
+    n = float(w0[-1])
     if n <= 0:
         return 0, 0.0, 0.0, 0.0
-    g = np.arange(256.0)
-    w0 = np.cumsum(h)
-    m0 = np.cumsum(h * g)
-    w1 = n - w0
-    mt = m0[-1]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        between = (mt * w0 - m0 * n) ** 2 / (w0 * w1)
-    between[~np.isfinite(between)] = -1
+    m0 = np.cumsum(h * _GREY)
+    mt = float(m0[-1])
+    d = mt * w0 - m0 * n
+    # where a class is empty d is 0 too: those splits score 0, and win only if nothing scores more
+    between = d * d / np.maximum(w0 * (n - w0), 1.0)
     t = int(np.argmax(between))
-    if w0[t] <= 0 or w1[t] <= 0:
-        return t, float(mt / n), float(mt / n), 0.0
-    mu0, mu1 = m0[t] / w0[t], (mt - m0[t]) / w1[t]
-    var = (np.sum(h * g * g) - w0[t] * mu0 ** 2 - w1[t] * mu1 ** 2) / n
-    return t, float(mu0), float(mu1), float(np.sqrt(max(var, 0.0)))
+    w0t, m0t = float(w0[t]), float(m0[t])
+    w1t = n - w0t
+    if w0t <= 0 or w1t <= 0:
+        return t, mt / n, mt / n, 0.0
+    mu0, mu1 = m0t / w0t, (mt - m0t) / w1t
+    var = (float(h @ _GREY2) - w0t * mu0 ** 2 - w1t * mu1 ** 2) / n
+    return t, mu0, mu1, float(np.sqrt(max(var, 0.0)))
 
 
 def _hist(img8: np.ndarray) -> np.ndarray:
     """256-bin histogram of every other pixel of every other row (plenty for a threshold)."""
-    return cv2.calcHist([np.ascontiguousarray(img8[::2, ::2])], [0], None, [256], [0, 256]).ravel()
+    H, W = img8.shape
+    # the even columns are channel 0 of a two-channel view of the rows: no strided copy
+    pairs = img8[:, :W - W % 2].reshape(H, W // 2, 2)[::2]
+    hist = cv2.calcHist([pairs], [0], None, [256], [0, 256]).ravel()
+    if W % 2:
+        hist += np.bincount(img8[::2, -1], minlength=256)
+    return hist
 
 
 def _half(img8: np.ndarray) -> np.ndarray:
     return cv2.resize(img8, ((img8.shape[1] + 1) // 2, (img8.shape[0] + 1) // 2), interpolation=cv2.INTER_AREA)
 
 
-def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndarray:
-    """Subtract a smooth background: a morphological opening wider than a chip removes the
-    chips, a blur smooths what is left (done at quarter resolution, where it is cheap).
-    A background that varies by no more than tolerance grey levels is left alone."""
-    q = _half(half)
-    k = int(np.ceil(chip_px / 4 * 1.3)) | 1
-    k = max(3, min(k, 2 * (min(q.shape) // 2) - 1))
+def _background(img: np.ndarray, chip_px: float) -> np.ndarray:
+    """Smooth background of img (chip_px: the chip's size in img's pixels): a morphological
+    opening wider than a chip removes the chips, a box blur smooths what is left."""
+    k = int(np.ceil(chip_px * 1.3)) | 1
+    k = max(3, min(k, 2 * (min(img.shape) // 2) - 1))
     # dark beyond the frame: a chip cut by the frame edge is no wider than a chip from inside,
     # so it must not pass for background (it would be flattened away and cut into a fake blob)
-    bg = cv2.morphologyEx(q, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)),
+    bg = cv2.morphologyEx(img, cv2.MORPH_OPEN, cv2.getStructuringElement(cv2.MORPH_RECT, (k, k)),
                           borderType=cv2.BORDER_CONSTANT, borderValue=0)
-    bg = cv2.blur(bg, (k, k))
-    lo, hi, _, _ = cv2.minMaxLoc(bg)
-    if hi - lo <= tolerance:
+    return cv2.blur(bg, (k, k))
+
+
+def _spread(img: np.ndarray) -> float:
+    lo, hi, _, _ = cv2.minMaxLoc(img)
+    return hi - lo
+
+
+def _min_half(img: np.ndarray) -> np.ndarray:
+    """Half-size copy holding the darkest pixel of each 2 x 2 block (an odd last row or
+    column left out)."""
+    H, W = img.shape
+    img = img[:H - H % 2, :W - W % 2]
+    rows = cv2.min(img[0::2], img[1::2])
+    return np.minimum(rows[:, 0::2], rows[:, 1::2])
+
+
+def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndarray:
+    """Subtract a smooth background, made at quarter resolution (where it is cheap).
+    A background that varies by no more than tolerance grey levels is left alone."""
+    q = _half(half)
+    # Most frames need none, and a look at eighth resolution (a third of the work) tells: the
+    # darkest of each 2 x 2 block keeps the streets between chips, so the opening there sees
+    # the background the quarter-resolution one sees. Only where a chip still spans 3 px and
+    # the frame several windows (a window clamped to a small frame sees mostly the dark
+    # beyond it and would call any background even).
+    if tolerance > 0 and chip_px >= 24 and min(q.shape) // 2 > 3 * chip_px / 8 * 1.3:
+        if _spread(_background(_min_half(q), chip_px / 8)) <= tolerance:
+            return half
+    bg = _background(q, chip_px / 4)
+    if _spread(bg) <= tolerance:
         return half
     # pyrUp: a third of INTER_LINEAR's time for this 2x step, and its smoothing is harmless on
     # a background this smooth
@@ -135,54 +171,67 @@ def _bounding_boxes(contours):
     if not n:
         z = np.zeros(0, int)
         return z, z, z, z
-    lens = np.fromiter((len(c) for c in contours), int, n)
-    pts = np.concatenate(contours).reshape(-1, 2)
-    starts = np.concatenate([[0], np.cumsum(lens)[:-1]])
-    lo = np.minimum.reduceat(pts, starts, axis=0)
-    hi = np.maximum.reduceat(pts, starts, axis=0)
-    w, h = hi[:, 0] - lo[:, 0] + 1, hi[:, 1] - lo[:, 1] + 1
-    few = lens < 3
-    return lo[:, 0], lo[:, 1], np.where(few, 0, w), np.where(few, 0, h)
+    lens = np.fromiter(map(len, contours), int, n)
+    pts = np.concatenate(contours)           # (points, 1, 2)
+    starts = np.cumsum(lens) - lens
+    lo = np.minimum.reduceat(pts, starts)[:, 0]
+    hi = np.maximum.reduceat(pts, starts)[:, 0]
+    wh = np.where((lens >= 3)[:, None], hi - lo + 1, 0)
+    return lo[:, 0], lo[:, 1], wh[:, 0], wh[:, 1]
+
+
+def _areas(contours, lens: np.ndarray) -> np.ndarray:
+    """cv2.contourArea of every contour (shoelace sums in integers: exact), in a few array passes."""
+    pts = np.concatenate(contours).reshape(-1, 2).astype(np.int64)
+    x, y = pts[:, 0], pts[:, 1]
+    ends = np.cumsum(lens)
+    starts, last = ends - lens, ends - 1
+    run = np.concatenate([[0], np.cumsum(x[:-1] * y[1:] - x[1:] * y[:-1])])
+    # the terms inside each contour, plus the one that closes it (last point to first)
+    twice = run[last] - run[starts] + x[last] * y[starts] - x[starts] * y[last]
+    return np.abs(twice) / 2.0
 
 
 def _estimate_size(contours, shape) -> tuple[float, float] | None:
     """Typical blob size (full-res px) from the biggest blobs clear of the border."""
     H, W = shape
-    rects = []
-    for c in contours:
-        if len(c) < 4:
-            continue
-        x, y, w, h = cv2.boundingRect(c)
-        if x <= 0 or y <= 0 or x + w >= W or y + h >= H or w * h < 12:
-            continue
-        rects.append((cv2.contourArea(c), cv2.minAreaRect(c)[1]))
-    if not rects:
+    if not len(contours):
         return None
-    areas = np.array([r[0] for r in rects])
-    big = areas >= 0.3 * np.percentile(areas, 90)
-    sizes = np.array([sorted(r[1], reverse=True) for r, b in zip(rects, big) if b])
-    w, h = np.median(sizes, 0)
+    x, y, w, h = _bounding_boxes(contours)
+    lens = np.fromiter(map(len, contours), int, len(contours))
+    keep = np.flatnonzero((lens >= 4) & (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (w * h >= 12))
+    if not len(keep):
+        return None
+    areas = _areas([contours[k] for k in keep.tolist()], lens[keep])
+    big = keep[areas >= 0.3 * np.percentile(areas, 90)]
+    sizes = np.array([cv2.minAreaRect(contours[k])[1] for k in big.tolist()])
+    w, h = np.median(np.sort(sizes, 1)[:, ::-1], 0)
     return float(2 * (w + 1)), float(2 * (h + 1))
+
+
+def _no_seeds(chip_size_px=None) -> Seeds:
+    return Seeds(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, int), chip_size_px)
 
 
 def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = None,
                min_separation: float = 4.0) -> Seeds:
     """Blobs that look like chips, with their minimum-area rectangles as seeds."""
-    empty = Seeds(*(np.zeros(0) for _ in range(5)), flags=np.zeros(0, int), chip_size_px=chip_size_px)
     half = _half(gray8)
     Hh, Wh = half.shape
+    otsu = _otsu(_hist(half))
+    known = None                          # (threshold, contours of half cut there), if made
     if chip_size_px is None:
-        t, mu0, mu1, spread = _otsu(_hist(half))
+        t, mu0, mu1, spread = otsu
         if (mu1 - mu0) / max(spread, 0.5) < min_separation:
-            return empty
-        est = _estimate_size(_blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1]), half.shape)
+            return _no_seeds()
+        known = t, _blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1])
+        est = _estimate_size(known[1], half.shape)
         if est is None:
-            return empty
+            return _no_seeds()
         chip_size_px = est
     W, H = (float(v) for v in chip_size_px)
-    seeds = replace(empty, warnings=[], chip_size_px=(W, H))
+    seeds = _no_seeds((W, H))
     # a background even to a tenth of the contrast needs no flattening for a threshold
-    otsu = _otsu(_hist(half))
     seeds.threshold, seeds.separation = float(otsu[0]), float((otsu[2] - otsu[1]) / max(otsu[3], 0.5))
     if seeds.separation < min_separation:
         return seeds           # one grey level plus noise (or a smooth shading): no chips
@@ -197,7 +246,10 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     seeds.threshold, seeds.separation = float(t), float(sep)
     if sep < min_separation:
         return seeds           # one grey level plus noise: no chips
-    cs = _blobs(cv2.threshold(flat, t, 255, cv2.THRESH_BINARY)[1])
+    if known is not None and flat is half and known[0] == t:
+        cs = known[1]                     # the size estimate cut the same image at the same level
+    else:
+        cs = _blobs(cv2.threshold(flat, t, 255, cv2.THRESH_BINARY)[1])
     a0 = W * H / 4.0                      # expected blob area at half resolution
     side_min = 0.6 * min(W, H) / 2.0
     x, y, w, h = _bounding_boxes(cs)
@@ -208,7 +260,7 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     cut_ok = (extent >= side_min) & (extent <= 1.3 * max(W, H) / 2 + 2)
     unmatched = int((big & border & ~cut_ok).sum())
     cand = np.flatnonzero(big & (~border | cut_ok))
-    rects = [cv2.minAreaRect(cs[k]) for k in cand]
+    rects = [cv2.minAreaRect(cs[k]) for k in cand.tolist()]
     r = np.array([(c[0], c[1], sz[0], sz[1], a) for c, sz, a in rects], float).reshape(-1, 5)
     area = (r[:, 2] + 1) * (r[:, 3] + 1)   # the contour runs through the boundary pixels' centres
     inner = ~border[cand]
@@ -225,13 +277,13 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     if not len(r):
         return seeds
     # half-res pixel i covers full-res 2i and 2i+1; the contour runs through boundary pixel centres
-    cx, cy = 2 * r[:, 0] + 0.5, 2 * r[:, 1] + 0.5
-    rw, rh = 2 * (r[:, 2] + 1), 2 * (r[:, 3] + 1)
-    th = np.deg2rad(r[:, 4])              # OpenCV: the rw side runs along (cos a, sin a)
-    swap = (rw >= rh) != (W >= H)         # make "width" the side that matches the recipe's width
+    c = 2 * r[:, :2] + 0.5
+    hw, hh = r[:, 2] + 1, r[:, 3] + 1     # full-res half sides
+    th = np.deg2rad(r[:, 4])              # OpenCV: the first side runs along (cos a, sin a)
+    swap = (hw >= hh) != (W >= H)         # make "width" the side that matches the recipe's width
     th = np.where(swap, th + np.pi / 2, th)
-    rw, rh = np.where(swap, rh, rw), np.where(swap, rw, rh)
     th = np.pi / 2 - np.mod(np.pi / 2 - th, np.pi)   # (-90°, 90°]
-    seeds.cx, seeds.cy, seeds.theta, seeds.half_w, seeds.half_h = cx, cy, th, rw / 2, rh / 2
+    seeds.cx, seeds.cy, seeds.theta = c[:, 0], c[:, 1], th
+    seeds.half_w, seeds.half_h = np.where(swap, hh, hw), np.where(swap, hw, hh)
     seeds.flags = flags.astype(int)
     return seeds
