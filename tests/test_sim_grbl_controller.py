@@ -100,6 +100,12 @@ def test_empty_line_and_unknown_commands(host):
         assert isinstance(parse_line(ln), (Ok, Error))
 
 
+def test_soft_reset_discards_an_overlong_line_being_received(host):
+    host.send(b"G0" * 50)                          # 100 characters, no line end yet
+    assert host.send(b"\x18")[-1] == BANNER
+    assert host.send(b"$X\n")[-1] == "ok"           # not error:11: the line started afresh
+
+
 def test_settings_listing_and_writing(host, ctl):
     got = host.send(b"$$\n")
     assert got[-1] == "ok"

@@ -271,6 +271,8 @@ class SimGrblController(CommandsMixin):
         moving = self.state in ("Run", "Jog", "Home") or (self.state == "Hold" and tb.is_moving())
         code = 6 if self.state == "Home" else 3
         self._rx.clear()
+        self._rx_overflow = False        # the line being received starts afresh
+        self._last_cr = False
         self._lines.clear()
         self._queue.clear()
         self._jog_cancel = False
