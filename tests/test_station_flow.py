@@ -157,3 +157,18 @@ def test_a_pattern_the_tilts_explain_is_solved_even_within_a_loose_budget(tmp_pa
     assert res.verification1.max_error_um <= 9.0
     assert res.step2 is not None and "show a pattern" in res.decisions[1]
     assert res.verification2.max_error_um < res.verification1.max_error_um
+
+
+def test_big_chips_verify_on_the_grid_their_field_holds(tmp_path):
+    # 35 mil chips at the paper's scale: after the collection and the check, fewer than 25 chips
+    # of the field are unused, so the second verification takes a smaller grid and says why
+    st, sim = make_station(tmp_path, "paper", seed=0, width=1280, height=1024, chip="35mil")
+    res = st.calibrate()
+    assert len(res.verification1.errors_um) == 25
+    assert res.step2 is not None
+    n2 = len(res.verification2.errors_um)
+    assert 9 <= n2 < 25 and int(np.sqrt(n2)) ** 2 == n2
+    assert any("that no earlier step used" in d for d in res.decisions)
+    used = np.array(res.uv_px[:-n2])
+    d = np.linalg.norm(res.verification2.uv_px[:, None] - used[None], axis=2)
+    assert d.min() > 10                          # none of them used before

@@ -29,6 +29,7 @@ from .positioning import ChipLost, ErrorSummary, Positioner, PositioningResult, 
 from .sorder import grid_chips, spread_chips
 
 
+MIN_VERIFY_K = 3        # a verification on fewer than 3 x 3 chips says too little about the field
 GUIDE_PITCHES = 2.0     # how far out the first chip is when the plan would jump to the corners
 EDGE_SHIFT_FRACTION = 0.25   # a richer model that moves the field corners by more than this share
                              # of the budget is taken even when the check is within the budget
@@ -54,6 +55,7 @@ class Verification(ErrorSummary):
     results: list[PositioningResult]
     errors_um: np.ndarray                  # (N, 2) positioning error after the coarse move
     uv_px: np.ndarray                      # (N, 2) where each chip was in the image
+    note: str = ""                         # why fewer chips than planned were verified
 
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "max_axis_error_um": self.max_axis_error_um,
@@ -233,8 +235,21 @@ class CalibrationFlow:
         if exclude_uv is not None and len(exclude_uv):
             d = np.linalg.norm(uv_all[:, None, :] - np.asarray(exclude_uv)[None, :, :], axis=2)
             exclude = set(np.flatnonzero(d.min(1) < 0.5 * min(ctx.chip_size_px)).tolist())
-        idx = grid_chips(uv_all + ctx.point, self.s.verify_k, ctx.camera.sensor_size, self.s.margin_px, exclude,
-                         field_fraction)
+        # a field of big chips may not hold k x k chips that no earlier stage used: verify on
+        # as large a grid as it does (a verification on used chips would not be independent)
+        fresh = len(uv_all) - len(exclude)
+        k = self.s.verify_k
+        while k > MIN_VERIFY_K and k * k > fresh:
+            k -= 1
+        if k * k > fresh:
+            raise CalibrationError(
+                f"{label}: the field of view holds only {fresh} chips that no earlier step used; "
+                f"at least {MIN_VERIFY_K} x {MIN_VERIFY_K} = {MIN_VERIFY_K ** 2} are needed. Use a recipe with "
+                f"fewer calibration chips, or a lens with a wider field.")
+        note = "" if k == self.s.verify_k else (
+            f"{label} on {k} x {k} chips: the field holds only {fresh} that no earlier step used "
+            f"({self.s.verify_k} x {self.s.verify_k} planned).")
+        idx = grid_chips(uv_all + ctx.point, k, ctx.camera.sensor_size, self.s.margin_px, exclude, field_fraction)
         positioner = Positioner(ctx, result.map.pixel_to_table)
         out = []
         self._say(f"{label}: chips chosen", 0, len(idx), plan_px=uv_all[idx] + ctx.point, image=frame.image)
@@ -245,7 +260,7 @@ class CalibrationFlow:
             self.uv.append(uv_all[i])     # every verified chip is a fresh correspondence
             self.w.append(centring_displacement(r))
         ctx.stage.move_to(*origin, wait=True)
-        return Verification(out, np.array([r.positioning_error_um for r in out]), uv_all[idx])
+        return Verification(out, np.array([r.positioning_error_um for r in out]), uv_all[idx], note)
 
     # ---- the flow -----------------------------------------------------------------------------
     def _fit(self, model: str, radial: bool = False, refine: bool = False) -> CalibrationResult:
@@ -318,12 +333,16 @@ class CalibrationFlow:
         decisions = [said]
         v1, step2, said = self.check(step1)
         decisions.append(said)
+        if v1.note:
+            decisions.append(v1.note)
         res = FlowResult(step1, v1, budget_um=s.systematic_error_um, decisions=decisions)
         if step2 is not None:
             v2 = self.verify_again(step2)
             res.step2, res.verification2 = step2, v2
             decisions.append(f"Step 2 ({step2.model}): verification max error {v2.max_error_um:.2f} µm, "
                              f"RMS {v2.rms_error_um:.2f} µm.")
+            if v2.note:
+                decisions.append(v2.note)
         res.uv_px, res.w_um = np.array(self.uv), np.array(self.w)
         decisions.append("PASS: within the error budget." if res.passed else
                          "FAIL: the verification misses the error budget; check focus, lighting and the budget.")

@@ -143,13 +143,14 @@ class Recalibration:
         return f
 
     def solve(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> Solution:
-        """Alpha and scale from the collected chips, checked on 25 others; the tilts and the
-        rest only when the check misses the budget (the paper's Fig. 15)."""
+        """Alpha and scale from the collected chips, checked on 25 others (fewer when the field
+        holds fewer unused ones); the tilts and the rest only when the check misses the budget
+        (the paper's Fig. 15)."""
         self.clear_from("solve")
         f = self._prepare(self.collected, progress, cancel)
         step1, said = f.solve_first()
         check, step2, said2 = self._run(lambda: f.check(step1), f.cancel)
-        decisions = [said, said2]
+        decisions = [said, said2] + ([check.note] if check.note else [])
         if step2 is not None:
             decisions.append(f"Step 2 chose the {step2.model} model"
                              + (f" ({step2.selection['reason']})." if step2.selection else "."))

@@ -174,7 +174,7 @@ class VerifyPage(WorkPage):
             _verdict(self.verdict, False,
                      f"FAIL: the largest error is {v.max_error_um:.2f} µm, more than the budget of {s.budget_um:.2f} µm. "
                      "Go Back: check focus and lighting, measure the budget again, or collect the chips again.")
-        self.result_label.setText("")
+        self.result_label.setText(v.note)
 
     def plots_png(self) -> bytes:
         buf = QtCore.QBuffer()
