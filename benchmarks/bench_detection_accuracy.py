@@ -103,6 +103,7 @@ CONDITIONS = [
     ("notches ≤3 px on 10 %", {}, NOTCHES),
     ("all: notch+dust+pads+5 %", dict(lighting_gradient=(0.05, -0.05)), dict(dust_per_mm2=3.0, **NOTCHES)),
     ("16-bit, shot noise", dict(bit_depth=16, read_noise=1.5, electrons_per_level=50.0), {}),
+    ("blur 0.5 (below the spec)", dict(blur_px=0.5), {}),          # sharp optics: few samples per edge
 ]
 
 

@@ -170,7 +170,7 @@ def test_flattening_keeps_a_chip_cut_by_the_frame_corner():
 
 def test_a_chip_cut_by_the_frame_corner_is_partial_not_a_false_chip():
     lit = np.linspace(0, 30, 320)[None, :] + np.zeros((240, 1))          # enough shading to flatten
-    img = render((240, 320), [(100, 100, 0, 60, 52), (205, 100, 0, 60, 52), (294, 212, 0, 60, 52)],
+    img = render((240, 320), [(100, 100, 0, 60, 52), (205, 100, 0, 60, 52), (292, 216, 0, 60, 52)],
                  noise=5.0, seed=4)
     img = np.clip(img + lit, 0, 255).astype(np.uint8)
     res = detect(img, (60, 52))
@@ -254,6 +254,16 @@ def test_every_whole_chip_found_at_sub_pixel_accuracy():
     assert res.noise_sigma == pytest.approx(2.0, rel=0.15) and res.blur_px == pytest.approx(0.9, abs=0.1)
 
 
+@pytest.mark.parametrize("noise", [2.0, 10.0])
+def test_edge_blur_is_measured_without_bias_even_in_heavy_noise(noise):
+    # noise takes σ²/A² off each sample's n(1 − n): the blur (which sets the matched filter and
+    # the corners' fall-off) must put it back, not take it off twice (0.5 px for 0.9 at σ 10)
+    img, truth = sim_frame(6, (30.0, -40.0), read_noise=noise, width=640, height=512)
+    res = detect(img, SIZE)
+    assert res.blur_px == pytest.approx(0.9, rel=0.05)
+    assert res.noise_sigma == pytest.approx(noise, rel=0.1)
+
+
 def test_partial_chips_are_flagged_and_not_usable():
     img, truth = sim_frame(2, (211.0, 97.0))
     res = detect(img, SIZE)
@@ -285,6 +295,24 @@ def test_steep_sides_are_modelled_up_to_their_corners():
     assert abs(res.angle_deg[0] - 45.0) < 0.0005            # a profile's own fall-off: ~1e-5°
     assert res.residual[0] < 0.0015                          # the model fits to the corners
     assert np.hypot(res.x[0] - 100.3, res.y[0] - 99.6) < 0.003
+
+
+@pytest.mark.parametrize("angle", [0.0, 2.0])
+def test_sharp_edges_have_no_phase_dependent_offset(angle):
+    # at blur 0.5 px a side's window holds too few samples across the edge for the model's sum
+    # to be the plain half: summed sample by sample, no offset follows the sub-pixel phase
+    for fx, fy in [(0.1, 0.2), (0.37, 0.71), (0.55, 0.05), (0.83, 0.44)]:
+        img = render((200, 200), [(100 + fx, 99 + fy, angle, 60, 52)], blur=0.5, bits=16)   # noise-free
+        res = detect(img, (60, 52))
+        assert np.hypot(res.x[0] - 100 - fx, res.y[0] - 99 - fy) < 0.002          # was up to 0.03 px
+        assert abs(res.angle_deg[0] - angle) < 0.002                              # was up to 0.016°
+
+
+@pytest.mark.parametrize("size, angle", [(6, 0.0), (10, 45.0), (16, 45.0)])
+def test_chips_too_small_for_their_edge_windows_are_flagged_not_a_crash(size, angle):
+    img = render((80, 80), [(40.3, 39.6, angle, size, size)], noise=1.0)
+    res = detect(img, (size, size))
+    assert len(res) == 1 and not res.usable[0] and res.flags[0] & MISSHAPEN
 
 
 def test_same_answer_for_8_bit_16_bit_colour_and_without_size():

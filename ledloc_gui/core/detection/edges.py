@@ -1,17 +1,17 @@
 """Fine stage: sub-pixel edges along the normals of every side of every chip, all at once,
 from the profiles of profiles.py.
 
-Pass 1 (every fifth profile, wide window around the seed): chip levels, lighting
-gradient, noise and edge blur, and one edge per profile by the area method (exact for any
-symmetric blur); the caller fits robust lines to them.
+Pass 1 (every fifth profile, every second on steep sides; wide window around the seed):
+chip levels, lighting gradient, noise and edge blur, and one edge per profile by the area
+method (exact for any symmetric blur); the caller fits robust lines to them.
 Pass 2 (every profile, narrow window around the pass-1 rectangle): one matched-filter
 (Gauss–Newton) step per profile against the blurred-step model, weighing each pixel by
 the edge slope there, which reaches the Cramér–Rao bound; profiles near a corner are
-modelled with the neighbouring side's fall-off so the fit can use nearly the whole side.
-Sides within a few degrees of their axis are read in bundles of four columns summed on one
-window (every later step then handles a quarter of the profiles); steeper sides are read
-column by column and pooled in fours before the line fit. Neither loses information on a
-straight side.
+modelled with the neighbouring side's fall-off so the fit can use nearly the whole side
+(on steep sides, whose windows run along the side, sample by sample). Sides within a few
+degrees of their axis are read in bundles of four columns summed on one window (every later
+step then handles a quarter of the profiles); steeper sides are read column by column and
+pooled in fours before the line fit. Neither loses information on a straight side.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from .profiles import Profiles, _pool
 
 SQRT2PI = float(np.sqrt(2 * np.pi))
 NOISE_FLOOR = 0.005    # of the contrast: a noise-free (synthetic) image still gets a sane residual scale
+LATTICE_EXACT_HC = 0.78   # sample step over σ√2 above which (blur below ~0.85 px) the model's window
+                          # sum is taken sample by sample (it leaves < 3e-4 px below it)
 
 
 def _side_stats(vals: np.ndarray, w: np.ndarray):
@@ -80,7 +82,8 @@ def _lstsq(X: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
     try:
         return np.linalg.solve(np.einsum("ni,nj->ij", Xw, X), np.einsum("ni,n->i", Xw, y))
     except np.linalg.LinAlgError:
-        return np.linalg.lstsq(X[w > 0], y[w > 0], rcond=None)[0]
+        r = np.sqrt(w)
+        return np.linalg.lstsq(X * r[:, None], y * r, rcond=None)[0]
 
 
 def fit_light_gradient(level: np.ndarray, cx, cy) -> np.ndarray:
@@ -151,10 +154,10 @@ def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gr
     r = pr.frac + pr.dirq.astype(np.float32)[:, None] * (e - np.float32(K))
     info = (pr.valid & (np.abs(e - K) < K - 1.0)).astype(np.float32)
     # blur from the transition width over a sample of sides: Σ n(1 − n)·h = s/√π, and noise
-    # adds (σ/A)² per sample
+    # takes (σ/A)² off every sample's n(1 − n) on average (E[n²] = n̄² + var): put it back
     m = min(len(pr.h), 160)
     nrm = (Sf[:, :m] - B[None, :m]) / A[None, :m]
-    width = (nrm * (1.0 - nrm)).sum(0) - L * (noise / A[:m]) ** 2
+    width = (nrm * (1.0 - nrm)).sum(0) + L * (noise / A[:m]) ** 2
     sel = (info[:m] > 0) & (np.abs(e[:m] - K) < K - 2.5)
     blur = float(np.sqrt(np.pi) * median((width * pr.h[:m, None])[sel])) if sel.any() else blur_guess
     if not np.isfinite(blur) or blur <= 0.3:
@@ -199,8 +202,9 @@ def _matched_sums(S: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int):
 def _half_window(sphi: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int) -> np.ndarray:
     """Σφᵢ·Φᵢ over the window, for the model's step Φ at the start edge.
 
-    Over all samples Σφ·(Φ − ½) vanishes (an odd function on a fine lattice), so over the
-    window it is minus the samples just outside it, where Φ is 0 or 1 to within 0.5 %:
+    Over all samples Σφ·(Φ − ½) vanishes while the samples are dense across the edge (an odd
+    function on a lattice of step hc ≲ 0.8; matched() sums sharper edges exactly), so over the
+    window it is minus the samples just outside it, where Φ is 0 or 1 to within 0.6 %:
     Σ_window φΦ = ½·(Σ_window φ − Σ_{j>K} (φⱼ − φ₋ⱼ)). Three samples on each side are enough
     (the next ones weigh < 1e-5). With this the window can be as narrow as the information
     allows, whatever the edge's sub-pixel phase."""
@@ -223,7 +227,7 @@ class Matched:
     """What pass 2 needs of the samples and levels, whatever the corners' fall-off."""
 
     num_b: np.ndarray      # (m, P) Σφ·S minus the background's share, B·Σφ
-    half: np.ndarray       # (m, P) Σφ·Φ of the model per unit chip level (½·Σφ in a whole window)
+    half: np.ndarray       # (m, P) Σφ·Φ of the model per unit chip level (about ½·Σφ)
     den: np.ndarray        # (m, P) Σφ²
     Ac: np.ndarray         # (m, P) or (m, 1) chip contrast at each profile (lighting, no fall-off)
     kinfo: np.ndarray      # (m, 1) information per unit (A²·Σφ²)
@@ -242,6 +246,13 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
     e0 = (pr.frac * (dirq * h * c).astype(f32)[:, None])
     num, sphi, den = _matched_sums(pr.S, e0, hc, K)
     half = _half_window(sphi, e0, hc, K)
+    sharp = np.flatnonzero(hc[:, 0] > LATTICE_EXACT_HC)
+    if len(sharp):
+        # a sharp edge: too few samples across it for Σφ·(Φ − ½) to vanish on the lattice (it
+        # would leave an offset that follows the sub-pixel phase, 0.003 px at blur 0.7 and 0.03
+        # px at 0.5): the exact sum, sample by sample
+        u = hc[sharp][None] * (np.arange(pr.L, dtype=f32) - f32(K))[:, None, None] + e0[sharp][None]
+        half[sharp] = (np.exp(-u * u) * ndtr(u * f32(np.sqrt(2.0)))).sum(0)
     if pr.smask is not None:
         # profiles cut by the frame: sum over the samples inside only, and since the window is
         # no longer symmetric about the edge, keep the exact Σφ·(Φ − ½) term of the model
@@ -263,7 +274,7 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
         Ac, Bc = Ac * f, Bc * f
     if pr.nsum is not None:
         Bc = Bc * pr.nsum                              # bundles: n columns summed
-    noise = max(p1.noise, NOISE_FLOOR * median(p1.level_c - p1.level_b))
+    noise = max(p1.noise, NOISE_FLOOR * median(p1.level_c - p1.level_b), 1e-6)
     kinfo = (h * h / (2 * np.pi * noise ** 2 * s * s)).astype(f32)[:, None]
     rscale = (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
     return Matched(num - Bc * sphi, half, den, Ac, kinfo, rscale, Bc)
@@ -306,7 +317,8 @@ def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass
     The model of a profile is B + A·g·Φ(u), u the inward distance over the blur σ, g the
     fall-off near the side's ends (the chip is a product of blurred steps). With the start
     line within a few hundredths of a pixel, one Gauss–Newton step is the maximum-likelihood
-    edge; Σφ·Φ ≈ ½·Σφ over the window, so only exp() is evaluated per sample. Pooling GROUP
+    edge; Σφ·Φ over the window comes from the samples just outside it (_half_window), so only
+    exp() is evaluated per sample, except for sharp edges and the corners of steep sides. Pooling GROUP
     neighbouring profiles with their information as weights loses nothing on a straight side
     (the slope information lost is ~3/L² of it), and a notch still shows as outlying groups.
     mf: matched(pr, p1), when already computed. ends: (half-length, shift of the middle

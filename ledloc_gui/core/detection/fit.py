@@ -14,8 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 TUKEY_C = 4.685
-# a side's residual scale k below this is what noise alone gives over ~20 points (χ² spread):
-# weighing the sides by such a k when combining their angles only adds noise
+# a side's residual scale k up to this is what noise alone gives over a side's ~10-40 points
+# (the χ² spread): weighing the sides by such a k when combining their angles only adds noise,
+# so the sides are weighed by k / K_NOISE_MAX where it is larger
 K_NOISE_MAX = 1.25
 
 
@@ -65,6 +66,8 @@ def _wls(w, prods):
 
 def _row_median(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
     """Lower median per row over the valid entries (rows with none give 0)."""
+    if x.shape[1] == 0:                 # no slots at all (sides too short for any profile)
+        return np.zeros(len(x))
     xs = np.sort(np.where(valid, x, np.inf), 1)
     n = valid.sum(1)
     k = np.maximum((n - 1) // 2, 0)
@@ -138,8 +141,8 @@ def rectangle(ln: Lines, t_offset, col, theta0, n: int, errors: bool = True):
     ths4 = th0 + wrap_half_turn(phi - th0)
     good = (ln.sw > 0) & (ln.stt > 0)
     bb = 1.0 + b * b
-    # 1/var of each side angle: stt·(1 + b²)² / k² (k only where it shows a real model error)
-    wt = np.where(good, ln.stt * (bb * bb) / np.where(ln.k > K_NOISE_MAX, ln.k * ln.k, 1.0), 0.0).reshape(n, 4)
+    # 1/var of each side angle: stt·(1 + b²)² / k² (k only beyond what noise alone gives)
+    wt = np.where(good, ln.stt * (bb * bb) / np.maximum(ln.k / K_NOISE_MAX, 1.0) ** 2, 0.0).reshape(n, 4)
     swt = wt.sum(1)
     theta = np.where(swt > 0, (wt * ths4).sum(1) / np.where(swt > 0, swt, 1.0), theta0)
     ux, uy = np.cos(theta), np.sin(theta)

@@ -84,7 +84,9 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
 
     clear_corners: keep every sample of a slanted profile (one not along the side's normal)
     margin px short of the corners; False lets the windows run up to that margin from their
-    edge point, for a caller that models the corners' fall-off sample by sample."""
+    edge point, for a caller that models the corners' fall-off sample by sample. Bundles
+    (sides within a few degrees of their axis, whose windows barely run along the side) always
+    stop margin px short."""
     if bundle > 1:
         return _build_bundles(img, cx, cy, th, hw, hh, K, margin, bundle)
     H, W = img.shape
