@@ -176,13 +176,12 @@ class Pass2:
     n: np.ndarray          # (m, G) profiles in the group
 
 
-def _matched_sums(S: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int):
+def _matched_sums(S: np.ndarray, x: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int):
     """Σφᵢ·Sᵢ, Σφᵢ and Σφᵢ² per profile for φᵢ = exp(−(e0 + (i − K)·hc)²), without building
     φ per sample: φᵢ = exp(−e0²)·xʲ·cⱼ with x = exp(−2·e0·hc), cⱼ = exp(−(j·hc)²), j = i − K,
     so each sum is a polynomial in x, evaluated by Horner's rule on (sides, slots) arrays."""
     f32 = np.float32
     L = 2 * K + 1
-    x = np.exp(f32(-2.0) * e0 * hc)
     x2 = x * x
     cj = [np.exp(-(f32(i - K) * hc) ** 2) for i in range(L)]      # (m, 1) each
     acc_s = cj[L - 1] * S[L - 1]
@@ -199,7 +198,7 @@ def _matched_sums(S: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int):
     return acc_s * scale, acc_1 * scale, acc_2 * (scale * scale)
 
 
-def _half_window(sphi: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int) -> np.ndarray:
+def _half_window(sphi: np.ndarray, x: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int) -> np.ndarray:
     """Σφᵢ·Φᵢ over the window, for the model's step Φ at the start edge.
 
     Over all samples Σφ·(Φ − ½) vanishes while the samples are dense across the edge (an odd
@@ -207,9 +206,8 @@ def _half_window(sphi: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int) -> np
     window it is minus the samples just outside it, where Φ is 0 or 1 to within 0.6 %:
     Σ_window φΦ = ½·(Σ_window φ − Σ_{j>K} (φⱼ − φ₋ⱼ)). Three samples on each side are enough
     (the next ones weigh < 1e-5). With this the window can be as narrow as the information
-    allows, whatever the edge's sub-pixel phase."""
+    allows, whatever the edge's sub-pixel phase. x: exp(−2·e0·hc), as for _matched_sums."""
     f32 = np.float32
-    x = np.exp(f32(-2.0) * e0 * hc)
     p = np.exp(f32(-2 * (K + 1)) * e0 * hc)        # x^(K+1)
     q = f32(1.0) / p
     tail = np.zeros(np.broadcast_shapes(e0.shape, hc.shape), f32)
@@ -217,6 +215,13 @@ def _half_window(sphi: np.ndarray, e0: np.ndarray, hc: np.ndarray, K: int) -> np
         tail += np.exp(-(f32(j) * hc) ** 2) * (p - q)
         p, q = p * x, q / x
     return f32(0.5) * (sphi - np.exp(-e0 * e0) * tail)
+
+
+def _sample_u(e0: np.ndarray, hc: np.ndarray, K: int) -> np.ndarray:
+    """(2K + 1, ...) u of every sample of windows whose middle sample is at e0, in steps hc
+    (u: inward distance over σ√2, so that φ = exp(−u²) and the step is Φ = ndtr(√2·u))."""
+    i = np.arange(2 * K + 1, dtype=np.float32) - np.float32(K)
+    return hc[None] * i.reshape((-1,) + (1,) * hc.ndim) + e0[None]
 
 
 GROUP = 4   # profiles pooled into one edge point: the line fit then handles a quarter of the points
@@ -233,6 +238,8 @@ class Matched:
     kinfo: np.ndarray      # (m, 1) information per unit (A²·Σφ²)
     rscale: np.ndarray     # (m, 1) from the normalised step to the edge offset along q
     Bc: np.ndarray         # (m, P) or (m, 1) background at each profile (lighting; × columns in bundles)
+    e0: np.ndarray         # (m, P) u of each window's middle sample (_sample_u)
+    hc: np.ndarray         # (m, 1) step of u from sample to sample
 
 
 def matched(pr: Profiles, p1: Pass1) -> Matched:
@@ -240,26 +247,25 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
     frame, Σφ·(Φ − ½)) and the levels: everything of pass 2 that reads the samples."""
     f32 = np.float32
     s, K, h, dirq = p1.blur, pr.K, pr.h, pr.dirq
-    c = 1.0 / (s * np.sqrt(2.0))                      # u/√2, so that φ = exp(−(u/√2)²)
+    c = 1.0 / (s * np.sqrt(2.0))                      # u = distance/(σ√2), so that φ = exp(−u²)
     hc = (h * c).astype(f32)[:, None]
-    # u/√2 of the middle sample; sample i sits at e0 + (i − K)·hc
     e0 = (pr.frac * (dirq * h * c).astype(f32)[:, None])
-    num, sphi, den = _matched_sums(pr.S, e0, hc, K)
-    half = _half_window(sphi, e0, hc, K)
+    x = np.exp(f32(-2.0) * e0 * hc)
+    num, sphi, den = _matched_sums(pr.S, x, e0, hc, K)
+    half = _half_window(sphi, x, e0, hc, K)
     sharp = np.flatnonzero(hc[:, 0] > LATTICE_EXACT_HC)
     if len(sharp):
         # a sharp edge: too few samples across it for Σφ·(Φ − ½) to vanish on the lattice (it
         # would leave an offset that follows the sub-pixel phase, 0.003 px at blur 0.7 and 0.03
         # px at 0.5): the exact sum, sample by sample
-        u = hc[sharp][None] * (np.arange(pr.L, dtype=f32) - f32(K))[:, None, None] + e0[sharp][None]
+        u = _sample_u(e0[sharp], hc[sharp], K)
         half[sharp] = (np.exp(-u * u) * ndtr(u * f32(np.sqrt(2.0)))).sum(0)
     if pr.smask is not None:
         # profiles cut by the frame: sum over the samples inside only, and since the window is
         # no longer symmetric about the edge, keep the exact Σφ·(Φ − ½) term of the model
         cut = pr.valid & ~pr.smask.all(0)
         j = np.nonzero(cut)
-        hcj = np.broadcast_to(hc, cut.shape)[j]
-        u = hcj[None] * (np.arange(pr.L, dtype=f32) - f32(K))[:, None] + e0[j][None]
+        u = _sample_u(e0[j], np.broadcast_to(hc, cut.shape)[j], K)
         msk = pr.smask[:, j[0], j[1]]
         phi = np.exp(-u * u) * msk
         num[j] = (phi * pr.S[:, j[0], j[1]]).sum(0)
@@ -277,7 +283,7 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
     noise = max(p1.noise, NOISE_FLOOR * median(p1.level_c - p1.level_b), 1e-6)
     kinfo = (h * h / (2 * np.pi * noise ** 2 * s * s)).astype(f32)[:, None]
     rscale = (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
-    return Matched(num - Bc * sphi, half, den, Ac, kinfo, rscale, Bc)
+    return Matched(num - Bc * sphi, half, den, Ac, kinfo, rscale, Bc, e0, hc)
 
 
 SLANT_EXACT_PX = 0.2   # profiles whose window runs further along the side get the fall-off per sample
@@ -290,12 +296,10 @@ def _slanted_corners(pr: Profiles, mf: Matched, s: float, j, tcs, hl, hg, s1p, a
     Writes their A·num' and A²·den into s1p and a2d."""
     f32 = np.float32
     K, L = pr.K, pr.L
-    c = 1.0 / (s * np.sqrt(2.0))
     r, k = j
-    h = pr.h[r].astype(f32)
+    u = _sample_u(mf.e0[j], mf.hc[r, 0], K)
     i = np.arange(L, dtype=f32)[:, None] - f32(K)
     dq = pr.frac[j][None] + pr.dirq[r].astype(f32)[None] * i          # sample q minus the line's q
-    u = (dq * pr.dirq[r].astype(f32)[None]) * (h * f32(c))[None]        # inward distance / (σ√2)
     tau = tcs[j][None] / hg[r].astype(f32)[None] + dq * (pr.b0[r] * pr.h[r]).astype(f32)[None]
     g = ndtr((hl[r].astype(f32)[None] - np.abs(tau)) / f32(s))
     phi = np.exp(-u * u)

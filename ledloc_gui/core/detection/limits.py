@@ -9,6 +9,7 @@ mean of two opposite edges, so along the width axis σ_u² = σ_n² w_eff / (2 H
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import ndtr
 
 
 def effective_edge_width(blur_px: float) -> float:
@@ -57,11 +58,16 @@ def crb_angle_exact_deg(width_px: float, height_px: float, contrast: float, nois
     information Σ (∂I/∂θ)² / σ_n² is summed over the pixels of the image model itself, a
     product of two blurred boxes in the chip's axes, averaged over four sub-pixel phases.
     """
-    from scipy.special import ndtr
-
     sn = noise_with_quantization(noise_sigma, bits)
     s = float(np.sqrt(blur_px ** 2 + 1.0 / 12.0))
     a, b = 0.5 * width_px, 0.5 * height_px
+
+    def box(x, h):                  # the blurred indicator of [−h, h]
+        return ndtr((h - x) / s) - ndtr((-h - x) / s)
+
+    def dbox(x, h):                 # its derivative in x
+        return (np.exp(-0.5 * ((-h - x) / s) ** 2) - np.exp(-0.5 * ((h - x) / s) ** 2)) / (s * np.sqrt(2 * np.pi))
+
     r = int(np.ceil(np.hypot(a, b) + 6 * s)) + 1
     th = np.deg2rad(angle_deg)
     c, si = np.cos(th), np.sin(th)
@@ -70,13 +76,6 @@ def crb_angle_exact_deg(width_px: float, height_px: float, contrast: float, nois
     for ph in ((0.0, 0.0), (0.5, 0.0), (0.0, 0.5), (0.25, 0.75)):
         X, Y = np.meshgrid(grid - ph[0], grid - ph[1])
         xl, yl = X * c + Y * si, -X * si + Y * c
-
-        def box(x, h):
-            return ndtr((h - x) / s) - ndtr((-h - x) / s)
-
-        def dbox(x, h):      # d box / dx
-            return (np.exp(-0.5 * ((-h - x) / s) ** 2) - np.exp(-0.5 * ((h - x) / s) ** 2)) / (s * np.sqrt(2 * np.pi))
-
         # ∂xl/∂θ = yl, ∂yl/∂θ = −xl
         d = contrast * (dbox(xl, a) * yl * box(yl, b) - box(xl, a) * dbox(yl, b) * xl)
         info += float(np.sum(d * d)) / (sn * sn) / 4

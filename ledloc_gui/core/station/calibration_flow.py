@@ -17,6 +17,7 @@ cancel or a fault keeps the previous profile.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -238,10 +239,8 @@ class CalibrationFlow:
         # a field of big chips may not hold k x k chips that no earlier stage used: verify on
         # as large a grid as it does (a verification on used chips would not be independent)
         fresh = len(uv_all) - len(exclude)
-        k = self.s.verify_k
-        while k > MIN_VERIFY_K and k * k > fresh:
-            k -= 1
-        if k * k > fresh:
+        k = min(self.s.verify_k, math.isqrt(fresh))
+        if k < min(self.s.verify_k, MIN_VERIFY_K):
             raise CalibrationError(
                 f"{label}: the field of view holds only {fresh} chips that no earlier step used; "
                 f"at least {MIN_VERIFY_K} x {MIN_VERIFY_K} = {MIN_VERIFY_K ** 2} are needed. Use a recipe with "
@@ -287,21 +286,26 @@ class CalibrationFlow:
         """Verify step 1 on chips not used to solve it; with the fit of the tilts and the rest
         when they are needed (None when they are not), and why."""
         v1 = self.verify(step1, "Verification", np.array(self.uv))
+        full, said = self._judge(step1, v1)
+        return v1, full, said + (f" {v1.note}" if v1.note else "")
+
+    def _judge(self, step1: CalibrationResult, v1: Verification) -> tuple[CalibrationResult | None, str]:
+        """The fit of the tilts and the rest when the check v1 says they are needed, and why."""
         b = self.s.systematic_error_um
         if v1.max_error_um > b:
-            return v1, self.solve_full(), (
+            return self.solve_full(), (
                 f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error {b:.2f} µm: "
                 f"solving the tilts and the rest ({self.s.full_model}) on all {len(self.uv)} correspondences.")
         # within the budget; yet with the check's 25 chips the pairs may show a pattern the
         # tilts explain (a budget is a bound, the pattern is evidence): take them then too
         full, shift = self._edge_shift(step1)
         if shift > EDGE_SHIFT_FRACTION * b:
-            return v1, full, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
-                              f"{b:.2f} µm, but the {len(self.uv)} pairs show a pattern the {full.model} model "
-                              f"explains better, and it moves the field corners by {shift:.2f} µm: solving "
-                              f"the tilts and the rest ({self.s.full_model}) on them.")
-        return v1, None, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
-                          f"{b:.2f} µm: beta and gamma are not needed.")
+            return full, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
+                          f"{b:.2f} µm, but the {len(self.uv)} pairs show a pattern the {full.model} model "
+                          f"explains better, and it moves the field corners by {shift:.2f} µm: solving "
+                          f"the tilts and the rest ({self.s.full_model}) on them.")
+        return None, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
+                      f"{b:.2f} µm: beta and gamma are not needed.")
 
     def _edge_shift(self, step1: CalibrationResult) -> tuple[CalibrationResult | None, float]:
         """The model the information criterion prefers on every pair so far, and how far it moves
@@ -333,8 +337,6 @@ class CalibrationFlow:
         decisions = [said]
         v1, step2, said = self.check(step1)
         decisions.append(said)
-        if v1.note:
-            decisions.append(v1.note)
         res = FlowResult(step1, v1, budget_um=s.systematic_error_um, decisions=decisions)
         if step2 is not None:
             v2 = self.verify_again(step2)

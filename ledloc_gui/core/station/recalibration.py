@@ -150,7 +150,7 @@ class Recalibration:
         f = self._prepare(self.collected, progress, cancel)
         step1, said = f.solve_first()
         check, step2, said2 = self._run(lambda: f.check(step1), f.cancel)
-        decisions = [said, said2] + ([check.note] if check.note else [])
+        decisions = [said, said2]
         if step2 is not None:
             decisions.append(f"Step 2 chose the {step2.model} model"
                              + (f" ({step2.selection['reason']})." if step2.selection else "."))
