@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from .edges import GROUP, matched, pass1, pass2
+from .edges import FALLOFF_REACH_SIGMA, GROUP, matched, pass1, pass2
 from .profiles import build_profiles, side_ends
 from .fit import median, rectangle, refit, robust_line
 from .limits import crb_angle_deg, crb_angle_exact_deg, crb_centre, effective_edge_width
@@ -199,8 +199,10 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
         # sides within a few degrees of their axis: bundle columns before the matched filter
         tilt = np.abs(np.tan(np.pi / 4 - np.abs(np.mod(gt, np.pi / 2) - np.pi / 4)))
         bundle = GROUP if tilt.max(initial=0.0) <= BUNDLE_MAX_SLOPE else 1
+        # bundles list the columns within the fall-off's reach of the ends, with 2 px to spare
+        # for the ends moving when re-placed below
         pr2 = build_profiles(gray, gx, gy, gt, ghw, ghh, K2, margin=CORNER_MARGIN_PX, slots_multiple=GROUP,
-                             bundle=bundle, clear_corners=False)
+                             bundle=bundle, clear_corners=False, zone_px=FALLOFF_REACH_SIGMA * p1.blur + 2.0)
         mf = matched(pr2, p1)
         p2 = pass2(pr2, p1, mf)
         ln2 = robust_line(p2.t, p2.r, p2.info)

@@ -76,14 +76,14 @@ def _gradients(g, n: int) -> np.ndarray:
 
 
 def _lstsq(X: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Weighted least squares by the normal equations (a handful of well-scaled columns). The
-    products are einsums, not BLAS: waking BLAS threads for a 6 x 6 system costs more than it."""
-    Xw = X * w[:, None]
+    """Weighted least squares by the normal equations, X as (columns, points): a handful of
+    well-scaled columns, so (k, n) @ (n, k) products and one small solve."""
+    Xw = X * w
     try:
-        return np.linalg.solve(np.einsum("ni,nj->ij", Xw, X), np.einsum("ni,n->i", Xw, y))
+        return np.linalg.solve(Xw @ X.T, Xw @ y)
     except np.linalg.LinAlgError:
         r = np.sqrt(w)
-        return np.linalg.lstsq(X * r[:, None], y * r, rcond=None)[0]
+        return np.linalg.lstsq((X * r).T, y * r, rcond=None)[0]
 
 
 def fit_light_gradient(level: np.ndarray, cx, cy) -> np.ndarray:
@@ -95,22 +95,30 @@ def fit_light_gradient(level: np.ndarray, cx, cy) -> np.ndarray:
     """
     n = len(level)
     ok = np.isfinite(level) & (level > 0)
-    if ok.sum() < 12:
+    n_ok = int(np.count_nonzero(ok))
+    if n_ok < 12:
         return np.zeros((n, 2))
-    sc = max(np.ptp(cx), np.ptp(cy), 1.0)
-    x, y = (cx - cx.mean()) / sc, (cy - cy.mean()) / sc
-    X = np.column_stack([np.ones(n), x, y, x * x, x * y, y * y])
-    if ok.sum() < 30:
-        X = X[:, :3]                    # too few chips for curvature
+    x0, x1, y0, y1 = cx.min(), cx.max(), cy.min(), cy.max()
+    sc = max(x1 - x0, y1 - y0, 1.0)
+    x, y = (cx - 0.5 * (x0 + x1)) / sc, (cy - 0.5 * (y0 + y1)) / sc
+    # too few chips for curvature: a plane
+    X = np.array([np.ones(n), x, y, x * x, x * y, y * y] if n_ok >= 30 else [np.ones(n), x, y])
     lg = np.log(np.where(ok, level, 1.0))
-    keep = ok.copy()
+    keep = ok
     for _ in range(3):                  # chips that differ (defects, dust) do not bend the field
         c = _lstsq(X, lg, keep.astype(float))
-        r = lg - np.einsum("ni,i->n", X, c)
-        keep = ok & (np.abs(r) < 4 * (1.4826 * median(np.abs(r[keep])) + 1e-9))
-    gx = c[1] + (2 * c[3] * x + c[4] * y if len(c) > 3 else 0.0)
-    gy = c[2] + (c[4] * x + 2 * c[5] * y if len(c) > 3 else 0.0)
-    return np.column_stack([np.broadcast_to(gx, (n,)), np.broadcast_to(gy, (n,))]) / sc
+        r = np.abs(lg - c @ X)
+        new = ok & (r < 4 * (1.4826 * median(r[keep]) + 1e-9))
+        if np.array_equal(new, keep):   # the same chips again: the same fit
+            break
+        keep = new
+    g = np.empty((n, 2))
+    if len(c) > 3:
+        g[:, 0] = c[1] + 2 * c[3] * x + c[4] * y
+        g[:, 1] = c[2] + c[4] * x + 2 * c[5] * y
+    else:
+        g[:, 0], g[:, 1] = c[1], c[2]
+    return g / sc
 
 
 @dataclass
@@ -150,7 +158,7 @@ def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gr
         B, A = B * f, A * f
     Sf = S if pr.smask is None else np.where(pr.smask, S, B[None])
     # area method: the normalised samples sum to L − ½ − e (e in sample index units)
-    e = (np.float32(L - 0.5) + L * B / A) - Sf.sum(0) / A
+    e = (np.float32(L - 0.5) + L * B / A) - Sf.sum(0, dtype=np.float32) / A
     r = pr.frac + pr.dirq.astype(np.float32)[:, None] * (e - np.float32(K))
     info = (pr.valid & (np.abs(e - K) < K - 1.0)).astype(np.float32)
     # blur from the transition width over a sample of sides: Σ n(1 − n)·h = s/√π, and noise
@@ -240,6 +248,7 @@ class Matched:
     Bc: np.ndarray         # (m, P) or (m, 1) background at each profile (lighting; × columns in bundles)
     e0: np.ndarray         # (m, P) u of each window's middle sample (_sample_u)
     hc: np.ndarray         # (m, 1) step of u from sample to sample
+    plain: tuple | None = None   # bundles: (r, info) of pass 2 without any fall-off, once made
 
 
 def matched(pr: Profiles, p1: Pass1) -> Matched:
@@ -315,6 +324,46 @@ def _slanted_corners(pr: Profiles, mf: Matched, s: float, j, tcs, hl, hg, s1p, a
     a2d[j] = A * A * qq
 
 
+FALLOFF_REACH_SIGMA = 4.0   # the corners' fall-off is modelled this many edge σ from a side's end
+
+
+def _bundle_step(num_b, half, den, Ac, valid, nsum, kinfo, rscale):
+    """The matched-filter step and information of bundles (Ac: the chip level times the
+    columns' summed fall-off)."""
+    # masks as 0/1 factors: np.where costs six times a multiplication on float32 arrays
+    ok = (valid & (Ac > 0)).astype(np.float32)
+    Acd = Ac * ok + (1 - ok)               # 1 where there is no point: the quotient stays finite
+    r = (num_b - Ac * half) / (Acd * den) * rscale * ok
+    info = Ac * Ac * den * kinfo / np.maximum(nsum, 1) * ok
+    return r, info
+
+
+def _pass2_bundles(pr: Profiles, mf: Matched, s: float, hl, dmid, hg) -> Pass2:
+    """pass2 for bundles: every bundle as if no fall-off, once per Matched; then the bundles
+    near the sides' ends (pr.zone) again with the fall-off taken column by column."""
+    f32 = np.float32
+    z = pr.zone
+    if mf.plain is None:
+        mf.plain = _bundle_step(mf.num_b, mf.half, mf.den, mf.Ac * pr.nsum, pr.valid, pr.nsum, mf.kinfo, mf.rscale)
+    zt = z.t if dmid is None else z.t - dmid.astype(f32)[:, None]
+    d_end = hl.astype(f32)[:, None] - np.abs(zt) / hg.astype(f32)[:, None]
+    # 1 − Φ: what the fall-off takes, evaluated only where it is more than 3e-5 (ndtr is slow)
+    near = (d_end < FALLOFF_REACH_SIGMA * s) & (z.valid > 0)
+    lack = np.zeros(d_end.shape, f32)
+    lack[near] = ndtr(d_end[near] * f32(-1.0 / s))
+    gsum = z.nsum - _pool(lack.reshape(z.nsum.shape + (-1,)))
+    Az = mf.Ac * gsum if mf.Ac.shape[1] == 1 else mf.Ac.ravel()[z.flat] * gsum
+
+    def at(x):
+        return x.ravel()[z.flat]
+
+    rz, iz = _bundle_step(at(mf.num_b), at(mf.half), at(mf.den), Az, at(pr.valid), z.nsum, mf.kinfo, mf.rscale)
+    r, info = mf.plain[0].copy(), mf.plain[1].copy()
+    r.ravel()[z.flat.ravel()] = rz.ravel()
+    info.ravel()[z.flat.ravel()] = iz.ravel()
+    return Pass2(r, info, pr.tc, pr.nsum)
+
+
 def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass2:
     """One matched-filter step per profile from the given side lines, pooled in groups.
 
@@ -334,26 +383,12 @@ def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass
     mf = matched(pr, p1) if mf is None else mf
     hl, dmid, hg = (pr.half_len, None, h) if ends is None else ends
     if pr.nsum is not None:
-        # bundles: the fall-off near the corners taken column by column
-        tcol = pr.tc_cols if dmid is None else pr.tc_cols - dmid.astype(f32)[:, None]
-        d_end = hl.astype(f32)[:, None] - np.abs(tcol) / hg.astype(f32)[:, None]
-        near = (d_end < 4.0 * s) & pr.valid_cols
-        gsum = pr.nsum
-        if near.any():
-            lack = np.zeros(d_end.shape, f32)
-            lack[near] = 1.0 - ndtr(d_end[near] / s)
-            gsum = pr.nsum - _pool(lack.reshape(len(h), pr.nsum.shape[1], -1))
-        Ac = mf.Ac * gsum
-        ok = pr.valid & (Ac > 0)
-        Acd = np.where(ok, Ac, f32(1.0))
-        r = (mf.num_b - Ac * mf.half) / (Acd * mf.den) * mf.rscale
-        info = np.where(ok, Ac * Ac * mf.den * mf.kinfo / np.maximum(pr.nsum, 1), f32(0.0))
-        return Pass2(np.where(ok, r, f32(0.0)), info, pr.tc, pr.nsum)
+        return _pass2_bundles(pr, mf, s, hl, dmid, hg)
     tcs = pr.tc if dmid is None else pr.tc - dmid.astype(f32)[:, None]
     d_end = hl.astype(f32)[:, None] - np.abs(tcs) / hg.astype(f32)[:, None]
     # a profile slanted to the normal runs along the side by up to this over its window
     drift = (np.abs(pr.b0) * h * pr.K).astype(f32)[:, None]
-    near = (d_end - drift < 4.0 * s) & pr.valid
+    near = (d_end - drift < FALLOFF_REACH_SIGMA * s) & pr.valid
     Ac = mf.Ac
     slanted = near & (drift > SLANT_EXACT_PX)
     plain = near & ~slanted
@@ -375,7 +410,6 @@ def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass
     if pad:                              # build_profiles(slots_multiple=GROUP) avoids this copy
         parts = [np.pad(x, ((0, 0), (0, pad))) for x in parts]
     s1, s2, st, cnt = (_pool(x.reshape(m, G, GROUP)) for x in parts)
-    ok = s2 > 0
-    s2d = np.where(ok, s2, f32(1.0))
-    r = s1 / s2d * mf.rscale
-    return Pass2(np.where(ok, r, f32(0.0)), s2 * mf.kinfo, st / s2d, cnt)
+    ok = (s2 > 0).astype(f32)
+    s2d = s2 * ok + (1 - ok)
+    return Pass2(s1 / s2d * mf.rscale * ok, s2 * mf.kinfo, st / s2d, cnt)

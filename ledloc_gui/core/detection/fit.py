@@ -41,19 +41,26 @@ def median(x) -> float:
     return float(np.partition(x, k)[k])
 
 
-def _dot(a, b):
-    return np.einsum("ij,ij->i", a, b)
+def row_sum(x: np.ndarray) -> np.ndarray:
+    """Sum over the last (short) axis as a product with ones: numpy's reduction along a short
+    axis loops row by row, several times slower (12 µs against 2.5 µs for 572 x 13)."""
+    return x @ np.ones(x.shape[-1], x.dtype)
 
 
 def _products(t, q) -> np.ndarray:
-    """(4, m, P) t, q, t², t·q: what every weighted line fit of these points sums."""
-    return np.stack([t, q, t * t, t * q])
+    """(5, m, P) 1, t, q, t², t·q: what every weighted line fit of these points sums."""
+    out = np.empty((5,) + t.shape, np.result_type(t, q))
+    out[0] = 1
+    out[1] = t
+    out[2] = q
+    np.multiply(t, t, out=out[3])
+    np.multiply(t, q, out=out[4])
+    return out
 
 
 def _wls(w, prods):
     """Weighted least-squares line of every row, from the stacked products of _products."""
-    sw = w.sum(1)
-    swt, swq, swtt, swtq = np.einsum("kij,ij->ki", prods, w)
+    sw, swt, swq, swtt, swtq = row_sum(prods * w)
     ok = sw > 0
     swd = np.where(ok, sw, 1.0)
     tm, qm = swt / swd, swq / swd
@@ -64,14 +71,15 @@ def _wls(w, prods):
     return qm - b * tm, b, sw, tm, np.where(good, stt, 0.0)
 
 
-def _row_median(x: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """Lower median per row over the valid entries (rows with none give 0)."""
-    if x.shape[1] == 0:                 # no slots at all (sides too short for any profile)
-        return np.zeros(len(x))
-    xs = np.sort(np.where(valid, x, np.inf), 1)
-    n = valid.sum(1)
-    k = np.maximum((n - 1) // 2, 0)
-    return np.where(n > 0, xs[np.arange(len(xs)), k], 0.0)
+def _row_median(x: np.ndarray, valid: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Lower median per row over the valid entries (n of them; rows with none give 0)."""
+    m, P = x.shape
+    if P == 0:                          # no slots at all (sides too short for any profile)
+        return np.zeros(m, x.dtype)
+    # the entries that are not valid sort last (a far value added: np.where is slower)
+    xs = np.sort(x + (~valid) * np.float32(1e30), 1).ravel()
+    k = np.maximum(n - 1, 0).astype(np.intp) >> 1
+    return np.where(n > 0, xs[np.arange(0, m * P, P) + k], 0.0)
 
 
 def robust_line(t, q, info, iters: int = 2) -> Lines:
@@ -83,12 +91,13 @@ def robust_line(t, q, info, iters: int = 2) -> Lines:
     points: model errors widen the acceptance instead of rejecting everything).
     """
     valid = info > 0
+    n_valid = row_sum(valid.astype(info.dtype))
     sdinv = np.sqrt(info)                       # 1/σ of each point, 0 where none
     prods = _products(t, q)
-    a = _row_median(q, valid)
+    a = _row_median(q, valid, n_valid)
     b = np.zeros_like(a)
     z = (q - a[:, None]) * sdinv
-    k = np.maximum(1.4826 * _row_median(np.abs(z), valid), 1.0)
+    k = np.maximum(1.4826 * _row_median(np.abs(z), valid, n_valid), 1.0)
     for it in range(iters):
         z2 = z * z
         if it == iters - 1:
@@ -101,7 +110,7 @@ def robust_line(t, q, info, iters: int = 2) -> Lines:
         w = u * info
         a, b, sw, tm, stt = _wls(w, prods)
         # χ² per point of the accepted ones, weighted alike (k = 1 for pure noise)
-        k = np.maximum(np.sqrt(_dot(u, z2) / np.maximum(u.sum(1), 1e-12)), 1.0)
+        k = np.maximum(np.sqrt(row_sum(u * z2) / np.maximum(row_sum(u), 1e-12)), 1.0)
         if it < iters - 1:
             z = (q - (a[:, None] + b[:, None] * t)) * sdinv
     return Lines(a, b, w, k, sw, tm, stt)

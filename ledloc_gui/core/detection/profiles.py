@@ -23,6 +23,17 @@ def _pool(x: np.ndarray) -> np.ndarray:
 
 
 @dataclass
+class EndZone:
+    """The bundles of each side within reach of its ends, column by column: only there does
+    the neighbouring side's fall-off take anything off, so only there is it modelled."""
+
+    flat: np.ndarray       # (m, Z) flat indices of the zone's bundles into the (m, P) arrays
+    t: np.ndarray          # (m, Z·bundle) float32 t of each of their columns
+    valid: np.ndarray      # (m, Z·bundle) float32 1 for a column of the side, 0 past its end
+    nsum: np.ndarray       # (m, Z) float32 columns in each zone bundle
+
+
+@dataclass
 class Profiles:
     """Profiles across the sides of n rectangles: side j of chip c is row 4c + j."""
 
@@ -42,8 +53,8 @@ class Profiles:
     off_y: np.ndarray
     K: int
     nsum: np.ndarray | None = None      # (m, P) columns summed into each profile (bundles)
-    tc_cols: np.ndarray | None = None   # (m, P·bundle) t of each column of the bundles
-    valid_cols: np.ndarray | None = None
+    # bundles near the ends of each side, where the corners' fall-off lies (EndZone)
+    zone: EndZone | None = None
 
     @property
     def L(self) -> int:
@@ -72,7 +83,8 @@ def side_ends(pr: Profiles, cx, cy, th, hw, hh):
 
 
 def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, stride: int = 1,
-                   slots_multiple: int = 1, bundle: int = 1, clear_corners: bool = True) -> Profiles:
+                   slots_multiple: int = 1, bundle: int = 1, clear_corners: bool = True,
+                   zone_px: float = 8.0) -> Profiles:
     """Read 2K+1 pixels across every side of every rectangle, centred on the side line,
     every stride-th column (or row), stopping margin px short of the corners.
 
@@ -86,9 +98,10 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     margin px short of the corners; False lets the windows run up to that margin from their
     edge point, for a caller that models the corners' fall-off sample by sample. Bundles
     (sides within a few degrees of their axis, whose windows barely run along the side) always
-    stop margin px short."""
+    stop margin px short; zone_px: how far from each end of a side (in columns) the bundles
+    are listed for the corners' fall-off (EndZone)."""
     if bundle > 1:
-        return _build_bundles(img, cx, cy, th, hw, hh, K, margin, bundle)
+        return _build_bundles(img, cx, cy, th, hw, hh, K, margin, bundle, zone_px)
     H, W = img.shape
     f32, i32 = np.float32, np.int32
     col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh,
@@ -156,7 +169,26 @@ def _side_lines(shape, cx, cy, th, hw, hh, K: int, margin: float):
     return col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy
 
 
-def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> Profiles:
+def _end_zone(lo, mid_t, cnt, nsum, nb: int, zone_px: float) -> EndZone:
+    """The first and last E bundles of each side (all of them when a side has no more)."""
+    m, G = nsum.shape
+    E = max(1, int(np.ceil(zone_px / nb)))
+    if 2 * E >= G:
+        zb = np.broadcast_to(np.arange(G), (m, G))
+    else:
+        # a side of fewer than 2E bundles: its right zone starts after the left one, and what
+        # lies past its last bundle is empty (no columns)
+        g_last = (np.ceil(cnt / nb) - 1).astype(np.intp)
+        zb = np.empty((m, 2 * E), np.intp)
+        zb[:, :E] = np.arange(E)
+        zb[:, E:] = np.maximum(E, g_last - E + 1)[:, None] + np.arange(E)
+    zc = ((nb * zb)[:, :, None] + np.arange(nb)).reshape(m, -1)
+    flat = zb + G * np.arange(m)[:, None]
+    valid = (zc < cnt[:, None]).astype(np.float32)
+    return EndZone(flat, ((lo - mid_t)[:, None] + zc).astype(np.float32), valid, nsum.ravel()[flat])
+
+
+def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone_px: float) -> Profiles:
     H, W = img.shape
     f32, i32 = np.float32, np.int32
     col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh, K, margin)
@@ -166,27 +198,25 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
     m = len(h)
     G = -(-int(cnt.max()) // nb) if m else 0
     P = G * nb
-    slot = np.arange(P, dtype=f32)
-    tcc = (lo - mid_t).astype(f32)[:, None] + slot                       # every column
-    vc = slot < cnt.astype(f32)[:, None]
     # bundle g holds columns nb·g ... nb·g + nsum − 1 of its side: t is their mean
     g0 = f32(nb) * np.arange(G, dtype=f32)
     nsum = np.clip(cnt.astype(f32)[:, None] - g0, 0, nb)
-    tc = np.where(nsum > 0, (lo - mid_t).astype(f32)[:, None] + g0 + f32(0.5) * (nsum - 1), f32(0))
+    valid = nsum > 0
+    tc = ((lo - mid_t).astype(f32)[:, None] + g0 + f32(0.5) * (nsum - 1)) * valid
     a_int = np.floor(a0 + b0 * (lo - mid_t))
     qf = (a0 - a_int).astype(f32)[:, None] + b0.astype(f32)[:, None] * tc
     qr = np.rint(qf)
     frac = qr - qf
     qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]          # sample 0 of each bundle
-    valid = nsum > 0
     smask = _frame_edges(valid, qi, a0, b0, lo, hi, mid_t, cnt, dirq, qmax, K)
-    sq = np.where(col, W, 1).astype(i32)
-    st = np.where(col, 1, W).astype(i32)
-    dq = (dirq * sq).astype(i32)
+    ip = np.intp               # np.take converts any other index type first, at a cost
+    sq = np.where(col, W, 1).astype(ip)
+    st = np.where(col, 1, W).astype(ip)
+    dq = dirq.astype(ip) * sq
     # sample (column k, step i) of bundle g: base of g + k·(column step) + i·(profile step), laid
     # out column-major so that the columns are summed as whole contiguous slices
-    base = qi * sq[:, None] + (lo.astype(i32)[:, None] + i32(nb) * np.arange(G, dtype=i32)) * st[:, None]
-    kk, ii = np.arange(nb, dtype=i32), np.arange(2 * K + 1, dtype=i32)
+    base = qi.astype(ip) * sq[:, None] + (lo.astype(ip)[:, None] + nb * np.arange(G, dtype=ip)) * st[:, None]
+    kk, ii = np.arange(nb, dtype=ip), np.arange(2 * K + 1, dtype=ip)
     off = kk[:, None, None] * st + ii[None, :, None] * dq                          # (nb, L, m)
     flat = img.ravel()
     x = np.take(flat, base[None, None] + off[..., None], mode="clip")
@@ -199,4 +229,4 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int) -> P
         xp = np.take(x.reshape(nb, x.shape[1], -1), jp, axis=2)
         acc.reshape(acc.shape[0], -1)[:, jp] -= (xp * past).sum(0, dtype=f32)
     return Profiles(acc, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K,
-                    nsum=nsum, tc_cols=tcc, valid_cols=vc)
+                    nsum=nsum, zone=_end_zone(lo, mid_t, cnt, nsum, nb, zone_px))
