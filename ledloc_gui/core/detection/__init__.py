@@ -18,7 +18,7 @@ import numpy as np
 
 from .edges import FALLOFF_REACH_SIGMA, GROUP, matched, pass1, pass2
 from .profiles import build_profiles, side_ends
-from .fit import median, rectangle, refit, robust_line
+from .fit import median, rectangle, refit, robust_line, row_sum
 from .limits import crb_angle_deg, crb_angle_exact_deg, crb_centre, effective_edge_width
 from .repeatability import RepeatabilityResult, repeatability
 from .segment import ImageError, find_seeds, to_8bit, to_gray
@@ -222,14 +222,16 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
         gx, gy = np.where(ok, rect["x"], gx), np.where(ok, rect["y"], gy)
         gt = np.where(ok, rect["theta"], gt)
         ghw, ghh = np.where(ok, 0.5 * rect["width"], ghw), np.where(ok, 0.5 * rect["height"], ghh)
-    resid = p2.r - (da[:, None] + db[:, None] * p2.t)
+    resid = (p2.r - (da[:, None] + db[:, None] * p2.t)) * pr2.h[:, None]
     acc = ln2.w > 0
-    r2 = np.where(acc, (resid * pr2.h[:, None]) ** 2, 0.0).reshape(n, -1)
+    accf = acc.astype(np.float32)
+    # per chip over its four sides: each side's sum first (short rows: products with ones)
+    r2 = row_sum(resid * resid * accf).reshape(n, 4).sum(1)
+    rejected = row_sum(p2.n * ((p2.info > 0) & ~acc)).reshape(n, 4)
     return {"x": gx, "y": gy, "theta": gt, "hw": ghw, "hh": ghh, "ok": ok,
             "sigma_x": rect["sigma_x"], "sigma_y": rect["sigma_y"],
-            "residual": np.sqrt(r2.sum(1) / np.maximum(acc.reshape(n, -1).sum(1), 1)),
-            "rejected": np.where((p2.info > 0) & ~acc, p2.n, 0).reshape(n, 4, -1).sum(2),
-            "dev_abs": dev_abs, "dev_sig": dev_sig}
+            "residual": np.sqrt(r2 / np.maximum(row_sum(accf).reshape(n, 4).sum(1), 1)),
+            "rejected": rejected, "dev_abs": dev_abs, "dev_sig": dev_sig}
 
 
 def roi_around(point, chip_size_px, image_shape, pitch_px=None) -> tuple[int, int, int, int]:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ndtr
 
-from .fit import median
+from .fit import median, row_sum
 from .profiles import Profiles, _pool
 
 SQRT2PI = float(np.sqrt(2 * np.pi))
@@ -30,14 +30,18 @@ LATTICE_EXACT_HC = 0.78   # sample step over σ√2 above which (blur below ~0.8
                           # sum is taken sample by sample (it leaves < 3e-4 px below it)
 
 
-def _side_stats(vals: np.ndarray, w: np.ndarray):
-    """Weighted mean and mean square over the (k, m, P) values of each side."""
-    wsum = w.sum((0, 2)) * (vals.shape[0] // w.shape[0])
-    vw = vals * w
-    s1 = vw.sum((0, 2))
-    s2 = (vw * vals).sum((0, 2))
+def _side_stats(vals: np.ndarray, w: np.ndarray, var: bool = False):
+    """Weighted mean (and variance) over the (k, m, P) values of each side, and the weight.
+    In float64 and about the mean: 16-bit levels squared are beyond float32's 24 bits."""
+    k = vals.shape[0] // w.shape[0]
+    v = vals.astype(np.float64)
+    wsum = row_sum(w).sum(0) * k
     wd = np.maximum(wsum, 1e-9)
-    return s1 / wd, s2 / wd, wsum
+    mean = row_sum(v * w).sum(0) / wd
+    if not var:
+        return mean, None, wsum
+    d = v - mean[:, None]
+    return mean, row_sum(d * d * w).sum(0) / wd, wsum
 
 
 def _chip_median(side_vals: np.ndarray, count: np.ndarray, n: int) -> np.ndarray:
@@ -139,7 +143,7 @@ def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gr
     w_end = vw[None] if pr.smask is None else pr.smask[:2] * vw[None]
     w_in = vw[None] if pr.smask is None else pr.smask[L - 2:] * vw[None]
     inner, _, nin = _side_stats(S[L - 2:], w_in)
-    outer, outer2, nout = _side_stats(S[:2], w_end)
+    outer, var_out, nout = _side_stats(S[:2], w_end, var=True)
     # per chip: the median of its four sides (a speck of dust spoils one side, not the chip)
     lb, lc = _chip_median(outer, nout, n), _chip_median(inner, nin, n)
     if gradient is not None:
@@ -149,7 +153,6 @@ def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gr
         g = fit_light_gradient(lb if median(lb) > 0.5 * median(lc) else lc, cx, cy)
     else:
         g = np.zeros((n, 2))
-    var_out = np.maximum(outer2 - outer * outer, 0.0)
     noise = float(np.sqrt(median(var_out[nout > 1]))) if (nout > 1).any() else 0.0
     B = np.repeat(lb, 4).astype(np.float32)[:, None]
     A = np.repeat(np.maximum(lc - lb, 1e-6), 4).astype(np.float32)[:, None]

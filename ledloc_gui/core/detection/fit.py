@@ -124,11 +124,12 @@ def refit(ln: Lines, t, q, info) -> Lines:
 
 
 def wrap_half_turn(a: np.ndarray) -> np.ndarray:
-    """Angle wrapped to (−π/2, π/2]."""
-    return np.pi / 2 - np.mod(np.pi / 2 - a, np.pi)
+    """Angle wrapped to [−π/2, π/2] (np.mod costs several times this)."""
+    return a - np.pi * np.rint(a * (1 / np.pi))
 
 
 _SIDE_TURN = np.array([np.pi / 2, 0.0, np.pi / 2, 0.0])   # side direction minus the width axis
+_ONES4 = np.ones(4)
 
 
 def rectangle(ln: Lines, t_offset, col, theta0, n: int, errors: bool = True):
@@ -144,31 +145,33 @@ def rectangle(ln: Lines, t_offset, col, theta0, n: int, errors: bool = True):
     tbar = ln.tbar + t_offset
     qbar = ln.a + b * ln.tbar
     px, py = np.where(col, tbar, qbar), np.where(col, qbar, tbar)
-    one = np.ones_like(b)
-    phi = np.arctan2(np.where(col, b, one), np.where(col, one, b)).reshape(n, 4) - _SIDE_TURN
+    # side direction: arctan2(b, 1) on column sides (q = y), arctan2(1, b) = π/2 − arctan(b) on row sides
+    at = np.arctan(b)
+    phi = np.where(col, at, np.pi / 2 - at).reshape(n, 4) - _SIDE_TURN
     th0 = theta0[:, None]
     ths4 = th0 + wrap_half_turn(phi - th0)
     good = (ln.sw > 0) & (ln.stt > 0)
     bb = 1.0 + b * b
     # 1/var of each side angle: stt·(1 + b²)² / k² (k only beyond what noise alone gives)
-    wt = np.where(good, ln.stt * (bb * bb) / np.maximum(ln.k / K_NOISE_MAX, 1.0) ** 2, 0.0).reshape(n, 4)
-    swt = wt.sum(1)
-    theta = np.where(swt > 0, (wt * ths4).sum(1) / np.where(swt > 0, swt, 1.0), theta0)
+    wt = (ln.stt * (bb * bb) / np.maximum(ln.k / K_NOISE_MAX, 1.0) ** 2 * good).reshape(n, 4)
+    swt = wt @ _ONES4
+    have = swt > 0
+    theta = np.where(have, ((wt * ths4) @ _ONES4) / np.where(have, swt, 1.0), theta0)
     ux, uy = np.cos(theta), np.sin(theta)
     px4, py4 = px.reshape(n, 4), py.reshape(n, 4)
     pu = ux[:, None] * px4 + uy[:, None] * py4
     pv = ux[:, None] * py4 - uy[:, None] * px4
     uc, vc = 0.5 * (pu[:, 0] + pu[:, 2]), 0.5 * (pv[:, 1] + pv[:, 3])
+    fitted = ln.sw > 0
     out = {"x": uc * ux - vc * uy, "y": uc * uy + vc * ux, "theta": theta,
            "width": pu[:, 0] - pu[:, 2], "height": pv[:, 1] - pv[:, 3],
-           "ok": (ln.sw.reshape(n, 4) > 0).all(1)}
+           "ok": fitted.reshape(n, 4).all(1)}
     if not errors:
         return out, None, None
-    var_off = np.where(ln.sw > 0, ln.k ** 2 / bb / np.where(ln.sw > 0, ln.sw, 1.0), np.inf).reshape(n, 4)
+    var_off = np.where(fitted, ln.k ** 2 / bb / np.where(fitted, ln.sw, 1.0), np.inf).reshape(n, 4)
     var_u, var_v = 0.25 * (var_off[:, 0] + var_off[:, 2]), 0.25 * (var_off[:, 1] + var_off[:, 3])
     out["sigma_x"] = np.sqrt(ux * ux * var_u + uy * uy * var_v)
     out["sigma_y"] = np.sqrt(uy * uy * var_u + ux * ux * var_v)
     dev = np.abs(ths4 - theta[:, None])
-    # σ of a side angle; a side without a fit gets a huge one, so its deviation counts as nothing
-    sd = np.where(wt > 0, 1.0 / np.sqrt(np.where(wt > 0, wt, 1.0)), 1e150)
-    return out, dev, dev / sd
+    # σ-scaled deviation: dev·√wt; a side without a fit (wt 0) counts as no deviation
+    return out, dev, dev * np.sqrt(wt)
