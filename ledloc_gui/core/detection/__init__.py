@@ -205,7 +205,7 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
                              bundle=bundle, clear_corners=False, zone_px=FALLOFF_REACH_SIGMA * p1.blur + 2.0)
         mf = matched(pr2, p1)
         p2 = pass2(pr2, p1, mf)
-        ln2 = robust_line(p2.t, p2.r, p2.info)
+        ln2 = robust_line(p2.t, p2.r, p2.info, prescreen=True)
         rect, _, _ = _side_rectangle(ln2, pr2, gt, n, errors=False)
         # the corners' fall-off was placed from the start rectangle, whose angle error would leak
         # ~5 % into the slopes (a fall-off shifted along the side reads as edges shifted in

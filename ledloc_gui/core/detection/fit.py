@@ -82,14 +82,18 @@ def _row_median(x: np.ndarray, valid: np.ndarray, n: np.ndarray) -> np.ndarray:
     return np.where(n > 0, xs[np.arange(0, m * P, P) + k], 0.0)
 
 
-def robust_line(t, q, info, iters: int = 2) -> Lines:
+def robust_line(t, q, info, iters: int = 2, prescreen: bool = False) -> Lines:
     """Tukey IRLS line fit per row, starting from the row median and MAD (a notch cannot
     pull them).
 
     info: inverse variance of each point (0 = no point). Residuals are scaled by the point's
     own standard deviation times a per-row factor k ≥ 1 (re-estimated from the accepted
     points: model errors widen the acceptance instead of rejecting everything).
+    prescreen (info a true inverse variance): rows whose plain weighted fit already looks
+    like noise alone keep it, and only the others are fitted robustly (see _clean_rows).
     """
+    if prescreen:
+        return _prescreened(t, q, info, iters)
     valid = info > 0
     n_valid = row_sum(valid.astype(info.dtype))
     sdinv = np.sqrt(info)                       # 1/σ of each point, 0 where none
@@ -113,6 +117,30 @@ def robust_line(t, q, info, iters: int = 2) -> Lines:
         k = np.maximum(np.sqrt(row_sum(u * z2) / np.maximum(row_sum(u), 1e-12)), 1.0)
         if it < iters - 1:
             z = (q - (a[:, None] + b[:, None] * t)) * sdinv
+    return Lines(a, b, w, k, sw, tm, stt)
+
+
+def _prescreened(t, q, info, iters: int) -> Lines:
+    """robust_line for rows most of which are clean: a row whose weighted least-squares line
+    leaves every point within Tukey's cut (c σ) and a χ² per point no larger than noise gives
+    (K_NOISE_MAX²) is what the robust fit would return too, since it would accept every
+    point; only the other rows (dust, notches, pads: ~5-15 %) take the robust fit."""
+    f32 = np.float32
+    valid = (info > 0).astype(f32)
+    prods = _products(t, q)
+    a, b, sw, tm, stt = _wls(info, prods)
+    z = (q - (a[:, None] + b[:, None] * t)) * np.sqrt(info)
+    z2 = z * z
+    n = row_sum(valid)
+    chi = row_sum(z2 * valid) / np.maximum(n, 1)
+    far = row_sum((z2 >= f32(TUKEY_C ** 2)) * valid)
+    k = np.maximum(np.sqrt(chi), 1.0)
+    w = info.copy()
+    rest = np.flatnonzero((far > 0) | (chi > K_NOISE_MAX ** 2) | (n == 0))
+    if len(rest):
+        ln = robust_line(t[rest], q[rest], info[rest], iters)
+        for full, part in ((a, ln.a), (b, ln.b), (w, ln.w), (k, ln.k), (sw, ln.sw), (tm, ln.tbar), (stt, ln.stt)):
+            full[rest] = part
     return Lines(a, b, w, k, sw, tm, stt)
 
 
