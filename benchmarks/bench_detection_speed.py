@@ -1,10 +1,12 @@
 """Speed of the sub-pixel chip detector against the plain OpenCV baseline, in the same run.
 
-    /work/venv/bin/python benchmarks/bench_detection_speed.py [--quick]
+    /work/venv/bin/python benchmarks/bench_detection_speed.py [--quick] [--stages]
 
 Baseline: Gaussian blur, Otsu, findContours, minAreaRect per contour (what a plain OpenCV
 pipeline does, at about 0.4 px). Timings interleave the two (the machine is shared and
-noisy) and report medians; the ratio is what the target is about (≤ 1.5 x).
+noisy) and report medians; the ratio is what the target is about (≤ 1.5 x). --stages adds
+where the full detection's time goes: seeding (segmentation and blob filter), pass 1 (levels,
+noise, blur, coarse lines) and pass 2 (matched filter, robust lines, rectangles).
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import bench_detection_accuracy as scenes  # noqa: E402
+
+import ledloc_gui.core.detection as detection  # noqa: E402
 
 from ledloc_gui.core.detection import detect, detect_near  # noqa: E402
 from ledloc_gui.hardware.sim.wafer import CHIP_TYPES  # noqa: E402
@@ -45,6 +49,38 @@ def interleaved(fns, reps):
     return [(float(np.median(v)), float(np.min(v))) for v in ts]
 
 
+def stage_times(img, size, reps):
+    """Median ms per frame of seeding, pass 1 and pass 2 inside detect(), timed by wrapping the
+    stages' entry points in the detection package for the duration."""
+    names = {"find_seeds": "seeding", "_refine": "pass 2"}
+    spent = {}
+    saved = {n: getattr(detection, n) for n in names}
+
+    def timed(name, f):
+        def run(*a, **k):
+            t = time.perf_counter()
+            try:
+                return f(*a, **k)
+            finally:
+                spent[name] = spent.get(name, 0.0) + time.perf_counter() - t
+        return run
+
+    rows = []
+    try:
+        for n, f in saved.items():
+            setattr(detection, n, timed(names[n], f))
+        for _ in range(reps):
+            spent.clear()
+            t = time.perf_counter()
+            detect(img, size)
+            total = time.perf_counter() - t
+            rows.append((spent["seeding"], total - spent["seeding"] - spent["pass 2"], spent["pass 2"], total))
+    finally:
+        for n, f in saved.items():
+            setattr(detection, n, f)
+    return [float(np.median(v)) * 1e3 for v in zip(*rows)]
+
+
 def scene(width, height, chip, seed=3):
     st = scenes.station(seed, width, height, wafer=dict(chip=CHIP_TYPES[chip], dust_per_mm2=0.3,
                                                        rotation_jitter_deg=0.3))
@@ -57,6 +93,7 @@ def scene(width, height, chip, seed=3):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer repetitions")
+    ap.add_argument("--stages", action="store_true", help="also print where the full detection's time goes")
     args = ap.parse_args(argv)
     reps = 15 if args.quick else 60
     cases = [("1280x1024, 35 mil", 1280, 1024, "35mil"), ("1280x1024, 25 mil", 1280, 1024, "25mil"),
@@ -65,6 +102,7 @@ def main(argv=None):
           f"ms as median / minimum; ratios to the baseline of the same run")
     print(f"{'frame':<20} {'chips':>5} {'baseline':>13} {'full':>13} {'ratio':>11} {'no size':>13} "
           f"{'ratio':>11} {'ROI':>11}  targets: full <= 1.5 x baseline, ROI <= 2 ms")
+    stages = []
     for name, w, h, chip in cases:
         img, truth, size, pitch = scene(w, h, chip)
         r = detect(img, size)
@@ -80,6 +118,13 @@ def main(argv=None):
 
         print(f"{name:<20} {int(r.whole.sum()):>5} {ms(tb):>13} {ms(tf):>13} {ratio(tf):>11} {ms(tn):>13} "
               f"{ratio(tn):>11} {tr[0] * 1e3:5.2f}/{tr[1] * 1e3:5.2f}")
+        if args.stages:
+            st = stage_times(img, size, reps)
+            stages.append(f"{name:<20} " + " ".join(f"{v:9.2f}" for v in st) + f"  (baseline {tb[0] * 1e3:.2f})")
+    if args.stages:
+        print(f"\nfull detection by stage, ms (medians of {reps}; 'pass 1' is what remains of the total)")
+        print(f"{'frame':<20} {'seeding':>9} {'pass 1':>9} {'pass 2':>9} {'total':>9}")
+        print("\n".join(stages))
     return 0
 
 

@@ -3,8 +3,9 @@
 Points live in a padded (sides, slots) layout: side s has its profiles in some slots,
 information 0 marks an empty slot or a point that is not usable. Each side is a line
 q = a + b·t in its own profile frame (t along the side, q along the profiles). Tukey's
-biweight drops notches, dust and pads; all sums are per-row dot products (einsum), so the
-cost is a handful of passes over the points whatever the number of chips.
+biweight drops notches, dust and pads; all sums are per-row products with ones (row_sum),
+so the cost is a handful of passes over the points whatever the number of chips, and the
+sides that look like noise alone skip the robust iterations (robust_line's prescreen).
 """
 
 from __future__ import annotations
