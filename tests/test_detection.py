@@ -264,6 +264,75 @@ def test_edge_blur_is_measured_without_bias_even_in_heavy_noise(noise):
     assert res.noise_sigma == pytest.approx(noise, rel=0.1)
 
 
+@pytest.mark.parametrize("noise", [2.0, 5.0])
+def test_noise_is_measured_without_bias(noise):
+    # the median of the sides' background variances, each about its own mean of ~20 samples,
+    # is 5 % low in σ unless both are corrected (n − 1, and the χ² median)
+    img, _ = sim_frame(6, (30.0, -40.0), read_noise=noise, width=1280, height=1024)
+    res = detect(img, SIZE)
+    assert res.noise_sigma == pytest.approx(np.sqrt(noise ** 2 + 1 / 12), rel=0.02)    # + 8-bit rounding
+
+
+@pytest.mark.parametrize("blur, angle", [(0.9, 0.3), (1.5, 2.0)])
+def test_corner_fall_off_of_bundles_equals_the_column_by_column_model(monkeypatch, blur, angle):
+    # pass 2 models the fall-off only in the bundles near the ends of each side (EndZone);
+    # every column of every side, modelled one by one, must give the same steps
+    import ledloc_gui.core.detection as detection
+
+    calls = []
+
+    def spy(pr, p1, mf=None, ends=None):
+        out = detection.edges.pass2(pr, p1, mf, ends)
+        calls.append((pr, p1, mf, ends, out))
+        return out
+
+    monkeypatch.setattr(detection, "pass2", spy)
+    img, _ = sim_frame(11, (40.0, 25.0), blur_px=blur, wafer=dict(rotation_deg=angle))
+    detect(img, SIZE)
+    assert len(calls) == 2 and calls[1][3] is not None          # as read, then with the ends re-placed
+    for pr, p1, mf, ends, out in calls:
+        assert pr.nsum is not None and pr.zone.flat.shape[1] < pr.nsum.shape[1]   # bundles, a real zone
+        m, P = pr.nsum.shape
+        hl, dmid, hg = (pr.half_len, np.zeros(m), pr.h) if ends is None else ends
+        first = pr.tc[:, 0] - 0.5 * (pr.nsum[:, 0] - 1)         # t of each side's first column
+        t = first[:, None] + np.arange(4 * P)
+        inside = np.arange(4 * P) < pr.nsum.sum(1)[:, None]
+        d_end = hl[:, None] - np.abs(t - dmid[:, None]) / hg[:, None]
+        lack = np.where(d_end < 4 * p1.blur, 1 - ndtr(d_end / p1.blur), 0) * inside    # 4 σ: < 3e-5 beyond
+        Ac = mf.Ac * (pr.nsum - lack.reshape(m, P, 4).sum(2))
+        ok = pr.valid & (Ac > 0)
+        r = np.where(ok, (mf.num_b - Ac * mf.half) / np.where(ok, Ac * mf.den, 1) * mf.rscale, 0)
+        info = np.where(ok, Ac * Ac * mf.den * mf.kinfo / np.maximum(pr.nsum, 1), 0)
+        assert np.abs(out.r - r).max() < 2e-6                   # px
+        assert np.allclose(out.info, info, rtol=1e-4, atol=1e-6 * info.max())
+
+
+def test_prescreened_line_fits_equal_the_robust_fits():
+    # sides whose plain fit looks like noise keep it: the robust fit accepts all of their points
+    # and so returns the same line; the others (outliers, model errors, empty) take the robust fit
+    from ledloc_gui.core.detection.fit import robust_line
+
+    rng = np.random.default_rng(5)
+    m, P = 300, 20
+    f32 = np.float32
+    t = np.tile(np.arange(P, dtype=f32) - f32(P / 2), (m, 1))
+    sd = (0.02 * (1 + rng.random((m, P)))).astype(f32)
+    # offsets from start lines a few hundredths of a pixel off, as pass 2 gets them
+    q = (rng.normal(0, 0.03, (m, 1)) + rng.normal(0, 0.001, (m, 1)) * t + rng.normal(0, 1, (m, P)) * sd).astype(f32)
+    info = (1 / sd ** 2).astype(f32)
+    q[:30, [3, 11]] += 10 * sd[:30, [3, 11]]                 # a notch: two points far out
+    q[30:40] += rng.normal(0, 1.7, (10, P)).astype(f32) * sd[30:40]   # twice the scatter the noise gives
+    info[40:45, 15:] = 0                                     # short sides
+    info[45] = 0                                             # a side without points
+    full, pre = robust_line(t, q, info), robust_line(t, q, info, prescreen=True)
+    assert np.array_equal(pre.w > 0, full.w > 0)
+    assert (full.w[:30, [3, 11]] == 0).all()                 # the notch is out in both
+    for a, b in ((pre.a, full.a), (pre.b, full.b), (pre.sw, full.sw), (pre.stt, full.stt)):
+        assert np.allclose(a, b, rtol=1e-5, atol=1e-7)
+    assert np.allclose(pre.k[:30], full.k[:30])              # the notched took the robust fit, its k too
+    assert pre.k[30:40].mean() > 1.4 and (pre.k[46:] <= 1.25).mean() > 0.9
+
+
 def test_partial_chips_are_flagged_and_not_usable():
     img, truth = sim_frame(2, (211.0, 97.0))
     res = detect(img, SIZE)

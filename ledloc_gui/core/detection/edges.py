@@ -71,6 +71,20 @@ def _light(pr: Profiles, g: np.ndarray) -> np.ndarray | None:
     return f0.astype(np.float32)[:, None] + g_along.astype(np.float32)[:, None] * pr.tc
 
 
+def _noise_from_sides(var: np.ndarray, count: np.ndarray) -> float:
+    """Noise σ from the background samples' variance on each side (about the side's mean): the
+    median over the sides (a speck of dust spoils one side, not the estimate), made unbiased.
+    A side's variance of n samples about their own mean is (n − 1)/n of σ², and the median of
+    such variances is (1 − 2/(9ν))³ of their mean (χ² with ν = n − 1; 4 % in σ for the ~20
+    samples of a side)."""
+    ok = count > 1
+    if not ok.any():
+        return 0.0
+    n = count[ok]
+    nu = median(n) - 1.0
+    return float(np.sqrt(median(var[ok] * n / (n - 1)) / (1.0 - 2.0 / (9.0 * nu)) ** 3))
+
+
 def _gradients(g, n: int) -> np.ndarray:
     """(n, 2) per-chip gradients from None, one (2,) gradient for the frame, or (n, 2)."""
     if g is None:
@@ -153,7 +167,7 @@ def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gr
         g = fit_light_gradient(lb if median(lb) > 0.5 * median(lc) else lc, cx, cy)
     else:
         g = np.zeros((n, 2))
-    noise = float(np.sqrt(median(var_out[nout > 1]))) if (nout > 1).any() else 0.0
+    noise = _noise_from_sides(var_out, nout)
     B = np.repeat(lb, 4).astype(np.float32)[:, None]
     A = np.repeat(np.maximum(lc - lb, 1e-6), 4).astype(np.float32)[:, None]
     f = _light(pr, g)
