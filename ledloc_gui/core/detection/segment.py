@@ -224,6 +224,9 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
         t, mu0, mu1, spread = otsu
         if (mu1 - mu0) / max(spread, 0.5) < min_separation:
             return _no_seeds()
+        # cut where the chips will be cut below when the lighting needs no flattening (the
+        # middle of the class levels), so that those contours serve both
+        t = int(round(0.5 * (mu0 + mu1)))
         known = t, _blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1])
         est = _estimate_size(known[1], half.shape)
         if est is None:
