@@ -473,6 +473,7 @@ def test_roi_mode_finds_the_chip_at_the_localization_point():
                           blur_px=full.blur_px, gradient=full.gradient)
     j = full.nearest(centre)
     assert k is not None and j is not None
+    assert near.blur_px == pytest.approx(full.blur_px, abs=1e-9)    # the whole frame's blur, not 1 chip's
     assert near.x[k] == pytest.approx(full.x[j], abs=2e-3) and near.y[k] == pytest.approx(full.y[j], abs=2e-3)
     x, y, w, h = roi_around(centre, SIZE, img.shape, (760 / SCALE, 680 / SCALE))
     assert w < img.shape[1] and h < img.shape[0]

@@ -122,7 +122,7 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
         K1 = int(np.ceil((3.0 * s + SEED_ERROR_PX) / worst))
         pr1 = build_profiles(gray, cx, cy, th, hw, hh, K1, margin=3.0 * s + SEED_ERROR_PX,
                              stride=PASS1_STRIDE if worst > 0.9 else PASS1_STRIDE_SLANTED)
-        p1 = pass1(pr1, n, cx, cy, s, gradient, fit_g)
+        p1 = pass1(pr1, n, cx, cy, s, gradient, fit_g, blur_known=bool(blur_px))
         if blur_px or p1.blur <= 1.15 * s or attempt:
             break
         s = p1.blur                        # a softer image than guessed: widen the windows

@@ -150,8 +150,11 @@ class Pass1:
     gradient: np.ndarray   # (n, 2) lighting gradient of log level at each chip, 1/px
 
 
-def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gradient: bool = True) -> Pass1:
-    """Levels, noise and blur, and one edge per profile by the area method."""
+def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gradient: bool = True,
+          blur_known: bool = False) -> Pass1:
+    """Levels, noise and blur, and one edge per profile by the area method. blur_known: the
+    caller's blur_guess (edge σ) was measured on a whole frame: keep it rather than measure it
+    again on these few chips."""
     K, L, S = pr.K, pr.L, pr.S
     vw = pr.valid.astype(np.float32)
     w_end = vw[None] if pr.smask is None else pr.smask[:2] * vw[None]
@@ -178,6 +181,8 @@ def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gr
     e = (np.float32(L - 0.5) + L * B / A) - Sf.sum(0, dtype=np.float32) / A
     r = pr.frac + pr.dirq.astype(np.float32)[:, None] * (e - np.float32(K))
     info = (pr.valid & (np.abs(e - K) < K - 1.0)).astype(np.float32)
+    if blur_known:
+        return Pass1(r, info, lb, lc, noise, blur_guess, g)
     # blur from the transition width over a sample of sides: Σ n(1 − n)·h = s/√π, and noise
     # takes (σ/A)² off every sample's n(1 − n) on average (E[n²] = n̄² + var): put it back
     m = min(len(pr.h), 160)
