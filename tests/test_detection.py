@@ -307,6 +307,36 @@ def test_corner_fall_off_of_bundles_equals_the_column_by_column_model(monkeypatc
         assert np.allclose(out.info, info, rtol=1e-4, atol=1e-6 * info.max())
 
 
+def test_the_residual_scale_of_a_side_counts_its_points_only():
+    # twice the scatter the noise gives: k ≈ 2 whether or not some of a side's slots are empty
+    from ledloc_gui.core.detection.fit import robust_line
+
+    rng = np.random.default_rng(8)
+    m, P = 400, 16
+    t = np.tile(np.arange(P, dtype=np.float32) - P / 2, (m, 1))
+    q = (rng.normal(0, 2, (m, P)) * 0.02).astype(np.float32)
+    info = np.full((m, P), 1 / 0.02 ** 2, np.float32)
+    info[:200, 8:] = 0
+    k = robust_line(t, q, info).k
+    assert np.median(k[:200]) == pytest.approx(np.median(k[200:]), rel=0.1)
+    assert np.median(k[200:]) == pytest.approx(2.0, rel=0.15)
+
+
+def test_bundles_of_sides_too_short_for_any_column_give_no_points():
+    # a rectangle whose sides are shorter than the corner margin: no bundle anywhere
+    from ledloc_gui.core.detection.edges import Pass1, pass2
+    from ledloc_gui.core.detection.profiles import build_profiles
+
+    img = np.full((100, 100), 50, np.uint8)
+    img[40:60, 40:60] = 150
+    one = np.array([0.6])
+    pr = build_profiles(img, np.array([50.0]), np.array([50.0]), np.array([0.01]), one, one, 3, margin=1.0,
+                        slots_multiple=4, bundle=4, clear_corners=False, zone_px=6.0)
+    p1 = Pass1(None, None, np.array([50.0]), np.array([150.0]), 2.0, 1.0, np.zeros((1, 2)))
+    out = pass2(pr, p1)
+    assert out.r.shape == (4, 0) and out.info.shape == (4, 0)
+
+
 def test_prescreened_line_fits_equal_the_robust_fits():
     # sides whose plain fit looks like noise keep it: the robust fit accepts all of their points
     # and so returns the same line; the others (outliers, model errors, empty) take the robust fit
@@ -324,13 +354,14 @@ def test_prescreened_line_fits_equal_the_robust_fits():
     q[30:40] += rng.normal(0, 1.7, (10, P)).astype(f32) * sd[30:40]   # twice the scatter the noise gives
     info[40:45, 15:] = 0                                     # short sides
     info[45] = 0                                             # a side without points
+    info[46:48, 2:] = 0                                      # sides of 2 points: a line through them fits
     full, pre = robust_line(t, q, info), robust_line(t, q, info, prescreen=True)
     assert np.array_equal(pre.w > 0, full.w > 0)
     assert (full.w[:30, [3, 11]] == 0).all()                 # the notch is out in both
     for a, b in ((pre.a, full.a), (pre.b, full.b), (pre.sw, full.sw), (pre.stt, full.stt)):
         assert np.allclose(a, b, rtol=1e-5, atol=1e-7)
     assert np.allclose(pre.k[:30], full.k[:30])              # the notched took the robust fit, its k too
-    assert pre.k[30:40].mean() > 1.4 and (pre.k[46:] <= 1.25).mean() > 0.9
+    assert pre.k[30:40].mean() > 1.4 and (pre.k[48:] <= 1.25).mean() > 0.9
 
 
 def test_partial_chips_are_flagged_and_not_usable():

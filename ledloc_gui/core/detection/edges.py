@@ -373,7 +373,7 @@ def _pass2_bundles(pr: Profiles, mf: Matched, s: float, hl, dmid, hg) -> Pass2:
     near = (d_end < FALLOFF_REACH_SIGMA * s) & (z.valid > 0)
     lack = np.zeros(d_end.shape, f32)
     lack[near] = ndtr(d_end[near] * f32(-1.0 / s))
-    gsum = z.nsum - _pool(lack.reshape(z.nsum.shape + (-1,)))
+    gsum = z.nsum - _pool(lack.reshape(z.nsum.shape + (z.bundle,)))
     Az = mf.Ac * gsum if mf.Ac.shape[1] == 1 else mf.Ac.ravel()[z.flat] * gsum
 
     def at(x):

@@ -91,12 +91,13 @@ def robust_line(t, q, info, iters: int = 2, prescreen: bool = False) -> Lines:
     own standard deviation times a per-row factor k ≥ 1 (re-estimated from the accepted
     points: model errors widen the acceptance instead of rejecting everything).
     prescreen (info a true inverse variance): rows whose plain weighted fit already looks
-    like noise alone keep it, and only the others are fitted robustly (see _clean_rows).
+    like noise alone keep it, and only the others are fitted robustly (_prescreened).
     """
     if prescreen:
         return _prescreened(t, q, info, iters)
     valid = info > 0
-    n_valid = row_sum(valid.astype(info.dtype))
+    validf = valid.astype(info.dtype)
+    n_valid = row_sum(validf)
     sdinv = np.sqrt(info)                       # 1/σ of each point, 0 where none
     prods = _products(t, q)
     a = _row_median(q, valid, n_valid)
@@ -108,10 +109,11 @@ def robust_line(t, q, info, iters: int = 2, prescreen: bool = False) -> Lines:
         if it == iters - 1:
             # last pass: the biweight has picked the outliers; the accepted points count in full
             # (Tukey's down-weighting of good points costs ~5 % of the variance)
-            u = (z2 < ((TUKEY_C * k) ** 2)[:, None]).astype(np.float32)
+            u = (z2 < ((TUKEY_C * k) ** 2)[:, None]) * validf
         else:
             u = np.maximum(1.0 - z2 * (1.0 / (TUKEY_C * k) ** 2)[:, None], 0.0)
             u *= u
+            u *= validf                         # an empty slot is no accepted point (for k)
         w = u * info
         a, b, sw, tm, stt = _wls(w, prods)
         # χ² per point of the accepted ones, weighted alike (k = 1 for pure noise)
@@ -124,8 +126,10 @@ def robust_line(t, q, info, iters: int = 2, prescreen: bool = False) -> Lines:
 def _prescreened(t, q, info, iters: int) -> Lines:
     """robust_line for rows most of which are clean: a row whose weighted least-squares line
     leaves every point within Tukey's cut (c σ) and a χ² per point no larger than noise gives
-    (K_NOISE_MAX²) is what the robust fit would return too, since it would accept every
-    point; only the other rows (dust, notches, pads: ~5-15 %) take the robust fit."""
+    (K_NOISE_MAX²) keeps that line, which is what the robust fit returns for it as long as
+    it accepts every point (on simulated frames, for every such row); the other rows (dust,
+    notches, pads: ~5-15 %) and rows of 2 points or fewer (a line through them always looks
+    clean) take the robust fit."""
     f32 = np.float32
     valid = (info > 0).astype(f32)
     prods = _products(t, q)
@@ -137,7 +141,7 @@ def _prescreened(t, q, info, iters: int) -> Lines:
     far = row_sum((z2 >= f32(TUKEY_C ** 2)) * valid)
     k = np.maximum(np.sqrt(chi), 1.0)
     w = info.copy()
-    rest = np.flatnonzero((far > 0) | (chi > K_NOISE_MAX ** 2) | (n == 0))
+    rest = np.flatnonzero((far > 0) | (chi > K_NOISE_MAX ** 2) | (n <= 2))
     if len(rest):
         ln = robust_line(t[rest], q[rest], info[rest], iters)
         for full, part in ((a, ln.a), (b, ln.b), (w, ln.w), (k, ln.k), (sw, ln.sw), (tm, ln.tbar), (stt, ln.stt)):

@@ -31,6 +31,7 @@ class EndZone:
     t: np.ndarray          # (m, Z·bundle) float32 t of each of their columns
     valid: np.ndarray      # (m, Z·bundle) float32 1 for a column of the side, 0 past its end
     nsum: np.ndarray       # (m, Z) float32 columns in each zone bundle
+    bundle: int            # columns per bundle
 
 
 @dataclass
@@ -84,7 +85,7 @@ def side_ends(pr: Profiles, cx, cy, th, hw, hh):
 
 def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, stride: int = 1,
                    slots_multiple: int = 1, bundle: int = 1, clear_corners: bool = True,
-                   zone_px: float = 8.0) -> Profiles:
+                   zone_px: float | None = None) -> Profiles:
     """Read 2K+1 pixels across every side of every rectangle, centred on the side line,
     every stride-th column (or row), stopping margin px short of the corners.
 
@@ -99,7 +100,7 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     edge point, for a caller that models the corners' fall-off sample by sample. Bundles
     (sides within a few degrees of their axis, whose windows barely run along the side) always
     stop margin px short; zone_px: how far from each end of a side (in columns) the bundles
-    are listed for the corners' fall-off (EndZone)."""
+    are listed for the corners' fall-off (EndZone; None: all of them)."""
     if bundle > 1:
         return _build_bundles(img, cx, cy, th, hw, hh, K, margin, bundle, zone_px)
     H, W = img.shape
@@ -169,10 +170,10 @@ def _side_lines(shape, cx, cy, th, hw, hh, K: int, margin: float):
     return col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy
 
 
-def _end_zone(lo, mid_t, cnt, nsum, nb: int, zone_px: float) -> EndZone:
+def _end_zone(lo, mid_t, cnt, nsum, nb: int, zone_px: float | None) -> EndZone:
     """The first and last E bundles of each side (all of them when a side has no more)."""
     m, G = nsum.shape
-    E = max(1, int(np.ceil(zone_px / nb)))
+    E = G if zone_px is None else max(1, int(np.ceil(zone_px / nb)))
     if 2 * E >= G:
         zb = np.broadcast_to(np.arange(G), (m, G))
     else:
@@ -185,10 +186,10 @@ def _end_zone(lo, mid_t, cnt, nsum, nb: int, zone_px: float) -> EndZone:
     zc = ((nb * zb)[:, :, None] + np.arange(nb)).reshape(m, -1)
     flat = zb + G * np.arange(m)[:, None]
     valid = (zc < cnt[:, None]).astype(np.float32)
-    return EndZone(flat, ((lo - mid_t)[:, None] + zc).astype(np.float32), valid, nsum.ravel()[flat])
+    return EndZone(flat, ((lo - mid_t)[:, None] + zc).astype(np.float32), valid, nsum.ravel()[flat], nb)
 
 
-def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone_px: float) -> Profiles:
+def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone_px: float | None) -> Profiles:
     H, W = img.shape
     f32, i32 = np.float32, np.int32
     col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh, K, margin)
