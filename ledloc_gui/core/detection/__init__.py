@@ -127,8 +127,7 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
             break
         s = p1.blur                        # a softer image than guessed: widen the windows
     ln1 = robust_line(pr1.tc, p1.r, p1.info * np.float32(1e4))    # 0.01 px nominal: the MAD sets k
-    ln1.a, ln1.b = pr1.a0 + ln1.a, pr1.b0 + ln1.b
-    r1, _, _ = rectangle(ln1, pr1.mid_t, pr1.col, th, n, errors=False)
+    r1, _, _ = _side_rectangle(ln1, pr1, th, n, errors=False)
     ok1 = r1["ok"] & np.isfinite(r1["x"]) & (r1["width"] > 2) & (r1["height"] > 2)
     gx = np.where(ok1, r1["x"], cx)
     gy = np.where(ok1, r1["y"], cy)

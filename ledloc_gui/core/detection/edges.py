@@ -270,7 +270,18 @@ class Matched:
     Bc: np.ndarray         # (m, P) or (m, 1) background at each profile (lighting; × columns in bundles)
     e0: np.ndarray         # (m, P) u of each window's middle sample (_sample_u)
     hc: np.ndarray         # (m, 1) step of u from sample to sample
-    plain: tuple | None = None   # bundles: (r, info) of pass 2 without any fall-off, once made
+    plain: tuple | None = None   # bundles: (r, info) of pass 2 without any fall-off (both solves share it)
+
+
+def _bundle_step(num_b, half, den, Ac, valid, nsum, kinfo, rscale):
+    """The matched-filter step and information of bundles (Ac: the chip level times the
+    columns' summed fall-off)."""
+    # masks as 0/1 factors: np.where costs six times a multiplication on float32 arrays
+    ok = (valid & (Ac > 0)).astype(np.float32)
+    Acd = Ac * ok + (1 - ok)               # 1 where there is no point: the quotient stays finite
+    r = (num_b - Ac * half) / (Acd * den) * rscale * ok
+    info = Ac * Ac * den * kinfo / np.maximum(nsum, 1) * ok
+    return r, info
 
 
 def matched(pr: Profiles, p1: Pass1) -> Matched:
@@ -314,7 +325,9 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
     noise = max(p1.noise, NOISE_FLOOR * median(p1.level_c - p1.level_b), 1e-6)
     kinfo = (h * h / (2 * np.pi * noise ** 2 * s * s)).astype(f32)[:, None]
     rscale = (f32(-s * SQRT2PI) * (dirq / h).astype(f32))[:, None]
-    return Matched(num - Bc * sphi, half, den, Ac, kinfo, rscale, Bc, e0, hc)
+    num_b = num - Bc * sphi
+    plain = None if pr.nsum is None else _bundle_step(num_b, half, den, Ac * pr.nsum, pr.valid, pr.nsum, kinfo, rscale)
+    return Matched(num_b, half, den, Ac, kinfo, rscale, Bc, e0, hc, plain)
 
 
 SLANT_EXACT_PX = 0.2   # profiles whose window runs further along the side get the fall-off per sample
@@ -349,24 +362,11 @@ def _slanted_corners(pr: Profiles, mf: Matched, s: float, j, tcs, hl, hg, s1p, a
 FALLOFF_REACH_SIGMA = 4.0   # the corners' fall-off is modelled this many edge σ from a side's end
 
 
-def _bundle_step(num_b, half, den, Ac, valid, nsum, kinfo, rscale):
-    """The matched-filter step and information of bundles (Ac: the chip level times the
-    columns' summed fall-off)."""
-    # masks as 0/1 factors: np.where costs six times a multiplication on float32 arrays
-    ok = (valid & (Ac > 0)).astype(np.float32)
-    Acd = Ac * ok + (1 - ok)               # 1 where there is no point: the quotient stays finite
-    r = (num_b - Ac * half) / (Acd * den) * rscale * ok
-    info = Ac * Ac * den * kinfo / np.maximum(nsum, 1) * ok
-    return r, info
-
-
 def _pass2_bundles(pr: Profiles, mf: Matched, s: float, hl, dmid, hg) -> Pass2:
     """pass2 for bundles: every bundle as if no fall-off, once per Matched; then the bundles
     near the sides' ends (pr.zone) again with the fall-off taken column by column."""
     f32 = np.float32
     z = pr.zone
-    if mf.plain is None:
-        mf.plain = _bundle_step(mf.num_b, mf.half, mf.den, mf.Ac * pr.nsum, pr.valid, pr.nsum, mf.kinfo, mf.rscale)
     zt = z.t if dmid is None else z.t - dmid.astype(f32)[:, None]
     d_end = hl.astype(f32)[:, None] - np.abs(zt) / hg.astype(f32)[:, None]
     # 1 − Φ: what the fall-off takes, evaluated only where it is more than 3e-5 (ndtr is slow)

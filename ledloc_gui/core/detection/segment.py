@@ -164,14 +164,15 @@ def _blobs(binary: np.ndarray):
     return cs
 
 
-def _bounding_boxes(contours):
+def _bounding_boxes(contours, lens: np.ndarray | None = None):
     """(x, y, w, h) int arrays of cv2.boundingRect for every contour, in a few array passes
     instead of a call per contour; contours of fewer than 3 points get an empty box."""
     n = len(contours)
     if not n:
         z = np.zeros(0, int)
         return z, z, z, z
-    lens = np.fromiter(map(len, contours), int, n)
+    if lens is None:
+        lens = np.fromiter(map(len, contours), int, n)
     pts = np.concatenate(contours)           # (points, 1, 2)
     starts = np.cumsum(lens) - lens
     lo = np.minimum.reduceat(pts, starts)[:, 0]
@@ -197,8 +198,8 @@ def _estimate_size(contours, shape) -> tuple[float, float] | None:
     H, W = shape
     if not len(contours):
         return None
-    x, y, w, h = _bounding_boxes(contours)
     lens = np.fromiter(map(len, contours), int, len(contours))
+    x, y, w, h = _bounding_boxes(contours, lens)
     keep = np.flatnonzero((lens >= 4) & (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (w * h >= 12))
     if not len(keep):
         return None
