@@ -273,6 +273,16 @@ def test_noise_is_measured_without_bias(noise):
     assert res.noise_sigma == pytest.approx(np.sqrt(noise ** 2 + 1 / 12), rel=0.02)    # + 8-bit rounding
 
 
+def test_the_fast_upper_tail_matches_scipy():
+    from ledloc_gui.core.detection.edges import upper_tail
+
+    x = np.linspace(-9, 9, 200001).astype(np.float32)
+    got = upper_tail(x)
+    assert got.dtype == np.float32 and got.shape == x.shape
+    assert np.abs(got - ndtr(-x.astype(np.float64))).max() < 5e-7
+    assert upper_tail(np.float32([0.0]))[0] == pytest.approx(0.5, abs=1e-7)
+
+
 @pytest.mark.parametrize("blur, angle", [(0.9, 0.3), (1.5, 2.0)])
 def test_corner_fall_off_of_bundles_equals_the_column_by_column_model(monkeypatch, blur, angle):
     # pass 2 models the fall-off only in the bundles near the ends of each side (EndZone);

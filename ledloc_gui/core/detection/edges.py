@@ -254,6 +254,25 @@ def _sample_u(e0: np.ndarray, hc: np.ndarray, K: int) -> np.ndarray:
     return hc[None] * i.reshape((-1,) + (1,) * hc.ndim) + e0[None]
 
 
+# Abramowitz & Stegun 7.1.26: erfc(z) = t·P(t)·exp(−z²), t = 1/(1 + p·z), z ≥ 0, within 1.5e-7
+_AS_P = np.float32(0.3275911)
+_AS_A = tuple(np.float32(v) for v in (0.254829592, -0.284496736, 1.421413741, -1.453152027, 1.061405429))
+
+
+def upper_tail(x: np.ndarray) -> np.ndarray:
+    """1 − Φ(x) of float32 x, to 3e-7: a quarter of scipy's ndtr time (13 ns a value), cheap
+    enough to take over whole arrays instead of picking the few values that matter."""
+    f32 = np.float32
+    z = np.abs(x) * f32(1 / np.sqrt(2))
+    t = f32(1) / (f32(1) + _AS_P * z)
+    p = _AS_A[4] * t
+    for a in _AS_A[3::-1]:
+        p += a
+        p *= t
+    y = f32(0.5) * p * np.exp(-z * z)
+    return y + (x < 0) * (f32(1) - f32(2) * y)
+
+
 GROUP = 4   # profiles pooled into one edge point: the line fit then handles a quarter of the points
 
 
@@ -369,10 +388,9 @@ def _pass2_bundles(pr: Profiles, mf: Matched, s: float, hl, dmid, hg) -> Pass2:
     z = pr.zone
     zt = z.t if dmid is None else z.t - dmid.astype(f32)[:, None]
     d_end = hl.astype(f32)[:, None] - np.abs(zt) / hg.astype(f32)[:, None]
-    # 1 − Φ: what the fall-off takes, evaluated only where it is more than 3e-5 (ndtr is slow)
-    near = (d_end < FALLOFF_REACH_SIGMA * s) & (z.valid > 0)
-    lack = np.zeros(d_end.shape, f32)
-    lack[near] = ndtr(d_end[near] * f32(-1.0 / s))
+    # 1 − Φ: what the fall-off takes (nothing on columns past the side's end, and below 3e-5
+    # beyond its reach: left out so that the far bundles match the plain step exactly)
+    lack = upper_tail(d_end * f32(1.0 / s)) * ((d_end < FALLOFF_REACH_SIGMA * s) * z.valid)
     gsum = z.nsum - _pool(lack.reshape(z.nsum.shape + (z.bundle,)))
     Az = mf.Ac * gsum if mf.Ac.shape[1] == 1 else mf.Ac.ravel()[z.flat] * gsum
 
@@ -416,7 +434,7 @@ def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass
     plain = near & ~slanted
     if plain.any():
         gc = np.ones(pr.tc.shape, f32)
-        gc[plain] = ndtr(d_end[plain] / s)
+        gc[plain] = 1 - upper_tail(d_end[plain] * f32(1.0 / s))
         Ac = Ac * gc
     num = mf.num_b - Ac * mf.half
     # pool: δ = Σ A·num' / Σ A²·den (the information-weighted mean of the profiles' δ)
