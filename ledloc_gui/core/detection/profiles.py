@@ -128,7 +128,7 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     st = np.where(col, 1, W).astype(i32)
     base = qi * sq[:, None] + (lo.astype(i32)[:, None] + i32(stride) * np.arange(P, dtype=i32)) * st[:, None]
     i = np.arange(2 * K + 1, dtype=i32)[:, None, None]
-    S = np.take(img.ravel(), base[None] + (dirq * sq).astype(i32)[None, :, None] * i, mode="clip")
+    S = np.take(img.ravel(), base[None] + (dirq * sq).astype(i32)[None, :, None] * i, mode="wrap")
     return Profiles(S, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K)
 
 
@@ -201,7 +201,7 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone
     P = G * nb
     # bundle g holds columns nb·g ... nb·g + nsum − 1 of its side: t is their mean
     g0 = f32(nb) * np.arange(G, dtype=f32)
-    nsum = np.clip(cnt.astype(f32)[:, None] - g0, 0, nb)
+    nsum = np.minimum(np.maximum(cnt.astype(f32)[:, None] - g0, 0), f32(nb))    # np.clip: 4 x the time
     valid = nsum > 0
     tc = ((lo - mid_t).astype(f32)[:, None] + g0 + f32(0.5) * (nsum - 1)) * valid
     a_int = np.floor(a0 + b0 * (lo - mid_t))
@@ -220,14 +220,13 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone
     kk, ii = np.arange(nb, dtype=ip), np.arange(2 * K + 1, dtype=ip)
     off = kk[:, None, None] * st + ii[None, :, None] * dq                          # (nb, L, m)
     flat = img.ravel()
-    x = np.take(flat, base[None, None] + off[..., None], mode="clip")
-    # 8-bit samples summed exactly in 16 bits (SIMD-fast), then one conversion
-    acc = x.sum(0, dtype=np.uint16 if x.dtype == np.uint8 else f32).astype(f32, copy=False)
-    # a side's last bundle may hold fewer columns: the samples past its side taken out again
-    jp = np.flatnonzero((nsum > 0) & (nsum < nb))
-    if len(jp):
-        past = kk[:, None, None] >= nsum.ravel()[jp]
-        xp = np.take(x.reshape(nb, x.shape[1], -1), jp, axis=2)
-        acc.reshape(acc.shape[0], -1)[:, jp] -= (xp * past).sum(0, dtype=f32)
+    # "wrap" is the cheapest bounds mode; a sample it wraps lies outside the frame, and smask
+    # leaves it out
+    x = np.take(flat, base[None, None] + off[..., None], mode="wrap")
+    # column k of a bundle counts where the bundle holds more than k columns (a side's last
+    # bundle may hold fewer): 0/1 factors, then the 8-bit samples summed exactly in 16 bits
+    # (SIMD-fast) and converted once
+    has = (nsum > np.arange(nb, dtype=f32)[:, None, None]).view(np.uint8)[:, None]
+    acc = (x * has).sum(0, dtype=np.uint16 if x.dtype == np.uint8 else f32).astype(f32, copy=False)
     return Profiles(acc, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K,
                     nsum=nsum, zone=_end_zone(lo, mid_t, cnt, nsum, nb, zone_px))
