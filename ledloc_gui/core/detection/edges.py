@@ -32,11 +32,12 @@ LATTICE_EXACT_HC = 0.78   # sample step over σ√2 above which (blur below ~0.8
 
 def _side_stats(vals: np.ndarray, w: np.ndarray, var: bool = False):
     """Weighted mean (and variance) over the (k, m, P) values of each side, and the weight.
-    In float64 and about the mean: 16-bit levels squared are beyond float32's 24 bits."""
+    In float32, which is exact here: 0/1 weights and integer samples sum to far below 2²⁴;
+    the variance is taken about the mean (16-bit squares summed raw would exceed 2²⁴)."""
     k = vals.shape[0] // w.shape[0]
-    v = vals.astype(np.float64)
+    v = vals.astype(np.float32)
     wsum = row_sum(w).sum(0) * k
-    wd = np.maximum(wsum, 1e-9)
+    wd = np.maximum(wsum, np.float32(1e-9))
     mean = row_sum(v * w).sum(0) / wd
     if not var:
         return mean, None, wsum

@@ -124,11 +124,12 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     valid = slot < cnt.astype(f32)[:, None]
     # sides whose window may leave the frame (rare): check them slot by slot
     smask = _frame_edges(valid, qi, a0, b0, lo, lo + stride * (cnt - 1), mid_t, cnt, dirq, qmax, K)
-    sq = np.where(col, W, 1).astype(i32)
-    st = np.where(col, 1, W).astype(i32)
-    base = qi * sq[:, None] + (lo.astype(i32)[:, None] + i32(stride) * np.arange(P, dtype=i32)) * st[:, None]
-    i = np.arange(2 * K + 1, dtype=i32)[:, None, None]
-    S = np.take(img.ravel(), base[None] + (dirq * sq).astype(i32)[None, :, None] * i, mode="wrap")
+    ip = np.intp               # np.take converts any other index type first, at a cost
+    sq = np.where(col, W, 1).astype(ip)
+    st = np.where(col, 1, W).astype(ip)
+    base = qi.astype(ip) * sq[:, None] + (lo.astype(ip)[:, None] + stride * np.arange(P, dtype=ip)) * st[:, None]
+    i = np.arange(2 * K + 1, dtype=ip)[:, None, None]
+    S = np.take(img.ravel(), base[None] + (dirq * sq).astype(ip)[None, :, None] * i, mode="wrap")
     return Profiles(S, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K)
 
 
@@ -210,7 +211,7 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone
     frac = qr - qf
     qi = qr.astype(i32) + (a_int - dirq * K).astype(i32)[:, None]          # sample 0 of each bundle
     smask = _frame_edges(valid, qi, a0, b0, lo, hi, mid_t, cnt, dirq, qmax, K)
-    ip = np.intp               # np.take converts any other index type first, at a cost
+    ip = np.intp
     sq = np.where(col, W, 1).astype(ip)
     st = np.where(col, 1, W).astype(ip)
     dq = dirq.astype(ip) * sq
