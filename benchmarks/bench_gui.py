@@ -4,7 +4,8 @@ and the worst stall of the GUI thread while detection, polling and a positioning
 Run:  QT_QPA_PLATFORM=offscreen python benchmarks/bench_gui.py [--seconds S]
 
 The frame rate is printed beside a baseline measured in the same run (the live view with
-the overlay and detection off). The stall probe is a 5 ms timer: any late tick is time the
+the overlay and detection off), the live detector's time per frame beside the same frame's
+time with nothing else running. The stall probe is a 5 ms timer: any late tick is time the
 event loop could not run.
 """
 
@@ -22,6 +23,7 @@ os.environ.setdefault("LEDLOC_DATA_DIR", tempfile.mkdtemp(prefix="ledloc-bench-d
 import numpy as np
 from PySide6 import QtCore, QtWidgets
 
+from ledloc_gui.core.detection import detect
 from ledloc_gui.core.settings import Settings
 from ledloc_gui.gui.main_window import MainWindow
 from ledloc_gui.hardware.devices import open_devices
@@ -88,6 +90,7 @@ def main() -> None:
     n0 = len(win.overlay.ids)
     probe.reset()
     det_count = [0]
+    det_seconds = []
     last = [None]
 
     def count_det():
@@ -95,6 +98,7 @@ def main() -> None:
         if r is not None and r.frame_index != last[0]:
             last[0] = r.frame_index
             det_count[0] += 1
+            det_seconds.append(r.seconds)
 
     dt_timer = QtCore.QTimer()
     dt_timer.timeout.connect(count_det)
@@ -112,14 +116,24 @@ def main() -> None:
         run_for(app, 0.2)
     run_for(app, 0.5)                 # the results reach the plots after the job
     gaps_job = np.array(probe.gaps)
+    frame, size = win.grabber.latest(), win.live_detector.chip_size_px
     win.close()
     collector.stop()
+    alone = []
+    for _ in range(20):                # the same frame with nothing else running
+        t = time.perf_counter()
+        detect(frame.image, size)
+        alone.append(time.perf_counter() - t)
 
     print("Live view, 1280 x 1024 simulated camera (fast mode), window 1400 x 900")
     print(f"{'condition':<36} {'shown fps':>10} {'camera fps':>11} {'vs baseline':>12}")
     print(f"{'overlay and detection off (baseline)':<36} {base_fps:10.1f} {base_cam:11.1f} {1.0:11.2f}x")
     print(f"{'overlay and detection on':<36} {fps:10.1f} {cam:11.1f} {fps / base_fps:11.2f}x")
-    print(f"live detection: {det_fps:.1f} results/s, {n0} chips per frame")
+    # wall time inside the live detector's thread: the camera, the GUI and the detector share the
+    # machine's cores and one interpreter, so this is several times the detector's time alone
+    each = f", {1000 * np.median(det_seconds):.1f} ms each (median)" if det_seconds else ""
+    each += f"; the same frame alone: {1000 * np.median(alone):.1f} ms"
+    print(f"live detection: {det_fps:.1f} results/s, {n0} chips per frame{each}")
     print(f"target: >= 30 frames/s shown with the overlay on -> {'met' if fps >= 30 else 'NOT met'}")
     print()
     print(f"GUI thread stalls (a {PROBE_MS} ms timer's lateness)")
