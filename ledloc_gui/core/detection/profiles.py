@@ -128,8 +128,14 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     sq = np.where(col, W, 1).astype(ip)
     st = np.where(col, 1, W).astype(ip)
     base = qi.astype(ip) * sq[:, None] + (lo.astype(ip)[:, None] + stride * np.arange(P, dtype=ip)) * st[:, None]
-    i = np.arange(2 * K + 1, dtype=ip)[:, None, None]
-    S = np.take(img.ravel(), base[None] + (dirq * sq).astype(ip)[None, :, None] * i, mode="wrap")
+    # one sample of every window at a time, so that the index array stays in cache (as in
+    # _build_bundles); samples outside the frame are left out by smask
+    S = np.empty((2 * K + 1,) + base.shape, img.dtype)
+    step = (dirq * sq).astype(ip)[:, None]
+    flat = img.ravel()
+    for i in range(2 * K + 1):
+        np.take(flat, base, mode="wrap", out=S[i])
+        base += step
     return Profiles(S, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K)
 
 
@@ -221,13 +227,18 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone
     kk, ii = np.arange(nb, dtype=ip), np.arange(2 * K + 1, dtype=ip)
     off = kk[:, None, None] * st + ii[None, :, None] * dq                          # (nb, L, m)
     flat = img.ravel()
-    # "wrap" is the cheapest bounds mode; a sample it wraps lies outside the frame, and smask
-    # leaves it out
-    x = np.take(flat, base[None, None] + off[..., None], mode="wrap")
     # column k of a bundle counts where the bundle holds more than k columns (a side's last
-    # bundle may hold fewer): 0/1 factors, then the 8-bit samples summed exactly in 16 bits
-    # (SIMD-fast) and converted once
-    has = (nsum > np.arange(nb, dtype=f32)[:, None, None]).view(np.uint8)[:, None]
-    acc = (x * has).sum(0, dtype=np.uint16 if x.dtype == np.uint8 else f32).astype(f32, copy=False)
+    # bundle may hold fewer): 0/1 factors
+    has = (nsum > np.arange(nb, dtype=f32)[:, None, None]).view(np.uint8)
+    # one column of every bundle at a time: its index array (a quarter of the 2 MB of all of
+    # them) stays in cache, which saves a seventh of the gather. "wrap" is the cheapest bounds
+    # mode; a sample it wraps lies outside the frame, and smask leaves it out. 8-bit samples are
+    # summed exactly in 16 bits (SIMD-fast) and converted once.
+    acc = np.zeros((2 * K + 1,) + nsum.shape, np.uint16 if img.dtype == np.uint8 else f32)
+    for k in range(nb):
+        xk = np.take(flat, base[None] + off[k][..., None], mode="wrap")
+        xk *= has[k]
+        acc += xk
+    acc = acc.astype(f32, copy=False)
     return Profiles(acc, tc, frac, valid, smask, dirq, col, h, a0, b0, mid_t, hl, ox, oy, K,
                     nsum=nsum, zone=_end_zone(lo, mid_t, cnt, nsum, nb, zone_px))
