@@ -55,6 +55,11 @@ def interleaved(fns, reps):
     return [(float(np.median(v)), float(np.min(v))) for v in ts]
 
 
+def ms(t) -> str:
+    """(median, min) seconds as "median/min" ms."""
+    return f"{t[0] * 1e3:6.2f}/{t[1] * 1e3:6.2f}"
+
+
 def stage_times(img, size, reps):
     """Median ms per frame of seeding, pass 1 and pass 2 inside detect(), timed by wrapping the
     stages' entry points in the detection package for the duration."""
@@ -121,10 +126,6 @@ def compare(other, cases, reps):
             diff = f"{len(a)} chips against {len(b)}"
         tb, to, tt = interleaved([lambda: baseline(img), lambda: other.detect(img, size),
                                   lambda: detect(img, size)], reps)
-
-        def ms(t):
-            return f"{t[0] * 1e3:6.2f}/{t[1] * 1e3:6.2f}"
-
         print(f"{name:<20} {ms(tb):>13} {ms(to):>13} {ms(tt):>13} "
               f"{(tt[0] - to[0]) * 1e3:+6.3f}/{(tt[1] - to[1]) * 1e3:+6.3f} {diff}")
 
@@ -162,9 +163,6 @@ def main(argv=None):
         tb, tf, tn, tr = interleaved([lambda: baseline(img), lambda: detect(img, size), lambda: detect(img),
                                       lambda: detect_near(img, centre, size, pitch_px=pitch,
                                                           blur_px=r.blur_px, gradient=r.gradient)], reps)
-        def ms(t):
-            return f"{t[0] * 1e3:6.2f}/{t[1] * 1e3:6.2f}"
-
         def ratio(t):
             return f"{t[0] / tb[0]:5.2f}/{t[1] / tb[1]:5.2f}"
 

@@ -98,6 +98,12 @@ def detect(image: np.ndarray, chip_size_px=None, roi=None, *, blur_px: float | N
     return res
 
 
+def _worst_alignment(theta) -> float:
+    """The smallest |cos| of any chip's sides to its nearest pixel axis: how much longer a
+    window along the pixel grid must be to reach as far along the sides' normals."""
+    return float(np.min(np.maximum(np.abs(np.cos(theta)), np.abs(np.sin(theta)))))
+
+
 def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
     n_all = len(seeds)
     res = DetectionResult.empty(gray.shape, chip_size_px=seeds.chip_size_px, warnings=list(seeds.warnings))
@@ -118,7 +124,7 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
     s = float(np.sqrt(blur_px ** 2 + 1 / 12)) if blur_px else 1.0
     fit_g = n >= 12 and gradient is None
     for attempt in range(2):
-        worst = float(np.min(np.maximum(np.abs(np.cos(th)), np.abs(np.sin(th)))))
+        worst = _worst_alignment(th)
         K1 = int(np.ceil((3.0 * s + SEED_ERROR_PX) / worst))
         pr1 = build_profiles(gray, cx, cy, th, hw, hh, K1, margin=3.0 * s + SEED_ERROR_PX,
                              stride=PASS1_STRIDE if worst > 0.9 else PASS1_STRIDE_SLANTED)
@@ -191,7 +197,7 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
     gx, gy, gt, ghw, ghh, ok1 = geom
     n = len(gx)
     for _ in range(max(iterations, 1)):
-        worst = float(np.min(np.maximum(np.abs(np.cos(gt)), np.abs(np.sin(gt)))))
+        worst = _worst_alignment(gt)
         # the first sample left out is (K + ½)·h from the edge at worst: 2.5 σ leaves < 0.1 % of
         # the information out (the window's asymmetry is in the model: edges._half_window)
         K2 = max(2, int(np.ceil(PASS2_REACH_SIGMA * p1.blur / worst - 0.5)))

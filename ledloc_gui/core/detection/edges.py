@@ -274,6 +274,12 @@ def upper_tail(x: np.ndarray) -> np.ndarray:
     return y + (x < 0) * (f32(1) - f32(2) * y)
 
 
+def falloff(d_end: np.ndarray, s: float) -> np.ndarray:
+    """The neighbouring side's blurred step at distance d_end (px, float32) inside a side's end:
+    the share of the chip's level left there, Φ(d_end / σ)."""
+    return 1 - upper_tail(d_end * np.float32(1.0 / s))
+
+
 GROUP = 4   # profiles pooled into one edge point: the line fit then handles a quarter of the points
 
 
@@ -365,7 +371,7 @@ def _slanted_corners(pr: Profiles, mf: Matched, s: float, j, tcs, hl, hg, s1p, a
     i = np.arange(L, dtype=f32)[:, None] - f32(K)
     dq = pr.frac[j][None] + pr.dirq[r].astype(f32)[None] * i          # sample q minus the line's q
     tau = tcs[j][None] / hg[r].astype(f32)[None] + dq * (pr.b0[r] * pr.h[r]).astype(f32)[None]
-    g = ndtr((hl[r].astype(f32)[None] - np.abs(tau)) / f32(s))
+    g = falloff(hl[r].astype(f32)[None] - np.abs(tau), s)
     phi = np.exp(-u * u)
     if pr.smask is not None:
         phi = phi * pr.smask[:, r, k]
@@ -435,7 +441,7 @@ def pass2(pr: Profiles, p1: Pass1, mf: Matched | None = None, ends=None) -> Pass
     plain = near & ~slanted
     if plain.any():
         gc = np.ones(pr.tc.shape, f32)
-        gc[plain] = 1 - upper_tail(d_end[plain] * f32(1.0 / s))
+        gc[plain] = falloff(d_end[plain], s)
         Ac = Ac * gc
     num = mf.num_b - Ac * mf.half
     # pool: δ = Σ A·num' / Σ A²·den (the information-weighted mean of the profiles' δ)

@@ -103,7 +103,7 @@ def build_profiles(img: np.ndarray, cx, cy, th, hw, hh, K: int, margin: float, s
     are listed for the corners' fall-off (EndZone; None: all of them)."""
     if bundle > 1:
         return _build_bundles(img, cx, cy, th, hw, hh, K, margin, bundle, zone_px)
-    H, W = img.shape
+    W = img.shape[1]
     f32, i32 = np.float32, np.int32
     col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh,
                                                                             K if clear_corners else 0, margin)
@@ -197,7 +197,7 @@ def _end_zone(lo, mid_t, cnt, nsum, nb: int, zone_px: float | None) -> EndZone:
 
 
 def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone_px: float | None) -> Profiles:
-    H, W = img.shape
+    W = img.shape[1]
     f32, i32 = np.float32, np.int32
     col, h, dirq, mid_t, a0, b0, reach, tmax, qmax, hl, ox, oy = _side_lines(img.shape, cx, cy, th, hw, hh, K, margin)
     lo = np.maximum(np.ceil(mid_t - reach), 0)
@@ -205,7 +205,6 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone
     cnt = np.maximum(hi - lo + 1, 0)
     m = len(h)
     G = -(-int(cnt.max()) // nb) if m else 0
-    P = G * nb
     # bundle g holds columns nb·g ... nb·g + nsum − 1 of its side: t is their mean
     g0 = f32(nb) * np.arange(G, dtype=f32)
     nsum = np.minimum(np.maximum(cnt.astype(f32)[:, None] - g0, 0), f32(nb))    # np.clip: 4 x the time
@@ -221,8 +220,7 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone
     sq = np.where(col, W, 1).astype(ip)
     st = np.where(col, 1, W).astype(ip)
     dq = dirq.astype(ip) * sq
-    # sample (column k, step i) of bundle g: base of g + k·(column step) + i·(profile step), laid
-    # out column-major so that the columns are summed as whole contiguous slices
+    # sample (column k, step i) of bundle g: base of g + k·(column step) + i·(profile step)
     base = qi.astype(ip) * sq[:, None] + (lo.astype(ip)[:, None] + nb * np.arange(G, dtype=ip)) * st[:, None]
     kk, ii = np.arange(nb, dtype=ip), np.arange(2 * K + 1, dtype=ip)
     off = kk[:, None, None] * st + ii[None, :, None] * dq                          # (nb, L, m)

@@ -193,13 +193,19 @@ def _areas(contours, lens: np.ndarray) -> np.ndarray:
     return np.abs(twice) / 2.0
 
 
-def _estimate_size(contours, shape) -> tuple[float, float] | None:
-    """Typical blob size (full-res px) from the biggest blobs clear of the border."""
+def _boxes(contours):
+    """(point counts, x, y, w, h) of every contour: what the blob filters read of them."""
+    lens = np.fromiter(map(len, contours), int, len(contours))
+    return (lens,) + _bounding_boxes(contours, lens)
+
+
+def _estimate_size(contours, shape, boxes=None) -> tuple[float, float] | None:
+    """Typical blob size (full-res px) from the biggest blobs clear of the border (boxes: their
+    _boxes, when already made)."""
     H, W = shape
     if not len(contours):
         return None
-    lens = np.fromiter(map(len, contours), int, len(contours))
-    x, y, w, h = _bounding_boxes(contours, lens)
+    lens, x, y, w, h = _boxes(contours) if boxes is None else boxes
     keep = np.flatnonzero((lens >= 4) & (x > 0) & (y > 0) & (x + w < W) & (y + h < H) & (w * h >= 12))
     if not len(keep):
         return None
@@ -220,7 +226,7 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     half = _half(gray8)
     Hh, Wh = half.shape
     otsu = _otsu(_hist(half))
-    known = None                          # (threshold, contours of half cut there), if made
+    known = None                          # (threshold, contours of half cut there, their boxes), if made
     if chip_size_px is None:
         t, mu0, mu1, spread = otsu
         if (mu1 - mu0) / max(spread, 0.5) < min_separation:
@@ -228,8 +234,9 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
         # cut where the chips will be cut below when the lighting needs no flattening (the
         # middle of the class levels), so that those contours serve both
         t = int(round(0.5 * (mu0 + mu1)))
-        known = t, _blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1])
-        est = _estimate_size(known[1], half.shape)
+        cs = _blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1])
+        known = t, cs, _boxes(cs)
+        est = _estimate_size(cs, half.shape, known[2])
         if est is None:
             return _no_seeds()
         chip_size_px = est
@@ -251,12 +258,13 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     if sep < min_separation:
         return seeds           # one grey level plus noise: no chips
     if known is not None and flat is half and known[0] == t:
-        cs = known[1]                     # the size estimate cut the same image at the same level
+        _, cs, boxes = known              # the size estimate cut the same image at the same level
     else:
         cs = _blobs(cv2.threshold(flat, t, 255, cv2.THRESH_BINARY)[1])
+        boxes = _boxes(cs)
     a0 = W * H / 4.0                      # expected blob area at half resolution
     side_min = 0.6 * min(W, H) / 2.0
-    x, y, w, h = _bounding_boxes(cs)
+    _, x, y, w, h = boxes
     big = w * h >= 0.1 * a0               # smaller: dust and noise
     border = (x <= 0) | (y <= 0) | (x + w >= Wh) | (y + h >= Hh)
     # a chip cut by the border still shows about its full extent along the border
@@ -274,7 +282,7 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     flags = np.where(inner, 0, PARTIAL) | np.where(touching, TOUCHING, 0)
     r, flags = r[~small], flags[~small]
     if unmatched and not (flags == 0).any():
-        est = _estimate_size(cs, half.shape)
+        est = _estimate_size(cs, half.shape, boxes)
         if est is not None and abs(est[0] * est[1] / (W * H) - 1) > 0.3:
             seeds.warnings.append(f"no chip of {W:g} x {H:g} px found; the blobs in the image measure "
                                   f"about {est[0]:.0f} x {est[1]:.0f} px (check the chip size)")
