@@ -5,8 +5,9 @@ Run:  QT_QPA_PLATFORM=offscreen python benchmarks/bench_gui.py [--seconds S]
 
 The frame rate is printed beside a baseline measured in the same run (the live view with
 the overlay and detection off), the live detector's time per frame beside the same frame's
-time with nothing else running. The stall probe is a 5 ms timer: any late tick is time the
-event loop could not run.
+time with nothing else running. While the table jogs, the overlay's chips are compared with
+the simulator's truth of the frame on screen, beside where they would be drawn unshifted.
+The stall probe is a 5 ms timer: any late tick is time the event loop could not run.
 """
 
 from __future__ import annotations
@@ -59,12 +60,63 @@ def run_for(app, seconds: float) -> None:
 
 
 def measure(app, win, seconds: float) -> tuple[float, float]:
-    f0, d0 = win.frames_shown, win._last_det
+    f0 = win.frames_shown
     g0 = win.grabber.frames
     t0 = time.perf_counter()
     run_for(app, seconds)
     dt = time.perf_counter() - t0
     return (win.frames_shown - f0) / dt, (win.grabber.frames - g0) / dt
+
+
+def jog_alignment(app, win, speed_mm_s: float, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    """While the table jogs: how far the overlay's chips are drawn from where the frame on screen
+    shows them (the simulator's truth of both frames, chips matched by id), px, per view update;
+    with the overlay's shift and without it."""
+    frames: dict[int, object] = {}
+    grab, source = win.grabber.latest, win.live_detector.source
+
+    def keep(f):
+        if f is not None:
+            frames[f.index] = f
+            for k in [k for k in frames if k < f.index - 200]:
+                del frames[k]
+        return f
+
+    win.grabber.latest = lambda: keep(grab())
+    win.live_detector.source = lambda: keep(source())
+    shifted, plain = [], []
+
+    def probe():
+        res, r = win.overlay.result, win.live_detector.latest()
+        shown, det = frames.get(win._last_index), frames.get(win._last_det)
+        if res is None or r is None or r.result is not res or shown is None or det is None:
+            return
+        a = {c["id"]: (c["x"], c["y"]) for c in det.meta["truth"]["chips"]}
+        b = {c["id"]: (c["x"], c["y"]) for c in shown.meta["truth"]["chips"]}
+        ids = [i for i in a if i in b]
+        if len(ids) < 10:
+            return
+        pa, pb = np.array([a[i] for i in ids]), np.array([b[i] for i in ids])
+        # the detections of those chips: nearest to their truth in the detected frame
+        d = np.hypot(res.x[None] - pa[:, :1], res.y[None] - pa[:, 1:])
+        k = d.argmin(1)
+        ok = d[np.arange(len(ids)), k] < 2.0
+        xy = np.column_stack([res.x[k], res.y[k]])[ok]
+        shifted.append(np.median(np.hypot(*(xy + win.overlay.offset - pb[ok]).T)))
+        plain.append(np.median(np.hypot(*(xy - pb[ok]).T)))
+
+    t = QtCore.QTimer()
+    t.timeout.connect(probe)
+    win.stage_panel.speed_spin.setValue(speed_mm_s)
+    run_for(app, 0.5)
+    t.start(7)
+    win.stage_panel.jog_continuous(1, 1)
+    run_for(app, seconds)
+    win.stage.controller.jog_cancel()
+    run_for(app, 1.0)                  # the table stops: the errors of the last frames count too
+    t.stop()
+    win.grabber.latest, win.live_detector.source = grab, source
+    return np.array(shifted), np.array(plain)
 
 
 def main() -> None:
@@ -107,6 +159,8 @@ def main() -> None:
     det_fps = det_count[0] / args.seconds
     gaps_live = np.array(probe.gaps)
 
+    jog = {v: jog_alignment(app, win, v, 2.5) for v in (2.0, 10.0)}
+
     win.errors_dock.raise_()          # the plots' first paint is a one-off cost, not a stall of the run
     run_for(app, 0.5)
     probe.reset()
@@ -135,6 +189,14 @@ def main() -> None:
     each += f"; the same frame alone: {1000 * np.median(alone):.1f} ms"
     print(f"live detection: {det_fps:.1f} results/s, {n0} chips per frame{each}")
     print(f"target: >= 30 frames/s shown with the overlay on -> {'met' if fps >= 30 else 'NOT met'}")
+    print()
+    scale = win.devices.station.camera.scale_um_per_px
+    print(f"Overlay while jogging (diagonal, {scale:g} µm/px): how far the chips are drawn from where the")
+    print("frame on screen shows them, median over the chips, per view update (px)")
+    print(f"{'jog speed':<12} {'updates':>8} {'median':>8} {'95th':>7} {'worst':>7}   {'unshifted median':>16} {'95th':>7}")
+    for v, (sh, pl) in jog.items():
+        print(f"{v:6.1f} mm/s {len(sh):8d} {np.median(sh):8.2f} {np.percentile(sh, 95):7.2f} {sh.max():7.2f}   "
+              f"{np.median(pl):16.2f} {np.percentile(pl, 95):7.2f}")
     print()
     print(f"GUI thread stalls (a {PROBE_MS} ms timer's lateness)")
     print(f"{'while':<44} {'median ms':>10} {'99th ms':>8} {'worst ms':>9}")

@@ -8,7 +8,7 @@ from PySide6 import QtCore, QtWidgets
 from .. import __version__
 from ..core.settings import Settings
 from ..hardware.acquisition import FrameGrabber
-from ..core.station.live import LiveDetector
+from ..core.station.live import LiveDetector, OverlayPlacement
 from ..hardware.devices import Devices, open_devices
 from ..hardware.sim.camera import SimCamera
 from ..station_setup import build_station
@@ -88,6 +88,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.devices = devices
         w, h = devices.camera.sensor_size
         self.live.set_localization_point((w - 1) / 2, (h - 1) / 2)
+        self.overlay.set_image_size(w, h)
         self.live.set_scale(devices.station.camera.scale_um_per_px if devices.station is not None else None)
         self.errors.set_field((w, h))      # laid out now, not in the middle of the first run's results
         if not reuse_stage:
@@ -111,6 +112,8 @@ class MainWindow(QtWidgets.QMainWindow):
         self.live_detector.set_enabled(self.overlay_action.isChecked())
         self.live_detector.start()
         self._last_det = -1
+        self._det_at = self._shown_at = None    # host times of the overlay's frame and the one shown
+        self._placement: OverlayPlacement | None = None
         self.update_station_status()
         self._last_index = -1
         self._timer.start(VIEW_INTERVAL_MS)
@@ -245,14 +248,31 @@ class MainWindow(QtWidgets.QMainWindow):
         f = self.grabber.latest()
         if f is not None and f.index != self._last_index and f.offset == (0, 0):
             self._last_index = f.index
+            self._shown_at = f.host_time_s
             self.live.show_frame(f.image)
             self.frames_shown += 1
         r = self.live_detector.latest() if self.live_detector is not None else None
         if r is not None and r.frame_index != self._last_det and self.overlay.visible:
             self._last_det = r.frame_index
-            self.overlay.show(r.result)
+            live = self.station is not None and getattr(self.devices.camera, "sees_table", True)
+            self._placement = OverlayPlacement(self.stage.controller.track.at, self.station.pixel_to_table) \
+                if live else None
+            carry = self._shift(self._det_at, r.frame_host_time_s)
+            self._det_at = r.frame_host_time_s
+            self.overlay.show(r.result, carry)
             self.detect_label.setText(f"detection {1000 * r.seconds:.1f} ms, {len(r.result)} chips")
             self._refresh_inspection()
+        # the overlay's frame and the one shown may have been taken at different table positions
+        self.overlay.set_offset(*self._shift(self._det_at, self._shown_at))
+
+    def _shift(self, t_from, t_to) -> tuple[float, float]:
+        """Where the chips of the frame of time t_from lie in the frame of t_to (px; 0 if unknown)."""
+        d = None if self._placement is None else self._placement.shift_px(t_from, t_to)
+        return (0.0, 0.0) if d is None else (float(d[0]), float(d[1]))
+
+    def overlay_table_position(self):
+        """Where the table was (µm) for the frame the overlay was measured on, or None."""
+        return None if self._placement is None else self._placement.table_at(self._det_at)
 
     def _refresh_inspection(self, force: bool = False) -> None:
         """The chip table follows the overlay, at most a few times a second and only when shown."""
@@ -265,9 +285,11 @@ class MainWindow(QtWidgets.QMainWindow):
         if res is None:
             return
         table = None
-        if self.station is not None and self.stage.last_status is not None:
-            st = self.stage.last_status
-            table = np.array([st.x_um, st.y_um]) + self.station.pixel_to_table(res.centres - self.station.ctx.point)
+        at = self.overlay_table_position()
+        if at is None and self.stage.last_status is not None:
+            at = np.array([self.stage.last_status.x_um, self.stage.last_status.y_um])
+        if self.station is not None and at is not None:
+            table = at + self.station.pixel_to_table(res.centres - self.station.ctx.point)
         self.inspection.show_chips(res, self.overlay.ids, table, self.overlay.selected)
 
     def _chip_chosen_in_table(self, k: int) -> None:
@@ -283,15 +305,15 @@ class MainWindow(QtWidgets.QMainWindow):
         k = self.overlay.select_at(x, y)
         self.inspection.select_index(k)
         if double and k is not None:
-            c = self.overlay.selected_chip()
-            self.actions_.centre_at(c["x"], c["y"])
+            self.centre_selected()
 
     def centre_selected(self) -> None:
         c = self.overlay.selected_chip()
         if c is None:
             self.report("Select a chip first (click it in the live view).")
             return
-        self.actions_.centre_at(c["x"], c["y"])
+        # from the table position of the frame the chip was measured on, not where it is now
+        self.actions_.centre_at(c["x"], c["y"], self.overlay_table_position())
 
     def stop_all(self) -> None:
         """STOP: halt the table at once and cancel whatever job is running."""

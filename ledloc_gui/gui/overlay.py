@@ -109,23 +109,49 @@ class ChipOverlay:
         self.centres = pg.ScatterPlotItem(size=5, pen=None, brush=pg.mkBrush(COLOURS["ok"]), symbol="+")
         self.labels = ChipLabels()
         self.info = pg.TextItem(color="#ffffff", fill=pg.mkBrush(0, 0, 0, 170), anchor=(0, 0))
-        for it in (*self.curves.values(), self.centres, self.labels, self.info):
-            view.addItem(it)
-            it.setZValue(10)
+        # the chips are drawn inside the image only: shifted with a moving table, those that
+        # left the view would otherwise hang in the dark around it
+        self.clip = QtWidgets.QGraphicsRectItem()
+        self.clip.setPen(QtGui.QPen(QtCore.Qt.PenStyle.NoPen))
+        self.clip.setZValue(10)
+        view.addItem(self.clip)
+        for it in (*self.curves.values(), self.centres, self.labels):
+            it.setParentItem(self.clip)
+        view.addItem(self.info)
+        self.info.setZValue(10)
         self.result: DetectionResult | None = None
         self.ids = np.zeros(0, int)          # ids[k] = chip id of detection k
         self.selected: int | None = None     # index into the current result
         self.visible = True
+        # where the result's chips are in the frame shown, relative to where they were measured
+        # (the table moved in between): the items are drawn shifted by it, clicks shifted back
+        self.offset = np.zeros(2)
 
     def set_visible(self, on: bool) -> None:
         self.visible = on
-        for it in (*self.curves.values(), self.centres, self.labels, self.info):
-            it.setVisible(on)
+        self.clip.setVisible(on)
+        self.info.setVisible(on)
 
-    def show(self, res: DetectionResult) -> None:
+    def set_image_size(self, width: int, height: int) -> None:
+        """The image's extent in px, outside which no chip is drawn."""
+        self.clip.setRect(-0.5, -0.5, width, height)
+        self.clip.setFlag(QtWidgets.QGraphicsItem.GraphicsItemFlag.ItemClipsChildrenToShape)
+
+    def set_offset(self, dx: float, dy: float) -> None:
+        """Draw the chips shifted by (dx, dy) px: where they are in the frame on screen."""
+        if dx == self.offset[0] and dy == self.offset[1]:
+            return
+        self.offset = np.array([dx, dy], float)
+        for it in (*self.curves.values(), self.centres, self.labels):
+            it.setPos(dx, dy)
+        self._place_info()
+
+    def show(self, res: DetectionResult, carry=(0.0, 0.0)) -> None:
+        """A new result; carry (px) takes the previous result's coordinates to this one's (the
+        table moved between their frames), so that the selection stays on its chip."""
         prev = None
         if self.result is not None and self.selected is not None and self.selected < len(self.result):
-            prev = (self.result.x[self.selected], self.result.y[self.selected])
+            prev = (self.result.x[self.selected] + carry[0], self.result.y[self.selected] + carry[1])
         self.result = res
         order = reading_order(res)
         self.ids = np.empty(len(res), int)
@@ -151,7 +177,8 @@ class ChipOverlay:
         return k if d[k] <= lim else None
 
     def select_at(self, x: float, y: float) -> int | None:
-        self.selected = self.nearest(x, y)
+        """Select the chip drawn at (x, y) of the frame on screen."""
+        self.selected = self.nearest(x - self.offset[0], y - self.offset[1])
         self._show_selection()
         return self.selected
 
@@ -173,4 +200,9 @@ class ChipOverlay:
         flags = ", ".join(c["flags"]) or "no flags"
         self.info.setText(f"chip {c['id']}\nx {c['x']:.3f} px, y {c['y']:.3f} px\nangle {c['angle_deg']:.3f}°\n"
                           f"{c['width']:.2f} × {c['height']:.2f} px\n{flags}")
-        self.info.setPos(c["x"] + c["width"] / 2 + 6, c["y"] - c["height"] / 2)
+        self._place_info()
+
+    def _place_info(self) -> None:
+        c = self.selected_chip()
+        if c is not None:
+            self.info.setPos(c["x"] + c["width"] / 2 + 6 + self.offset[0], c["y"] - c["height"] / 2 + self.offset[1])

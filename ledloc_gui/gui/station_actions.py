@@ -83,11 +83,13 @@ class StationActions(QtCore.QObject):
         return self.job.join(timeout_s)
 
     # ---- actions --------------------------------------------------------------------------------
-    def centre_at(self, x: float, y: float) -> bool:
-        """Centre the chip at image pixel (x, y): coarse move plus fine positioning."""
+    def centre_at(self, x: float, y: float, origin_um=None) -> bool:
+        """Centre the chip at image pixel (x, y) of a frame taken with the table at origin_um
+        (default: where it is now): coarse move plus fine positioning."""
         st = self.w.station
         uv = np.array([x, y]) - st.ctx.point
-        return self._start("Centring", lambda progress, cancel: st.positioner().centre(uv, "selected", cancel),
+        return self._start("Centring", lambda progress, cancel: st.positioner().centre(uv, "selected", cancel,
+                                                                                        origin_um=origin_um),
                            self._centred)
 
     def _centred(self, r) -> None:

@@ -55,6 +55,8 @@ class FrameGrabber:
                     if not self._running.is_set():
                         continue
                     f = self.camera.grab()
+                    if getattr(f, "host_time_s", None) is None:   # arrival: latency about constant
+                        f.host_time_s = time.monotonic()
             except DeviceError as exc:
                 # keep the last good frame on screen; say what went wrong; try again shortly
                 self.error = str(exc)

@@ -17,7 +17,10 @@ class Frame:
     ``timestamp`` is seconds on the camera's clock; ``offset`` is the sensor pixel of
     ``image[0, 0]`` (non-zero when the camera delivers a region of interest), so a pixel
     (x, y) of the image is (x + offset[0], y + offset[1]) on the sensor; ``meta`` may
-    carry device extras (the simulator puts its truth there).
+    carry device extras (the simulator puts its truth there). ``host_time_s`` is when the frame
+    was exposed on the host's ``time.monotonic()`` clock, the clock the stage's position
+    readouts are stamped on (so it tells where the table was for this frame): a camera that
+    knows it sets it, otherwise the grabber stamps the frame's arrival.
     """
 
     image: np.ndarray
@@ -27,6 +30,7 @@ class Frame:
     index: int = 0
     meta: dict[str, Any] = field(default_factory=dict)
     offset: tuple[int, int] = (0, 0)
+    host_time_s: float | None = None
 
     @property
     def width(self) -> int:
@@ -42,6 +46,9 @@ class Camera(abc.ABC):
 
     #: name shown to people (plugin name plus device)
     name: str = "camera"
+    #: its frames show the table as it is when they are taken (recorded images do not move
+    #: when the table does)
+    sees_table: bool = True
 
     @abc.abstractmethod
     def open(self) -> None: ...

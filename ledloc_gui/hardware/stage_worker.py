@@ -10,12 +10,15 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from typing import Any, Callable
 
 from .errors import DeviceError
-from .stage import Stage, StageStatus
+from .position_track import PositionTrack
+from .stage import Stage, StageState, StageStatus
 
 POLL_INTERVAL_S = 0.1   # 10 Hz readout
+_MOVING = {StageState.MOVING, StageState.JOG, StageState.HOMING, StageState.HOLD}
 
 
 class StageController:
@@ -34,6 +37,7 @@ class StageController:
         self._worker = threading.Thread(target=self._work, name="stage-worker", daemon=True)
         self._poller = threading.Thread(target=self._poll, name="stage-poller", daemon=True)
         self.last_status: StageStatus | None = None
+        self.track = PositionTrack()   # the readouts with their times: where was the table when?
         self.last_error: str | None = None
         self._started = False
 
@@ -84,11 +88,13 @@ class StageController:
     def stop_now(self) -> None:
         """Halt the table at once and forget every queued command."""
         self._drop_queued()
+        self.track.stopping(time.monotonic())
         self._direct("stop", self.stage.stop)
 
     def jog_cancel(self) -> None:
         """End a jog now (a held key was released)."""
         self._drop_queued()
+        self.track.stopping(time.monotonic())
         self._direct("jog cancel", self.stage.jog_cancel)
 
     def _direct(self, what: str, fn: Callable[[], Any]) -> None:
@@ -125,7 +131,10 @@ class StageController:
     def _poll(self) -> None:
         while not self._stop.is_set():
             try:
+                t0 = time.monotonic()
                 st = self.stage.status()
+                # the reply describes some moment of the round trip: its middle
+                self.track.add(0.5 * (t0 + time.monotonic()), st.x_um, st.y_um, st.state in _MOVING)
                 self.last_status = st
                 self.on_status(st)
             except Exception as exc:  # keep polling: a transient fault must not end the readout

@@ -8,6 +8,8 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+import numpy as np
+
 from ..detection import DetectionResult, detect
 
 
@@ -16,6 +18,7 @@ class LiveResult:
     frame_index: int
     result: DetectionResult
     seconds: float          # detection time of this frame
+    frame_host_time_s: float | None = None   # the frame's Frame.host_time_s: where the table was
 
 
 class LiveDetector:
@@ -65,7 +68,7 @@ class LiveDetector:
                 self.error = f"{type(exc).__name__}: {exc}"
                 continue
             with self._lock:
-                self._latest = LiveResult(f.index, res, time.perf_counter() - t0)
+                self._latest = LiveResult(f.index, res, time.perf_counter() - t0, getattr(f, "host_time_s", None))
             wait = self._next - time.perf_counter()
             if wait > 0:
                 self._stop.wait(wait)
@@ -80,3 +83,32 @@ class LiveDetector:
             self._thread.join(timeout)
             return not self._thread.is_alive()
         return True
+
+
+class OverlayPlacement:
+    """Where a result measured on one frame lies in another frame, when the table moved
+    between them (jogging: the overlay is a few hundred ms older than the frame on screen).
+
+    table_at(t): the table position (µm) at host time t, or None where unknown (a
+    PositionTrack's at). pixel_to_table: the station's map of pixel offsets from the
+    localization point to table displacements (the calibration, or the nominal scale)."""
+
+    STEP_PX = 50.0    # the map's local linear part is taken over ±this around the localization point
+
+    def __init__(self, table_at: Callable[[float | None], Any], pixel_to_table: Callable[[Any], Any]):
+        self.table_at = table_at
+        self.pixel_to_table = pixel_to_table
+        h = self.STEP_PX
+        probe = pixel_to_table(np.array([[h, 0.0], [-h, 0.0], [0.0, h], [0.0, -h]]))
+        jac = np.column_stack([probe[0] - probe[1], probe[2] - probe[3]]) / (2 * h)   # µm per px
+        self._px_per_um = np.linalg.inv(jac) if abs(np.linalg.det(jac)) > 1e-12 else None
+
+    def shift_px(self, t_from: float | None, t_to: float | None) -> np.ndarray | None:
+        """How far (px) a chip seen in the frame of time t_from lies in the frame of t_to; None
+        when the table's positions at those times are unknown."""
+        a, b = self.table_at(t_from), self.table_at(t_to)
+        if a is None or b is None or self._px_per_um is None:
+            return None
+        # a chip needing w to be centred needs w − Δ after the table moved by Δ: its pixel offset
+        # falls by the map's inverse of Δ
+        return -(self._px_per_um @ (np.asarray(b, float) - np.asarray(a, float)))

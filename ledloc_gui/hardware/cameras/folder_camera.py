@@ -48,6 +48,7 @@ class FolderCamera(Camera):
     """Replays a folder of PNG/TIFF/BMP frames, or shows one image, as a camera."""
 
     DEVICES_NOTE = "any folder of PNG, TIFF or BMP frames, or one image (option path)"
+    sees_table = False        # recorded: the live table's moves do not move these frames
     OPTIONS = (
         Option("path", "str", "", "folder of frames, or one image file"),
         Option("rate", "float", 10.0, "frames per second to replay at (0: as fast as they are read)"),

@@ -76,6 +76,7 @@ class OpenCVCamera(Camera):
         self.exposure_ms, self.gain = float(exposure_ms or 0), float(gain or 0)
         self.grey, self.loop, self.timeout_s = as_bool(grey), as_bool(loop), float(timeout_s)
         self.is_file = isinstance(self.source, str) and "://" not in self.source
+        self.sees_table = not self.is_file     # a video file does not move with the table
         self.name = f"OpenCV {'camera ' + str(self.source) if isinstance(self.source, int) else self.source}"
         self._cap: cv2.VideoCapture | None = None
         self._cap_lock = threading.Lock()          # VideoCapture is not safe across threads
@@ -238,11 +239,12 @@ class OpenCVCamera(Camera):
         pos_ms = float(cap.get(cv2.CAP_PROP_POS_MSEC)) if self.is_file else None
         fps = self.fps or self._file_fps or float(cap.get(cv2.CAP_PROP_FPS) or 0) or 30.0
         exp = self.exposure_ms or 1000.0 / fps      # unknown exposure: at most one frame period
+        t = time.monotonic()              # read off the device: as near its exposure as we learn
         with self._cond:
             self._count += 1
-            self._latest = Frame(img, time.monotonic(), exp, self.gain or 1.0, self._count,
+            self._latest = Frame(img, t, exp, self.gain or 1.0, self._count,
                                  {"source": str(self.source), "pos_ms": pos_ms,
-                                  "exposure_known": bool(self.exposure_ms)})
+                                  "exposure_known": bool(self.exposure_ms)}, host_time_s=t)
             self._size = (img.shape[1], img.shape[0])
             self._error = None
             self._cond.notify_all()

@@ -6,6 +6,7 @@ from typing import Any
 
 from ..camera import Camera, Frame
 from ..errors import CameraError
+from .clock import RealClock
 from .station import MODES, SimStation, shared_station
 
 
@@ -65,7 +66,9 @@ class SimCamera(Camera):
         self._next_t = slot + period
         self._index += 1
         x0, y0 = truth["roi"][:2]
-        return Frame(img, truth["time_s"], p.exposure_ms, p.gain, self._index, {"truth": truth}, (x0, y0))
+        # on wall time the exposure's moment is known exactly; on a virtual clock it is no host time
+        host_t = truth["time_s"] if isinstance(clock, RealClock) else None
+        return Frame(img, truth["time_s"], p.exposure_ms, p.gain, self._index, {"truth": truth}, (x0, y0), host_t)
 
     def settings(self) -> dict[str, Any]:
         p = self.station.camera
