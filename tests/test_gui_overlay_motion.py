@@ -77,6 +77,11 @@ def test_an_older_overlay_is_drawn_where_its_chips_are_in_the_frame_shown(window
     truth_b = np.array([where_b[ids[k]] for k in both])
     err = np.hypot(*(drawn - truth_b).T)
     assert err.max() < tolerance_px(window)
+    # the ids of chips that the move took out of the image are not drawn, the others are
+    h, w = b.image.shape
+    p = res.centres + window.overlay.offset
+    in_view = (p[:, 0] >= -0.5) & (p[:, 0] <= w - 0.5) & (p[:, 1] >= -0.5) & (p[:, 1] <= h - 0.5)
+    assert not in_view.all() and np.array_equal(window.overlay.labels.inside(), in_view)
     # and the outlines move with it (drawn unshifted they would be off by the whole move)
     assert np.hypot(*window.overlay.offset) > 40
     assert np.allclose([window.overlay.curves["ok"].pos().x(), window.overlay.curves["ok"].pos().y()],

@@ -59,6 +59,7 @@ class ChipLabels(QtWidgets.QGraphicsObject):
         self.font.setPointSize(8)
         self._picture: QtGui.QPicture | None = None
         self._key: tuple | None = None
+        self.bounds: tuple[float, float, float, float] | None = None   # (x0, y0, x1, y1) of the image
         self.recorded = 0                 # how many times the labels were laid out, and painted
         self.painted = 0
 
@@ -82,12 +83,22 @@ class ChipLabels(QtWidgets.QGraphicsObject):
         q.setFont(self.font)
         q.setPen(QtGui.QColor("#ffffff"))
         m = np.array([[tr.m11(), tr.m12()], [tr.m21(), tr.m22()]])
+        keep = self.inside()
         xy = self._pts @ m + np.array([tr.dx() + 4, tr.dy() - 4])
-        for (x, y), t in zip(xy.tolist(), self._text):
+        for (x, y), t in zip(xy[keep].tolist(), [t for t, k in zip(self._text, keep) if k]):
             q.drawText(QtCore.QPointF(x, y), t)
         q.end()
         self.recorded += 1
         return pic
+
+    def inside(self) -> np.ndarray:
+        """Which labels are drawn: those of chips whose centre, as shifted, is in the image (the
+        ids of chips that moved out of it are left out)."""
+        if self.bounds is None:
+            return np.ones(len(self._pts), bool)
+        x0, y0, x1, y1 = self.bounds
+        p = self._pts + np.array([self.pos().x(), self.pos().y()])
+        return (p[:, 0] >= x0) & (p[:, 0] <= x1) & (p[:, 1] >= y0) & (p[:, 1] <= y1)
 
     def paint(self, p: QtGui.QPainter, *args) -> None:
         if not self._text:
@@ -115,10 +126,11 @@ class ChipOverlay:
         self.clip.setPen(QtGui.QPen(QtCore.Qt.PenStyle.NoPen))
         self.clip.setZValue(10)
         view.addItem(self.clip)
-        for it in (*self.curves.values(), self.centres, self.labels):
+        for it in (*self.curves.values(), self.centres):
             it.setParentItem(self.clip)
-        view.addItem(self.info)
-        self.info.setZValue(10)
+        for it in (self.labels, self.info):      # an id may run past the image's edge
+            view.addItem(it)
+            it.setZValue(10)
         self.result: DetectionResult | None = None
         self.ids = np.zeros(0, int)          # ids[k] = chip id of detection k
         self.selected: int | None = None     # index into the current result
@@ -129,12 +141,13 @@ class ChipOverlay:
 
     def set_visible(self, on: bool) -> None:
         self.visible = on
-        self.clip.setVisible(on)
-        self.info.setVisible(on)
+        for it in (self.clip, self.labels, self.info):
+            it.setVisible(on)
 
     def set_image_size(self, width: int, height: int) -> None:
         """The image's extent in px, outside which no chip is drawn."""
         self.clip.setRect(-0.5, -0.5, width, height)
+        self.labels.bounds = (-0.5, -0.5, width - 0.5, height - 0.5)
         self.clip.setFlag(QtWidgets.QGraphicsItem.GraphicsItemFlag.ItemClipsChildrenToShape)
 
     def set_offset(self, dx: float, dy: float) -> None:
