@@ -66,3 +66,17 @@ def test_errors_reach_the_callback_in_plain_words(ctl):
     ctl.jog(100, 0, 1000)
     assert wait_for(lambda: ctl.errors)
     assert "alarm" in ctl.errors[0].lower()
+
+
+def test_hold_stops_a_running_move_at_once_and_resume_finishes_it(ctl):
+    ctl.move_to(150_000, 160_000, speed_um_s=2_000)   # 5 s
+    assert wait_for(lambda: ctl.stage.status().state.value == "moving")
+    ctl.call("hold", "feed_hold")                     # not queued behind the move
+    assert wait_for(lambda: ctl.stage.status().state.value == "hold", timeout=1.0)
+    y0 = ctl.stage.position()[1]
+    threading.Event().wait(0.3)
+    assert ctl.stage.position()[1] == pytest.approx(y0) and y0 < 155_000
+    ctl.call("resume", "resume")
+    assert wait_for(lambda: ctl.stage.position()[1] > y0 + 100)
+    ctl.stop_now()
+    assert ctl.errors == []

@@ -67,13 +67,19 @@ class StageController:
     def unlock(self) -> None:
         self.submit("unlock", self.stage.unlock)
 
+    REAL_TIME = ("feed_hold", "resume")   # the controller acts on these at once, mid-move
+
     def call(self, what: str, name: str) -> None:
-        """Queue an optional stage method (hold, resume, reset) if the stage has it."""
+        """An optional stage method (hold, resume, reset) if the stage has it: hold and resume
+        go at once (queued behind a move they would arrive after it), the others in turn."""
         fn = getattr(self.stage, name, None)
         if fn is None:
             self.on_error(f"This stage cannot {what}.")
             return
-        self.submit(what, fn)
+        if name in self.REAL_TIME:
+            self._direct(what, fn)
+        else:
+            self.submit(what, fn)
 
     # ---- immediate ------------------------------------------------------------------------
     def _drop_queued(self) -> None:
