@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from PySide6 import QtCore
+from PySide6 import QtCore, QtWidgets
 
 from ledloc_gui.core.settings import Settings
 from ledloc_gui.gui.main_window import MainWindow
@@ -65,6 +65,50 @@ def test_a_held_arrow_key_jogs_and_its_release_stops(window, qtbot):
     qtbot.wait(200)
     assert table_xy(window)[0] == stopped, "the table stays where it stopped"
     assert x0 + 200 < stopped < x0 + 100_000
+
+
+def start_held_jog(window, qtbot, key=Key.Key_Right):
+    window.stage_panel.speed_spin.setValue(20.0)
+    window.live.setFocus()
+    x0, y0 = table_xy(window)
+    qtbot.keyPress(window.live, key)
+    qtbot.waitUntil(lambda: abs(table_xy(window)[0] - x0) + abs(table_xy(window)[1] - y0) > 200, timeout=3000)
+
+
+def test_a_held_jog_ends_on_release_even_after_the_focus_moved_to_a_field(window, qtbot):
+    start_held_jog(window, qtbot)
+    window.stage_panel.go_x.setFocus()          # a number field, where arrows are the field's
+    qtbot.keyRelease(window.stage_panel.go_x, Key.Key_Right)
+    qtbot.waitUntil(lambda: idle(window), timeout=3000)
+
+
+def test_a_held_jog_ends_when_the_window_loses_the_keyboard(window, qtbot):
+    start_held_jog(window, qtbot)
+    QtWidgets.QApplication.sendEvent(window, QtCore.QEvent(QtCore.QEvent.Type.WindowDeactivate))
+    qtbot.waitUntil(lambda: idle(window), timeout=3000)
+
+
+def test_a_second_arrow_takes_over_the_jog(window, qtbot):
+    start_held_jog(window, qtbot, Key.Key_Right)
+    qtbot.keyPress(window.live, Key.Key_Up)        # Right still held
+    qtbot.keyRelease(window.live, Key.Key_Right)
+    qtbot.wait(300)                                # the first jog has braked by now
+    x1, y1 = table_xy(window)
+    qtbot.waitUntil(lambda: table_xy(window)[1] < y1 - 200, timeout=3000)
+    assert table_xy(window)[0] == pytest.approx(x1), "only the second arrow's direction is jogged"
+    qtbot.keyRelease(window.live, Key.Key_Up)
+    qtbot.waitUntil(lambda: idle(window), timeout=3000)
+
+
+def test_arrow_keys_in_the_chip_table_move_through_it_not_the_machine(window, qtbot):
+    window.inspection_dock.show()
+    window.inspection_dock.raise_()
+    window.inspection.table.setFocus()
+    before = table_xy(window)
+    qtbot.keyPress(window.inspection.table, Key.Key_Down)
+    qtbot.wait(300)
+    qtbot.keyRelease(window.inspection.table, Key.Key_Down)
+    assert table_xy(window) == before and idle(window)
 
 
 def test_shift_arrow_makes_one_step(window, qtbot):

@@ -2,7 +2,10 @@
 
 Arrow keys jog continuously while held (auto-repeat is ignored, so holding a key sends
 one jog, not a stream); Shift+arrow makes one step of the panel's step size. Keys are
-left alone while a text or number field has the focus.
+left alone while a field that uses arrows (text, numbers, lists, tables) has the focus.
+A held jog ends on the key's release wherever the focus went meanwhile, when another
+arrow takes over, and when the window loses the keyboard (a dialog, another program):
+a release the window never sees must not leave the table running.
 """
 
 from __future__ import annotations
@@ -12,7 +15,8 @@ from PySide6 import QtCore, QtWidgets
 Key = QtCore.Qt.Key
 DIRS = {Key.Key_Left: (-1, 0), Key.Key_Right: (1, 0), Key.Key_Up: (0, -1), Key.Key_Down: (0, 1)}
 TYPING = (QtWidgets.QLineEdit, QtWidgets.QAbstractSpinBox, QtWidgets.QPlainTextEdit, QtWidgets.QTextEdit,
-          QtWidgets.QComboBox)
+          QtWidgets.QComboBox, QtWidgets.QAbstractItemView, QtWidgets.QAbstractSlider)
+LOST = (QtCore.QEvent.Type.WindowDeactivate, QtCore.QEvent.Type.ApplicationDeactivate)
 
 
 class KeyJogFilter(QtCore.QObject):
@@ -27,23 +31,34 @@ class KeyJogFilter(QtCore.QObject):
             return False
         return not isinstance(QtWidgets.QApplication.focusWidget(), TYPING)
 
+    def _end_held(self) -> None:
+        self.held = None
+        self.panel.adapter.controller.jog_cancel()
+
     def eventFilter(self, obj, event) -> bool:
         et = event.type()
+        if self.held is not None and et in LOST and (obj is self.window or et == LOST[1]):
+            self._end_held()
+            return False
         if et not in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease):
             return False
         key = event.key()
-        if key not in DIRS or self.panel is None or not self._ours():
+        if key not in DIRS or self.panel is None:
+            return False
+        if et == QtCore.QEvent.Type.KeyRelease and key == self.held and not event.isAutoRepeat():
+            self._end_held()                  # wherever the focus is now
+            return True
+        if not self._ours():
             return False
         if event.isAutoRepeat():
             return True
         dx, dy = DIRS[key]
         if et == QtCore.QEvent.Type.KeyPress:
+            if self.held is not None:         # another arrow takes over: the first jog ends first
+                self._end_held()
             if event.modifiers() & QtCore.Qt.KeyboardModifier.ShiftModifier:
                 self.panel.jog_step(dx, dy)
             else:
                 self.held = key
                 self.panel.jog_continuous(dx, dy)
-        elif key == self.held:
-            self.held = None
-            self.panel.adapter.controller.jog_cancel()
         return True
