@@ -190,3 +190,58 @@ def test_a_damaged_settings_file_is_kept_aside_and_the_app_starts(qtbot):
     finally:
         win.close()
     assert json.loads(path.read_text())["version"] == 1
+
+
+def test_manual_moves_are_refused_while_a_job_moves_the_table(window, qtbot):
+    import time
+
+    def job(progress, cancel):
+        while not cancel.cancelled:
+            time.sleep(0.01)
+        cancel.check()
+
+    panel = window.stage_panel
+    before = table_xy(window)
+    assert window.actions_.run_job("Test run", job, lambda *_: None) is not None
+    assert not panel.jog_buttons["+X"].isEnabled() and not panel.go_button.isEnabled()
+    assert not panel.home_button.isEnabled() and panel.hold_button.isEnabled() and panel.stop_button.isEnabled()
+    panel.go_x.setValue(before[0] / 1000 + 5)
+    assert not panel.go_button.isEnabled()
+    panel.go_to()
+    window.live.setFocus()
+    qtbot.keyPress(window.live, Key.Key_Right)
+    qtbot.wait(300)
+    qtbot.keyRelease(window.live, Key.Key_Right)
+    assert table_xy(window) == before and idle(window)
+    assert "Test run is moving the table" in panel.message.text()
+    window.stop_all()                                   # STOP ends the job; manual moves are back
+    qtbot.waitUntil(lambda: not window.actions_.busy, timeout=3000)
+    assert panel.jog_buttons["+X"].isEnabled() and panel.go_button.isEnabled()
+    panel.go_x.setValue(before[0] / 1000 + 5)
+    qtbot.mouseClick(panel.go_button, QtCore.Qt.MouseButton.LeftButton)
+    qtbot.waitUntil(lambda: table_xy(window)[0] == pytest.approx(before[0] + 5000, abs=0.01), timeout=5000)
+
+
+def test_enter_in_a_go_to_field_goes_there_and_does_not_centre_a_chip(window, qtbot):
+    panel = window.stage_panel
+    x0, y0 = table_xy(window)
+    centred = []
+    window.centre_selected = lambda: centred.append(True)
+    panel.go_x.setFocus()
+    panel.go_x.selectAll()
+    qtbot.keyClicks(panel.go_x, f"{x0 / 1000 + 2:.3f}")
+    qtbot.keyClick(panel.go_x, Key.Key_Return)
+    qtbot.waitUntil(lambda: table_xy(window)[0] == pytest.approx(x0 + 2000, abs=0.01) and idle(window), timeout=5000)
+    assert not centred
+    window.live.setFocus()
+    qtbot.keyClick(window.live, Key.Key_Return)          # elsewhere Enter centres the selected chip
+    assert centred
+
+
+def test_a_target_typed_in_um_by_mistake_is_refused_not_cut_short(window, qtbot):
+    panel = window.stage_panel
+    panel.go_x.setFocus()
+    panel.go_x.selectAll()
+    qtbot.keyClicks(panel.go_x, "150000")
+    assert panel.go_x.value() == pytest.approx(150000)
+    assert not panel.go_button.isEnabled() and "Outside the travel" in panel.limit_label.text()

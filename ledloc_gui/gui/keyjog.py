@@ -58,7 +58,6 @@ class KeyJogFilter(QtCore.QObject):
                 self._end_held()
             if event.modifiers() & QtCore.Qt.KeyboardModifier.ShiftModifier:
                 self.panel.jog_step(dx, dy)
-            else:
+            elif self.panel.jog_continuous(dx, dy):
                 self.held = key
-                self.panel.jog_continuous(dx, dy)
         return True

@@ -12,7 +12,7 @@ from ..core.station.live import LiveDetector, OverlayPlacement
 from ..hardware.devices import Devices, open_devices
 from ..hardware.sim.camera import SimCamera
 from ..station_setup import build_station
-from .keyjog import KeyJogFilter
+from .keyjog import TYPING, KeyJogFilter
 from .calibration_menu import CalibrationActions
 from .camera_panel import CameraPanel
 from .error_plots import ErrorComparison
@@ -305,6 +305,19 @@ class MainWindow(QtWidgets.QMainWindow):
         k = self.overlay.select_at(x, y)
         self.inspection.select_index(k)
         if double and k is not None:
+            self.centre_selected()
+
+    def return_pressed(self) -> None:
+        """Enter: in a go-to field it means Go, in any other field nothing; elsewhere it centres
+        the selected chip."""
+        focus = QtWidgets.QApplication.focusWidget()
+        panel = self.stage_panel
+        if focus is not None and any(focus is f or f.isAncestorOf(focus) for f in (panel.go_x, panel.go_y)):
+            for f in (panel.go_x, panel.go_y):
+                f.interpretText()         # what was typed, before Enter reached the field
+            if panel.go_button.isEnabled():
+                panel.go_to()
+        elif not isinstance(focus, TYPING):
             self.centre_selected()
 
     def centre_selected(self) -> None:

@@ -97,8 +97,9 @@ class StagePanel(QtWidgets.QWidget):
         for sp, lo, hi in ((self.go_x, travel.x_min, travel.x_max), (self.go_y, travel.y_min, travel.y_max)):
             sp.setDecimals(3)
             sp.setSuffix(" mm")
-            # a little past the travel so an out-of-range target can be typed and is refused visibly
-            sp.setRange(lo / 1000 - 50, hi / 1000 + 50)
+            # far past the travel, so that a target out of it (µm typed as mm, say) can be typed
+            # whole and is refused visibly, not cut to the digits that fit
+            sp.setRange(-1e6, 1e6)
             sp.valueChanged.connect(self._check_target)
         gg.addWidget(QtWidgets.QLabel("X"), 0, 0)
         gg.addWidget(self.go_x, 0, 1)
@@ -118,8 +119,8 @@ class StagePanel(QtWidgets.QWidget):
         self.unlock_button = QtWidgets.QPushButton("Unlock")
         self.hold_button = QtWidgets.QPushButton("Hold")
         self.resume_button = QtWidgets.QPushButton("Resume")
-        self.home_button.clicked.connect(adapter.controller.home)
-        self.unlock_button.clicked.connect(adapter.controller.unlock)
+        self.home_button.clicked.connect(self.home)
+        self.unlock_button.clicked.connect(self.unlock)
         self.hold_button.clicked.connect(lambda: adapter.controller.call("hold", "feed_hold"))
         self.resume_button.clicked.connect(lambda: adapter.controller.call("resume", "resume"))
         for i, b in enumerate((self.home_button, self.unlock_button, self.hold_button, self.resume_button)):
@@ -140,6 +141,7 @@ class StagePanel(QtWidgets.QWidget):
         lay.addStretch(1)
 
         self._seeded_target = False
+        self.job: str | None = None      # a station job moving the table: manual moves wait for it
         adapter.status.connect(self.show_status)
         adapter.error.connect(self.show_error)
         self._check_target()
@@ -158,16 +160,46 @@ class StagePanel(QtWidgets.QWidget):
     def jog_speed_um_s(self) -> float:
         return self.speed_spin.value() * 1000.0
 
+    def set_job(self, name: str | None) -> None:
+        """A job moves the table from now (name) or no longer (None): jogs, go-to, homing and
+        unlock are refused meanwhile (queued, they would run into the job's moves or after it);
+        Hold, Resume and STOP stay."""
+        self.job = name
+        for b in (*self.jog_buttons.values(), self.home_button, self.unlock_button):
+            b.setEnabled(name is None)
+        self._check_target()
+
+    def _manual_ok(self) -> bool:
+        if self.job is None:
+            return True
+        self.show_error(f"{self.job} is moving the table: wait for it, or press STOP to end it.")
+        return False
+
     def jog_step(self, dx: int, dy: int) -> None:
+        if not self._manual_ok():
+            return
         self.message.clear()
         self.adapter.controller.jog(dx * self.step_um, dy * self.step_um, self.jog_speed_um_s)
 
-    def jog_continuous(self, dx: int, dy: int) -> None:
-        """Jog toward the travel limit until jog_cancel (a held key)."""
+    def jog_continuous(self, dx: int, dy: int) -> bool:
+        """Jog toward the travel limit until jog_cancel (a held key); False if refused."""
+        if not self._manual_ok():
+            return False
         t = self.adapter.stage.travel
         far = max(t.x_max - t.x_min, t.y_max - t.y_min)
         self.message.clear()
         self.adapter.controller.jog(dx * far, dy * far, self.jog_speed_um_s)
+        return True
+
+    def home(self) -> None:
+        if self._manual_ok():
+            self.message.clear()
+            self.adapter.controller.home()
+
+    def unlock(self) -> None:
+        if self._manual_ok():
+            self.message.clear()
+            self.adapter.controller.unlock()
 
     def _target_um(self) -> tuple[float, float]:
         return self.go_x.value() * 1000.0, self.go_y.value() * 1000.0
@@ -175,13 +207,15 @@ class StagePanel(QtWidgets.QWidget):
     def _check_target(self) -> bool:
         x, y = self._target_um()
         ok = self.adapter.stage.travel.contains(x, y)
-        self.go_button.setEnabled(ok)
+        self.go_button.setEnabled(ok and self.job is None)
         bad = "" if ok else "color: #c62828;"
         self.limit_label.setStyleSheet(bad)
         self.limit_label.setText(("" if ok else "Outside the travel — ") + f"Travel: {self.adapter.stage.travel.describe()}")
         return ok
 
     def go_to(self) -> None:
+        if not self._manual_ok():
+            return
         x, y = self._target_um()
         try:
             self.adapter.controller.move_to(x, y)

@@ -58,6 +58,7 @@ class StationActions(QtCore.QObject):
             job.cancelled.connect(cancelled)
         self.job = job
         self._active = True
+        self.w.stage_panel.set_job(name)
         self.w.show_progress(name, 0.0)
         job.start()
         return job
@@ -67,6 +68,7 @@ class StationActions(QtCore.QObject):
 
     def _ended(self, *_):
         self._active = False
+        self.w.stage_panel.set_job(None)
         self.w.show_progress("", 1.0)
         # the results are painted first: a resumed camera and live detection compete for the
         # interpreter, and every Qt call of the GUI thread would wait for it
