@@ -91,6 +91,7 @@ def test_actions(capsys, url, station):
     ("stage", "--baud", "0", "status"),
     ("stage",),
     ("stage", "fly"),
+    ("stage", "--port", "", "status"),          # an unset $PORT: not the simulator instead
 ])
 def test_bad_arguments(capsys, argv):
     rc, _, err = run(capsys, *argv)

@@ -38,7 +38,12 @@ def test_position_prints_the_error_map(capsys):
     (["--recipe", "10mil", "position"], "unknown recipe '10mil'"),
     (["position", "--chips", "24"], "square number"),
     (["position", "--chips", "400"], "usable chips"),
-    (["--camera", "sim", "--wafer-swap", "position"], "simulated station only"),
+    (["--camera", "sim", "--port", "/dev/ttyLEDLOC-NONE", "--wafer-swap", "position"], "simulated station only"),
+    # half hardware, half simulator would pass the simulator's answers off as the hardware's
+    (["--port", "/dev/ttyLEDLOC-NONE", "position"], "needs both --camera NAME and --port URL"),
+    (["--camera", "folder", "position"], "needs both --camera NAME and --port URL"),
+    (["--port", "", "position"], "--port is empty"),
+    (["--sim", "--port", "/dev/ttyLEDLOC-NONE", "position"], "contradict"),
 ])
 def test_bad_input_gets_one_clear_line(capsys, args, needle):
     rc = main(["station", *args])
@@ -60,7 +65,7 @@ def test_a_profile_for_another_lens_is_refused(capsys, tmp_path, monkeypatch):
 
 
 def test_hardware_that_cannot_be_opened_is_an_error_not_a_silent_simulator(capsys):
-    rc = main(["station", "--port", "/dev/ttyLEDLOC-NONE", "position"])
+    rc = main(["station", "--camera", "sim", "--port", "/dev/ttyLEDLOC-NONE", "position"])
     err = capsys.readouterr().err
     assert rc == 2 and "/dev/ttyLEDLOC-NONE" in err and "simulated" not in err
     assert len(err.strip().splitlines()) == 1

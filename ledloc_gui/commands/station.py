@@ -59,6 +59,15 @@ def _open(args):
     from ..hardware.sim.clock import RealClock, VirtualClock
     from ..station_setup import build_station
 
+    if args.port is not None and not args.port.strip():
+        raise UserError("--port is empty: give the controller's serial port, or leave --port out for the simulated station")
+    if args.sim and args.port:
+        raise UserError("--sim and --port contradict each other: the simulated station has its own controller")
+    if bool(args.camera) != bool(args.port):
+        # half real, half simulated: the simulated half would answer for the real one
+        # (a simulated camera never sees the real table), and its results would pass for real
+        raise UserError("a station on hardware needs both --camera NAME and --port URL "
+                        "(leave both out for the simulated station)")
     sim = not (args.camera or args.port)
     if args.wafer_swap and not sim:
         raise UserError("--wafer-swap is for the simulated station only")
