@@ -86,3 +86,38 @@ def test_results_list_and_csv_export(capsys, tmp_path):
 def test_results_without_a_store_is_a_clear_message(capsys):
     assert main(["results"]) == 2
     assert "no results yet" in capsys.readouterr().err
+
+
+def test_a_profile_that_cannot_be_saved_does_not_lose_the_calibration(capsys, monkeypatch):
+    from ledloc_gui.core.recipes import ProfileStore
+    from ledloc_gui.core.results import ResultsStore
+
+    def refuse(self, *a, **k):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(ProfileStore, "save", refuse)
+    rc, cal, err = run_json(capsys, "--seed", "2", "calibrate")
+    # the result is printed all the same, the problem said in one line, and the exit is not 0
+    assert rc == 1 and cal["passed"] and cal["profile"] is None
+    assert "profile could not be saved" in err and "Permission denied" in err and "Traceback" not in err
+    from ledloc_gui.core.settings import data_dir
+
+    runs = ResultsStore(data_dir() / "results.sqlite").runs(kind="calibration")
+    assert runs[0].status == "failed" and "could not be saved" in runs[0].note
+
+
+def test_a_results_store_that_cannot_be_written_does_not_cost_the_profile(capsys, monkeypatch):
+    import sqlite3
+
+    from ledloc_gui.core.results import ResultsStore
+
+    def refuse(self, run):
+        raise sqlite3.OperationalError("attempt to write a readonly database")
+
+    with monkeypatch.context() as m:
+        m.setattr(ResultsStore, "record", refuse)
+        rc, cal, err = run_json(capsys, "--seed", "2", "calibrate")
+    assert rc == 1 and cal["passed"] and cal["profile"]
+    assert "could not be recorded" in err and "readonly" in err
+    rc, pos, _ = run_json(capsys, "--seed", "2", "position", "--chips", "4")
+    assert pos["calibrated"]                          # the saved profile is the one in use

@@ -119,7 +119,9 @@ def run(args) -> int:
     if args.json:
         json.dump(out, sys.stdout, indent=1, default=_json_default)
         print()
-    return 0
+    for p in out.get("problems", []):    # after the results, which are printed all the same
+        print(f"ledloc station: {p}", file=sys.stderr)
+    return 1 if out.get("problems") else 0
 
 
 def _json_default(o):
@@ -143,7 +145,7 @@ def _do(args, station, devices) -> dict[str, Any]:
                    step1={"model": res.step1.model, "params": res.step1.params,
                           "verification": res.verification1.as_dict()},
                    verification=res.final_verification.as_dict(),
-                   profile=str(station.profiles.active_file()) if (res.passed and not args.no_save) else None)
+                   profile=res.saved_profile)
         if not args.json:
             for d in res.decisions:
                 print(d)
@@ -153,6 +155,8 @@ def _do(args, station, devices) -> dict[str, Any]:
                      if truth else ""))
             if out["profile"]:
                 print(f"profile saved: {out['profile']}")
+        if res.problems:
+            out["problems"] = res.problems
     elif args.action == "position":
         n = args.chips or 25
         k = int(round(math.sqrt(n)))

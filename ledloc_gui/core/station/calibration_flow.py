@@ -74,6 +74,8 @@ class FlowResult:
     w_um: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     decisions: list[str] = field(default_factory=list)
     budget_um: float = 6.0
+    problems: list[str] = field(default_factory=list)   # after the flow: what could not be kept
+    saved_profile: str | None = None                     # where the profile was saved, if it was
 
     @property
     def final(self) -> CalibrationResult:

@@ -116,15 +116,28 @@ class Station:
             self._record(Run("calibration", self.recipe.name, status=status, started=started, note=str(exc)))
             raise
         ver = res.final_verification
-        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in ver.results]
-        self._record(Run("calibration", self.recipe.name, res.final.model, params=res.final.params,
-                         summary={"passed": res.passed, "max_error_um": ver.max_error_um,
-                                  "rms_error_um": ver.rms_error_um, "decisions": res.decisions},
-                         chips=chips, started=started, status="ok"))
+        # the profile first: it is what the work was for, and a results store that cannot be
+        # written must not cost it (nor a profile folder that cannot, the run's record)
         if save and res.passed:
-            self.profiles.save(res.final, note="; ".join(res.decisions), verification=ver.as_dict())
-            self.profile = res.final.map
-            self.drift.reset()
+            try:
+                self.profiles.save(res.final, note="; ".join(res.decisions), verification=ver.as_dict())
+                res.saved_profile = str(self.profiles.active_file())
+                self.profile = res.final.map
+                self.drift.reset()
+            except OSError as exc:
+                res.problems.append(f"The calibration passed but its profile could not be saved in "
+                                    f"{self.profiles.dir}: {exc.strerror or exc}. The previous profile "
+                                    f"stays in use; make the folder writable and calibrate again.")
+        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in ver.results]
+        try:
+            self._record(Run("calibration", self.recipe.name, res.final.model, params=res.final.params,
+                             summary={"passed": res.passed, "max_error_um": ver.max_error_um,
+                                      "rms_error_um": ver.rms_error_um, "decisions": res.decisions},
+                             chips=chips, started=started, status="failed" if res.problems else "ok",
+                             note=" ".join(res.problems)))
+        except Exception as exc:    # sqlite3 or OSError: the store is damaged or read-only
+            where = getattr(self.results, "path", "the results store")
+            res.problems.append(f"The run could not be recorded in {where}: {exc}.")
         return res
 
     def position_run(self, k: int = 5, progress: ProgressFn = no_progress,
