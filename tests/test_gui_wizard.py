@@ -231,6 +231,13 @@ def test_wizard_recipe_created_used_exported_and_imported(window, qtbot, tmp_pat
     wiz.button(Btn.BackButton).click()
     out = tmp_path / "exported.json"
     assert page.export_recipe(str(out)) and out.exists()
+    page.delete_recipe()                        # the recipe in use: refused, said why
+    assert "25mil-b" in RecipeStore().names() and "in use" in page.problem.text()
+    page.combo.setCurrentText("25mil")          # another one used first
+    next_page(wiz)
+    assert window.station.recipe.name == "25mil"
+    wiz.button(Btn.BackButton).click()
+    page.combo.setCurrentText("25mil-b")
     page.delete_recipe()
     assert "25mil-b" not in RecipeStore().names()
     assert page.import_recipe(str(out)) and page.chosen == "25mil-b"
@@ -323,3 +330,25 @@ def test_wizard_keeps_the_lighting_in_the_recipe_and_sets_it_when_used(window, q
     window.calibration.use_recipe("25mil")
     assert cam.settings()["exposure_ms"] == pytest.approx(3.5)
     assert window.camera_panel.exposure.value() == pytest.approx(3.5)
+
+
+def test_a_recipe_gone_since_the_last_run_falls_back_to_the_wafers_own(qtbot):
+    settings = Settings.load()
+    settings.data["hardware"]["recipe"] = "gone-since"
+    settings.save()
+    win = MainWindow(open_devices(preset="default", seed=3, clock=VirtualClock()), Settings.load())
+    qtbot.addWidget(win)
+    try:
+        assert win.station is not None and win.station.recipe.name == "25mil"
+        assert "'gone-since' chosen last cannot be used" in win.log.toPlainText()
+        wiz = open_wizard(win, qtbot)               # and the wizard, where another is chosen, opens
+        wiz.button(Btn.CancelButton).click()
+    finally:
+        win.shutdown()
+
+
+def test_a_double_click_without_a_station_is_told_not_a_traceback(window, qtbot):
+    window.station = None
+    window.live.chipClicked.emit(100.0, 100.0, True)
+    window.actions_.centre_at(100.0, 100.0)
+    assert "not ready" in window.log.toPlainText()

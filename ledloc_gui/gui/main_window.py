@@ -102,7 +102,7 @@ class MainWindow(QtWidgets.QMainWindow):
         self.grabber = FrameGrabber(devices.camera, paced=isinstance(devices.camera, SimCamera))
         self.grabber.start()
         try:
-            self.station = build_station(devices, self.settings.data["hardware"].get("recipe") or None)
+            self.station = self._build_station(devices)
             for m in self.station.messages:
                 self.report(m)
         except Exception as exc:   # the live view still works without a station
@@ -121,6 +121,20 @@ class MainWindow(QtWidgets.QMainWindow):
         self.connection_label.setText(self._describe_devices())
         for msg in devices.messages:
             self.report(msg)
+
+    def _build_station(self, devices):
+        hw = self.settings.data["hardware"]
+        try:
+            return build_station(devices, hw.get("recipe") or None)
+        except ValueError as exc:
+            if not hw.get("recipe"):
+                raise
+            # the recipe chosen last is gone (deleted, or its file damaged): the wafer's own
+            # recipe keeps the station usable, and the wizard is where another is chosen
+            self.report(f"The recipe {hw['recipe']!r} chosen last cannot be used ({exc}); using the wafer's "
+                        f"recipe instead. Choose another in Calibration → Calibration wizard.")
+            hw["recipe"] = ""
+            return build_station(devices, None)
 
     def _detach(self, close_stage: bool = True) -> None:
         """Stop the table, join the device threads, close the devices (or only the camera's side)."""

@@ -89,6 +89,9 @@ class StationActions(QtCore.QObject):
         """Centre the chip at image pixel (x, y) of a frame taken with the table at origin_um
         (default: where it is now): coarse move plus fine positioning."""
         st = self.w.station
+        if st is None:
+            self.w.report("The station is not ready (see the messages): no chip can be centred.")
+            return False
         uv = np.array([x, y]) - st.ctx.point
         return self._start("Centring", lambda progress, cancel: st.positioner().centre(uv, "selected", cancel,
                                                                                         origin_um=origin_um),

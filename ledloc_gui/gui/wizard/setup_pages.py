@@ -148,6 +148,13 @@ class RecipePage(QtWidgets.QWizardPage):
         return True
 
     def delete_recipe(self) -> None:
+        host = self.wiz.host
+        in_use = {host.settings.data["hardware"].get("recipe") or None,
+                  host.station.recipe.name if host.station is not None else None}
+        if self.chosen in in_use:
+            self.problem.setText(f"{self.chosen} is the recipe in use; choose another and move on with it "
+                                 f"before deleting this one.")
+            return
         try:
             self.store.delete(self.chosen)
         except (ValueError, KeyError, OSError) as exc:
