@@ -13,11 +13,39 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="ledloc-gui", description="ledloc station: live view, stage control, calibration.")
     p.add_argument("--version", action="version", version=f"ledloc {__version__}")
     p.add_argument("--sim", action="store_true", help="use the simulated station (the default when no hardware is set up)")
-    p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="simulated station preset")
-    p.add_argument("--seed", type=int, default=0, help="simulated station seed")
+    p.add_argument("--preset", choices=sorted(PRESETS),
+                   help="simulated station preset (default: the one in the settings, else 'default')")
+    p.add_argument("--seed", type=_seed, help="simulated station seed (default: the one in the settings, else 0)")
     p.add_argument("--quit-after", type=float, metavar="S", help="quit cleanly after S seconds")
     p.add_argument("--screenshot", metavar="PATH", help="save a PNG of the window as it is when the app quits")
     return p
+
+
+def _seed(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        v = -1
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"the seed must be a whole number, 0 or more (got {text!r})")
+    return v
+
+
+def sim_choice(args, hw: dict, messages: list[str]) -> tuple[str, int]:
+    """The simulated station's preset and seed: the command line's, else the settings' (a
+    value there that is no longer valid is told and replaced by the default)."""
+    from .hardware.sim.presets import PRESETS
+
+    preset = args.preset or hw.get("preset") or "default"
+    if preset not in PRESETS:
+        messages.append(f"The simulated station preset {preset!r} in the settings is unknown; using 'default' "
+                        f"(Stage → Hardware settings chooses another).")
+        preset = "default"
+    seed = args.seed if args.seed is not None else hw.get("seed", 0)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        messages.append(f"The simulated station seed {seed!r} in the settings is not a whole number 0 or more; using 0.")
+        seed = 0
+    return preset, seed
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,13 +74,13 @@ def main(argv: list[str] | None = None) -> int:
     settings = Settings.load()
     hw = settings.data["hardware"]
     sim = args.sim or (hw["camera"] == "sim" and hw["stage"] == "sim")
-    preset = args.preset if (args.sim or args.preset != "default") else hw["preset"]
+    preset, seed = sim_choice(args, hw, settings.messages)
     try:
         if sim:
-            devices = open_devices(preset=preset, seed=args.seed)
+            devices = open_devices(preset=preset, seed=seed)
         else:
             devices = open_devices(hw["camera"], hw["stage"], hw["camera_options"], hw["stage_options"],
-                                   preset=preset, seed=args.seed)
+                                   preset=preset, seed=seed)
     except Exception as exc:
         print(f"ledloc-gui: could not open the station: {exc}", file=sys.stderr)
         return 1

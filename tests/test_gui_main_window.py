@@ -59,3 +59,33 @@ def test_app_help_and_bad_arguments():
     r = subprocess.run([sys.executable, "-m", "ledloc_gui.app", "--preset", "moon"], capture_output=True, text=True,
                        timeout=60)
     assert r.returncode == 2 and "invalid choice" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_simulated_station_comes_back_as_it_was_set_and_a_bad_saved_preset_is_told():
+    from types import SimpleNamespace
+
+    from ledloc_gui.app import build_parser, sim_choice
+
+    msgs = []
+    assert sim_choice(build_parser().parse_args([]), {"preset": "paper", "seed": 7}, msgs) == ("paper", 7)
+    assert sim_choice(build_parser().parse_args(["--sim"]), {"preset": "paper", "seed": 7}, msgs) == ("paper", 7)
+    assert sim_choice(build_parser().parse_args(["--seed", "2"]), {"preset": "paper", "seed": 7}, msgs) == ("paper", 2)
+    assert msgs == []
+    assert sim_choice(SimpleNamespace(preset=None, seed=None), {"preset": "moon", "seed": -3}, msgs) == ("default", 0)
+    assert "'moon'" in msgs[0] and "-3" in msgs[1]
+
+
+def test_a_bad_preset_in_the_settings_starts_the_app_all_the_same(tmp_path):
+    import json
+    import os
+
+    cfg = tmp_path / "cfg"
+    cfg.mkdir()
+    (cfg / "settings.json").write_text(json.dumps({"version": 1, "hardware": {"preset": "moon"}}))
+    shot = tmp_path / "shot.png"
+    r = subprocess.run([sys.executable, "-m", "ledloc_gui.app", "--quit-after", "1.5", "--screenshot", str(shot)],
+                       capture_output=True, text=True, timeout=60,
+                       env={**os.environ, "QT_QPA_PLATFORM": "offscreen", "LEDLOC_CONFIG_DIR": str(cfg),
+                            "LEDLOC_DATA_DIR": str(tmp_path / "data")})
+    assert r.returncode == 0, r.stderr
+    assert shot.exists()
