@@ -352,3 +352,13 @@ def test_a_double_click_without_a_station_is_told_not_a_traceback(window, qtbot)
     window.live.chipClicked.emit(100.0, 100.0, True)
     window.actions_.centre_at(100.0, 100.0)
     assert "not ready" in window.log.toPlainText()
+
+
+def test_still_frames_without_chips_fail_the_step_instead_of_a_nan_budget(window, qtbot):
+    window.devices.stage.move_to(20_000, 20_000)        # off the wafer: nothing in view
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "image")
+    page = run_step(wiz, qtbot)
+    assert not page.isComplete() and not wiz.button(Btn.NextButton).isEnabled()
+    assert "No chip was found in all" in page.problem.text() and "nan" not in page.result_label.text()
+    wiz.button(Btn.CancelButton).click()

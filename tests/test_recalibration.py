@@ -99,6 +99,19 @@ def test_focus_reading_sees_blur_and_saturation(tmp_path):
     blurred = det.select(np.ones(len(det), bool))
     blurred.blur_px = 2.5
     assert any("Refocus" in a and "clearly out of focus" in a for a in focus_reading(blurred, frame.image).advice)
+    # no chip in view: said so, and no nan figures
+    empty = focus_reading(det.select(np.zeros(len(det), bool)), frame.image, 10.0)
+    assert empty.chips == 0 and any("No whole chip" in a for a in empty.advice)
+    assert "nan" not in " ".join(empty.lines())
+
+
+def test_still_frames_without_chips_are_no_repeatability(tmp_path):
+    from ledloc_gui.core.station.positioning import ChipLost
+
+    st, sim = make_station(tmp_path)
+    st.stage.move_to(20_000, 20_000)                  # off the wafer
+    with pytest.raises(ChipLost, match="No chip was found in all 3 still frames"):
+        st.image_repeatability(3)
 
 
 def test_a_large_turn_without_a_profile_is_found_through_a_guide_chip(tmp_path):

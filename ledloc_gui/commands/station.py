@@ -133,6 +133,8 @@ def _json_default(o):
 
 
 def _do(args, station, devices) -> dict[str, Any]:
+    from ..core.station.positioning import ChipLost
+
     truth = devices.station.truth_params() if devices.station is not None else None
     out: dict[str, Any] = {"action": args.action, "recipe": station.recipe.name}
     if truth is not None:
@@ -171,10 +173,11 @@ def _do(args, station, devices) -> dict[str, Any]:
             _print_error_map(run_, k)
             print(station.drift_status().message)
     elif args.action == "repeatability":
-        r = station.image_repeatability(args.frames, _progress(args))
-        if not len(r.result.x):
-            raise UserError(f"no chip was found in all {args.frames} still frames; check the camera, its focus "
-                            "and lighting, and that the recipe's chip size matches the lens")
+        try:
+            r = station.image_repeatability(args.frames, _progress(args))
+        except ChipLost as exc:
+            raise UserError(f"{exc} Check that the camera sees the wafer, its focus and lighting, and that the "
+                            "recipe's chip size matches the lens.") from None
         out.update(r.as_dict())
         if not args.json:
             print(f"image repeatability over {args.frames} frames, {r.result.summary()['chips']} chips: "

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..detection import RepeatabilityResult, repeatability
 from .control import CancelToken, Progress, ProgressFn, no_progress
-from .positioning import Positioner
+from .positioning import ChipLost, Positioner
 
 K_SIGMA = 3.0
 VERIFY_FRAMES = 3      # frames averaged when a chip's error after a coarse move is measured
@@ -106,7 +106,11 @@ def image_repeatability(pos: Positioner, scale_um_per_px: float, frames: int = 1
         progress(Progress(f"Still frame {k + 1} of {frames}", k, frames))
         results.append(pos.full_frame()[1])
     match = 0.25 * min(pos.ctx.chip_size_px)
-    return ImageRepeatability(repeatability(results, scale_um_per_px, match_px=match), scale_um_per_px)
+    rep = repeatability(results, scale_um_per_px, match_px=match)
+    if not len(rep.x):
+        # a spread of no chips is no measurement: a budget made of it would judge nothing
+        raise ChipLost(f"No chip was found in all {frames} still frames.")
+    return ImageRepeatability(rep, scale_um_per_px)
 
 
 def table_repeatability(pos: Positioner, returns: int = 10, distance_um: float = 5_000.0,

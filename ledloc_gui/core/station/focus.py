@@ -40,6 +40,8 @@ class FocusReading:
         return not self.advice
 
     def lines(self) -> list[str]:
+        if not self.chips:           # no edges to read: blur, contrast and the limit are unknown
+            return [f"Saturated pixels: {100 * self.saturated:.2f} %", "Chips seen: 0"]
         um = f" = {self.limit_um:.3f} µm" if self.limit_um is not None else ""
         return [f"Focus (edge blur): {self.blur_px:.2f} px — smaller is sharper",
                 f"Contrast: {self.contrast:.0f} grey levels over noise {self.noise:.2f} (ratio {self.cnr:.0f})",
