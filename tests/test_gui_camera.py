@@ -4,6 +4,7 @@ import threading
 import time
 
 import cv2
+import numpy as np
 import pytest
 
 from ledloc_gui.core.settings import Settings
@@ -39,6 +40,19 @@ def test_a_recorded_image_opens_in_place_of_the_camera(window, qtbot, tmp_path):
     assert "wafer.png" in window.connection_label.text()
     assert not window.open_image(str(tmp_path / "missing.png"))
     assert "Cannot open" in window.log.toPlainText()
+    # the table's jobs need the live camera: the image would not follow the moves
+    before = tuple(window.devices.stage.position())
+    assert not window.actions_.s_order_run(5)
+    res = window.overlay.result
+    k = int(np.flatnonzero(res.flags == 0)[0])
+    window.live.chipClicked.emit(float(res.x[k]), float(res.y[k]), True)
+    assert "needs the live camera" in window.log.toPlainText() and not window.actions_.busy
+    assert tuple(window.devices.stage.position()) == before
+    # and its chips have no table position (where the table is now says nothing about them)
+    window.inspection_dock.show()
+    window.inspection_dock.raise_()
+    window._refresh_inspection(force=True)
+    assert all(np.isnan(r[3]) and np.isnan(r[4]) for r in window.inspection.model.rows)
 
 
 def test_closing_in_the_middle_of_a_run_stops_the_table_and_joins_every_thread(qtbot):

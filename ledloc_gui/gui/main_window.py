@@ -300,7 +300,8 @@ class MainWindow(QtWidgets.QMainWindow):
             return
         table = None
         at = self.overlay_table_position()
-        if at is None and self.stage.last_status is not None:
+        live = getattr(self.devices.camera, "sees_table", True)    # a recorded image: not where the table is
+        if at is None and live and self.stage.last_status is not None:
             at = np.array([self.stage.last_status.x_um, self.stage.last_status.y_um])
         if self.station is not None and at is not None:
             table = at + self.station.pixel_to_table(res.centres - self.station.ctx.point)

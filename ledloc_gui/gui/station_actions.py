@@ -37,6 +37,11 @@ class StationActions(QtCore.QObject):
         if self.w.station is None:
             self.w.report("The station is not ready (see the messages).")
             return None
+        if not getattr(self.w.devices.camera, "sees_table", True):
+            # the table would move and the picture would not: every correction would be wrong
+            self.w.report(f"{name} needs the live camera: a recorded image does not follow the table. "
+                          "Stage → Hardware settings… returns to a camera.")
+            return None
         self.w.grabber.pause()
         job = Job(name, fn, self)
         job.progress.connect(self.w.show_progress)
