@@ -1,0 +1,101 @@
+"""The live view's side of the main window: each new frame and detection onto the screen,
+the overlay placed on the frame shown (the table may have moved since the one it was
+measured on), the chip table in step with it, and what clicks and Enter on a chip do."""
+
+from __future__ import annotations
+
+import numpy as np
+from PySide6 import QtCore, QtWidgets
+
+from ..core.station.live import OverlayPlacement
+from .keyjog import TYPING
+
+
+class ChipViewMixin:
+    """For MainWindow: needs its grabber, live_detector, live, overlay, station, stage,
+    stage_panel, devices, inspection, actions_ and report."""
+
+    def _pull_frame(self) -> None:
+        f = self.grabber.latest()
+        if f is not None and f.index != self._last_index and f.offset == (0, 0):
+            self._last_index = f.index
+            self._shown_at = f.host_time_s
+            self.live.show_frame(f.image)
+            self.frames_shown += 1
+        r = self.live_detector.latest() if self.live_detector is not None else None
+        if r is not None and r.frame_index != self._last_det and self.overlay.visible:
+            self._last_det = r.frame_index
+            live = self.station is not None and getattr(self.devices.camera, "sees_table", True)
+            self._placement = OverlayPlacement(self.stage.controller.track.at, self.station.pixel_to_table) \
+                if live else None
+            carry = self._shift(self._det_at, r.frame_host_time_s)
+            self._det_at = r.frame_host_time_s
+            self.overlay.show(r.result, carry)
+            self.detect_label.setText(f"detection {1000 * r.seconds:.1f} ms, {len(r.result)} chips")
+            self._refresh_inspection()
+        # the overlay's frame and the one shown may have been taken at different table positions
+        self.overlay.set_offset(*self._shift(self._det_at, self._shown_at))
+
+    def _shift(self, t_from, t_to) -> tuple[float, float]:
+        """Where the chips of the frame of time t_from lie in the frame of t_to (px; 0 if unknown)."""
+        d = None if self._placement is None else self._placement.shift_px(t_from, t_to)
+        return (0.0, 0.0) if d is None else (float(d[0]), float(d[1]))
+
+    def overlay_table_position(self):
+        """Where the table was (µm) for the frame the overlay was measured on, or None."""
+        return None if self._placement is None else self._placement.table_at(self._det_at)
+
+    def _refresh_inspection(self, force: bool = False) -> None:
+        """The chip table follows the overlay, at most a few times a second and only when shown."""
+        now = QtCore.QDateTime.currentMSecsSinceEpoch()
+        if not force and (self.inspection_dock.isHidden() or not self.inspection.isVisible()
+                          or now - getattr(self, "_inspected_at", 0) < 400):
+            return
+        self._inspected_at = now
+        res = self.overlay.result
+        if res is None:
+            return
+        table = None
+        at = self.overlay_table_position()
+        live = getattr(self.devices.camera, "sees_table", True)    # a recorded image: not where the table is
+        if at is None and live and self.stage.last_status is not None:
+            at = np.array([self.stage.last_status.x_um, self.stage.last_status.y_um])
+        if self.station is not None and at is not None:
+            table = at + self.station.pixel_to_table(res.centres - self.station.ctx.point)
+        self.inspection.show_chips(res, self.overlay.ids, table, self.overlay.selected)
+
+    def _chip_chosen_in_table(self, k: int) -> None:
+        self.overlay.selected = k
+        self.overlay._show_selection()
+
+    def _overlay_toggled(self, on: bool) -> None:
+        self.overlay.set_visible(on)
+        if self.live_detector is not None:
+            self.live_detector.set_enabled(on)
+
+    def _chip_clicked(self, x: float, y: float, double: bool) -> None:
+        k = self.overlay.select_at(x, y)
+        self.inspection.select_index(k)
+        if double and k is not None:
+            self.centre_selected()
+
+    def return_pressed(self) -> None:
+        """Enter: in a go-to field it means Go, in any other field nothing; elsewhere it centres
+        the selected chip."""
+        focus = QtWidgets.QApplication.focusWidget()
+        panel = self.stage_panel
+        if focus is not None and any(focus is f or f.isAncestorOf(focus) for f in (panel.go_x, panel.go_y)):
+            for f in (panel.go_x, panel.go_y):
+                f.interpretText()         # what was typed, before Enter reached the field
+            if panel.go_button.isEnabled():
+                panel.go_to()
+        elif not isinstance(focus, TYPING):
+            self.centre_selected()
+
+    def centre_selected(self) -> None:
+        c = self.overlay.selected_chip()
+        if c is None:
+            self.report("Select a chip first (click it in the live view).")
+            return
+        # from the table position of the frame the chip was measured on, not where it is now
+        self.actions_.centre_at(c["x"], c["y"], self.overlay_table_position())
