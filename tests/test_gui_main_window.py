@@ -89,3 +89,11 @@ def test_a_bad_preset_in_the_settings_starts_the_app_all_the_same(tmp_path):
                             "LEDLOC_DATA_DIR": str(tmp_path / "data")})
     assert r.returncode == 0, r.stderr
     assert shot.exists()
+
+
+def test_the_window_fits_a_laptop_screen_and_the_panels_scroll_instead(window, qtbot):
+    # the panels side by side once held the window at 1074 px, taller than a 768 px laptop
+    assert window.minimumSizeHint().height() <= 700 and window.minimumSizeHint().width() <= 1024
+    window.resize(1366, 700)
+    qtbot.waitUntil(lambda: window.height() == 700, timeout=2000)
+    assert window.stage_panel.stop_button.isVisibleTo(window)

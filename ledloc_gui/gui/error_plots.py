@@ -133,10 +133,14 @@ class ErrorComparison(QtWidgets.QWidget):
         side.addWidget(self.summary)
         side.addWidget(self.same_scale)
         side.addStretch(1)
-        lay.addWidget(self.before, 0, 0)
-        lay.addWidget(self.after, 0, 1)
-        lay.addWidget(self.hist, 1, 0)
-        lay.addLayout(side, 1, 1)
+        # one row: the dock sits under the live view, wide and low; stacked two by two each plot
+        # came out a flat strip there
+        for k, w in enumerate((self.before, self.after, self.hist)):
+            w.setMinimumSize(160, 120)
+            lay.addWidget(w, 0, k)
+            lay.setColumnStretch(k, 3)
+        lay.addLayout(side, 0, 3)
+        lay.setColumnStretch(3, 2)
         self._last: tuple | None = None
 
     def set_field(self, size: tuple[float, float]) -> None:

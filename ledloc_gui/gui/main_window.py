@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from .. import __version__
 from ..core.settings import Settings
@@ -34,7 +34,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.devices = devices
         self.settings = settings or Settings.load()
         self.setWindowTitle(f"ledloc {__version__}" + (f" — {title_extra}" if title_extra else ""))
-        self.resize(1400, 900)
+        self.resize(*self.default_size())
 
         self.live = LiveView(self)
         self.setCentralWidget(self.live)
@@ -46,7 +46,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.stage_dock = self._dock("Stage", "stageDock", QtWidgets.QWidget(),
                                      QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
         self.camera_panel = CameraPanel()
-        self.camera_dock = self._dock("Camera", "cameraDock", self.camera_panel,
+        self.camera_dock = self._dock("Camera", "cameraDock", self.scrolled(self.camera_panel),
                                       QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
         self.camera_panel.failed.connect(self.report)
         self.log = QtWidgets.QPlainTextEdit()
@@ -54,7 +54,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.log.setMaximumBlockCount(2000)
         self.log_dock = self._dock("Messages", "messagesDock", self.log, QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
         self.errors = ErrorComparison()
-        self.errors_dock = self._dock("Error plots", "errorPlotsDock", self.errors,
+        self.errors_dock = self._dock("Error plots", "errorPlotsDock", self.scrolled(self.errors),
                                       QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
         self.inspection = InspectionPanel()
         self.inspection_dock = self._dock("Inspection", "inspectionDock", self.inspection,
@@ -63,7 +63,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.tabifyDockWidget(self.log_dock, self.errors_dock)
         self.tabifyDockWidget(self.log_dock, self.inspection_dock)
         self.log_dock.raise_()
-        self.resizeDocks([self.log_dock], [140], QtCore.Qt.Orientation.Vertical)
+        self.resizeDocks([self.log_dock], [200], QtCore.Qt.Orientation.Vertical)
         self.resizeDocks([self.stage_dock], [300], QtCore.Qt.Orientation.Horizontal)
         build_menus(self)
         self._build_status_bar()
@@ -78,6 +78,10 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.frames_shown = 0
         self._shut = False
         self._attach(devices)
+        # the stage panel whole, the camera's below it (a saved layout replaces this)
+        self.resizeDocks([self.stage_dock, self.camera_dock], [self.stage_panel.sizeHint().height(),
+                                                          self.camera_panel.sizeHint().height()],
+                         QtCore.Qt.Orientation.Vertical)
         self._restore_ui()
         for msg in self.settings.messages:
             self.report(msg)
@@ -94,7 +98,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         if not reuse_stage:
             self.stage = StageAdapter(devices.stage, self)
             self.stage_panel = StagePanel(self.stage)
-            self.stage_dock.setWidget(self.stage_panel)
+            self.stage_dock.setWidget(self.scrolled(self.stage_panel))
             self.key_jog.panel = self.stage_panel
             self.stage.error.connect(self.report)
             self.stage.status.connect(self._show_stage_status)
@@ -211,6 +215,30 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
 
     # ---- construction -------------------------------------------------------------------------
+    @staticmethod
+    def default_size() -> tuple[int, int]:
+        """1400 x 1040 px, what every panel needs to show whole, or the screen's room if less
+        (the panels scroll then)."""
+        w, h = 1400, 1040
+        screen = QtGui.QGuiApplication.primaryScreen()
+        if screen is not None and QtGui.QGuiApplication.platformName() != "offscreen":
+            room = screen.availableGeometry()
+            w, h = min(w, room.width()), min(h, room.height())
+        return w, h
+
+    @staticmethod
+    def scrolled(widget: QtWidgets.QWidget) -> QtWidgets.QScrollArea:
+        """A panel that scrolls rather than holding the window taller than a screen (the panels
+        side by side needed 1074 px; a laptop has 768)."""
+        area = QtWidgets.QScrollArea()
+        area.setWidgetResizable(True)
+        area.setFrameShape(QtWidgets.QFrame.Shape.NoFrame)
+        area.setWidget(widget)
+        # it scrolls up and down only: as narrow as the panel can be, never narrower
+        area.setHorizontalScrollBarPolicy(QtCore.Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        area.setMinimumWidth(widget.minimumSizeHint().width() + area.verticalScrollBar().sizeHint().width())
+        return area
+
     def _dock(self, title: str, name: str, widget: QtWidgets.QWidget, area) -> QtWidgets.QDockWidget:
         d = QtWidgets.QDockWidget(title, self)
         d.setObjectName(name)      # saveState needs stable names
