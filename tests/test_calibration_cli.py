@@ -98,6 +98,8 @@ def one_line_error(capsys, *argv):
     ("", "is empty"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6,0\n0,1,0,nan\n", "y_um is 'nan', not a finite number"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6,x\n", "y_um is 'x', not a number"),
+    # the line number counts the comments and blank lines too: it is the line in the file
+    ("# pairs\n\nu_px,v_px,x_um,y_um\n# first\n0,0,0,0\n1,0,6,x\n", "line 6: y_um is 'x'"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6,0\n", "needs at least 3 points; got 2"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,1,6,6\n2,2,12,12\n", "collinear"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6,0\n0,1,0,6\n1,0,6,0\n", "repeated"),

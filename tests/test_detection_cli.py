@@ -111,6 +111,15 @@ def test_bad_chip_size_argument(frame_files, capsys, size, words):
     assert code == 2 and words in err and err.count("\n") == 1
 
 
+@pytest.mark.parametrize("args, words", [(["--repeat", "0"], "give 1 or more"),
+                                         (["--repeatability", "--scale-um-per-px", "nan"], "positive number"),
+                                         (["--repeatability", "--scale-um-per-px", "-6"], "positive number")])
+def test_bad_counts_and_scales(frame_files, capsys, args, words):
+    paths, _ = frame_files
+    code, _, err = run(capsys, paths["grey"], paths["grey"], *args)
+    assert code == 2 and words in err and err.count("\n") == 1
+
+
 def test_wrong_chip_size_is_explained(frame_files, capsys):
     paths, _ = frame_files
     code, out, err = run(capsys, paths["grey"], "--chip-size-px", "150x130", "--json")

@@ -48,14 +48,11 @@ def test_simulate_json_summary(tmp_path, capsys):
     assert truth["wafer"]["chip"] == "35mil"
 
 
-def test_zero_frames_is_a_valid_empty_run(tmp_path):
-    assert main(["simulate", "--frames", "0", "--out", str(tmp_path)]) == 0
-    assert list(tmp_path.iterdir()) == []
-
-
 @pytest.mark.parametrize("args,needle", [
     (["--preset", "bogus"], "invalid choice: 'bogus'"),
-    (["--frames", "-3"], "-3 is negative"),
+    (["--frames", "-3"], "-3 is too small; give 1 or more"),
+    (["--frames", "0"], "0 is too small; give 1 or more"),      # nothing to do is no run
+    (["--seed", "-5"], "-5 is too small; give 0 or more"),
     (["--frames", "many"], "'many' is not a whole number"),
     (["--chip", "3mil"], "invalid choice"),
 ])

@@ -21,13 +21,37 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
     return d
 
 
-def positive_int(text: str) -> int:
+def _whole(text: str, least: int) -> int:
     import argparse
 
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"{text} is negative; give 0 or more")
+    if v < least:
+        raise argparse.ArgumentTypeError(f"{text} is too small; give {least} or more")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """A count: 1 or more (0 frames, chips or repeats would quietly mean something else)."""
+    return _whole(text, 1)
+
+
+def seed_int(text: str) -> int:
+    """A random seed: a whole number, 0 or more."""
+    return _whole(text, 0)
+
+
+def positive_float(text: str) -> float:
+    """A length or scale: a finite number above 0."""
+    import argparse
+    import math
+
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
     return v

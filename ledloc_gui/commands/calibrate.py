@@ -15,6 +15,7 @@ import numpy as np
 
 from ..core.model_names import MODEL_NAMES
 from . import UserError
+from ._io import positive_float
 
 PAIR_COLUMNS = ("u_px", "v_px", "x_um", "y_um")
 QUERY_COLUMNS = ("u_px", "v_px")
@@ -24,14 +25,16 @@ def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
     """Rows of the named columns as floats; lines starting with # are comments."""
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
-            lines = [ln for ln in f if ln.strip() and not ln.lstrip().startswith("#")]
+            # kept with their numbers in the file, for the messages
+            lines = [(n, ln) for n, ln in enumerate(f, start=1) if ln.strip() and not ln.lstrip().startswith("#")]
     except OSError as exc:
         raise UserError(f"cannot read {what} {path!r}: {exc.strerror or exc}") from None
     except UnicodeDecodeError:
         raise UserError(f"{what} {path!r} is not a text CSV file") from None
     if not lines:
         raise UserError(f"{what} {path!r} is empty; expected the header {','.join(columns)}")
-    reader = csv.reader(lines)
+    numbers = [n for n, _ in lines]
+    reader = csv.reader(ln for _, ln in lines)
     header = [h.strip() for h in next(reader)]
     missing = [c for c in columns if c not in header]
     if missing:
@@ -39,7 +42,7 @@ def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
                         f"(found: {','.join(header) or 'nothing'}; expected the header {','.join(columns)})")
     idx = [header.index(c) for c in columns]
     rows = []
-    for n, rec in enumerate(reader, start=2):
+    for n, rec in zip(numbers[1:], reader):
         if not any(x.strip() for x in rec):
             continue
         vals = []
@@ -58,16 +61,6 @@ def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
     return np.array(rows, float)
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
-    return v
-
-
 def _size(text: str) -> tuple[int, int]:
     try:
         w, h = (int(x) for x in text.lower().split("x"))
@@ -83,11 +76,11 @@ def register(subparsers) -> None:
                               description=__doc__)
     p.add_argument("pairs", metavar="PAIRS.csv", help="header u_px,v_px,x_um,y_um")
     p.add_argument("--model", default="auto", choices=MODEL_NAMES, help="default: auto")
-    p.add_argument("--scale-um-per-px", type=_positive, metavar="S",
+    p.add_argument("--scale-um-per-px", type=positive_float, metavar="S",
                    help="nominal pixel scale (needed by common and paper)")
-    p.add_argument("--systematic-error-um", type=_positive, metavar="E",
+    p.add_argument("--systematic-error-um", type=positive_float, metavar="E",
                    help="error budget; auto picks the simplest model whose leave-one-out RMS fits it")
-    p.add_argument("--working-distance-um", type=_positive, metavar="D",
+    p.add_argument("--working-distance-um", type=positive_float, metavar="D",
                    help="entocentric lens: tilts read from perspective (physical, homography)")
     p.add_argument("--image-size", type=_size, metavar="WxH",
                    help="sensor size in px, for the field edge and the distortion radius")

@@ -9,6 +9,7 @@ import signal
 import time
 
 from . import UserError
+from ._io import seed_int
 
 
 def register(sub) -> None:
@@ -20,7 +21,7 @@ def register(sub) -> None:
                                    "start-up message) whenever a client opens the port.")
     p.add_argument("--pty", action="store_true", help="serve on a new pseudo-terminal (required)")
     p.add_argument("--preset", default="default", help="station preset (default, ideal, paper)")
-    p.add_argument("--seed", type=int, default=0, help="station seed")
+    p.add_argument("--seed", type=seed_int, default=0, help="station seed")
     p.add_argument("--homing-lock", action="store_true",
                    help="start in alarm until homed ($H) or unlocked ($X), as GRBL with homing enabled")
     p.add_argument("--no-reset-on-open", action="store_true",

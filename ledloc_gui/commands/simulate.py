@@ -11,7 +11,7 @@ import numpy as np
 
 from . import UserError
 from ..core.files import write_atomic, write_json_atomic
-from ._io import ensure_writable_dir, positive_int
+from ._io import ensure_writable_dir, positive_int, seed_int
 
 
 def register(sub) -> None:
@@ -25,7 +25,7 @@ def register(sub) -> None:
                     "chip in view in pixel coordinates (centre of the top-left pixel = (0, 0)), the camera "
                     "parameters and the table position.")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="station preset (default: default)")
-    p.add_argument("--seed", type=int, default=0, help="random seed; the same seed gives the same frames")
+    p.add_argument("--seed", type=seed_int, default=0, help="random seed; the same seed gives the same frames")
     p.add_argument("--frames", type=positive_int, default=1, metavar="N", help="number of frames (default 1)")
     p.add_argument("--chip", choices=sorted(CHIP_TYPES), help="chip type on the wafer (default: the preset's)")
     p.add_argument("--mode", choices=("accurate", "fast"), default="accurate",

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from . import UserError
-from ._io import positive_int
+from ._io import positive_int, seed_int
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget")
 
@@ -37,7 +37,7 @@ def register(sub) -> None:
     p.add_argument("--port", metavar="URL", help="serial port of the motion controller (GRBL)")
     p.add_argument("--baud", type=int, default=115200)
     p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="simulated station preset")
-    p.add_argument("--seed", type=int, default=0, help="simulated station seed")
+    p.add_argument("--seed", type=seed_int, default=0, help="simulated station seed")
     p.add_argument("--wafer-swap", action="store_true", help="simulated station: swap the wafer and re-zoom first")
     p.add_argument("--recipe", metavar="NAME", help="chip type (default: the wafer's, 25mil or 35mil)")
     p.add_argument("--chips", type=positive_int, metavar="N",
