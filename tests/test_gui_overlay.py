@@ -63,7 +63,7 @@ def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
     assert len(window.errors.before.arrows.getData()[0]) == 9 * 6
     assert "over 9 chips" in window.errors.summary.text()
-    assert "S-order run: max error" in window.log.toPlainText()
+    assert "S-order run: max error" in window.log.toPlainText() and "fine positioning:" in window.log.toPlainText()
 
 
 def test_stop_cancels_a_running_job_and_halts_the_table(window, qtbot):

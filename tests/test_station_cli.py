@@ -121,3 +121,12 @@ def test_a_results_store_that_cannot_be_written_does_not_cost_the_profile(capsys
     assert "could not be recorded" in err and "readonly" in err
     rc, pos, _ = run_json(capsys, "--seed", "2", "position", "--chips", "4")
     assert pos["calibrated"]                          # the saved profile is the one in use
+
+
+def test_position_says_how_many_chips_fine_positioning_centred(capsys):
+    rc, pos, _ = run_json(capsys, "--preset", "paper", "position", "--chips", "9")
+    assert rc == 0 and pos["centred"] == sum(1 for c in pos["chips"] if c["success"])
+    assert main(["station", "--preset", "paper", "position", "--chips", "9"]) == 0
+    out = capsys.readouterr().out
+    line = next(ln for ln in out.splitlines() if ln.startswith("fine positioning:"))
+    assert (f"all 9 chips centred" in line) if pos["centred"] == 9 else (f"{pos['centred']} of 9 chips" in line)

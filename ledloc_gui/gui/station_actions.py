@@ -128,5 +128,6 @@ class StationActions(QtCore.QObject):
                                field_px=float(w), budget_um=self.w.station.systematic_error_um, field_size=(w, h))
         self.w.errors_dock.raise_()
         self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
-                      f"over {len(run.results)} chips.")
+                      f"over {len(run.results)} chips after the coarse move; "
+                      f"{run.centring_line(self.w.station.settings.tolerance_um)}.")
         self.w.update_station_status()

@@ -28,10 +28,24 @@ class PositionRun(ErrorSummary):
     uv_px: np.ndarray
     errors_um: np.ndarray
 
+    @property
+    def centred(self) -> int:
+        """Chips that fine positioning brought within its tolerance."""
+        return sum(1 for r in self.results if r.success)
+
+    def centring_line(self, tolerance_um: float) -> str:
+        """How fine positioning went, in one line (the error map shows the coarse moves only)."""
+        n, ok = len(self.results), self.centred
+        if ok == n:
+            return f"fine positioning: all {n} chips centred within {tolerance_um:g} µm"
+        worst = max(r.final_residual_um for r in self.results if not r.success)
+        return (f"fine positioning: {ok} of {n} chips centred within {tolerance_um:g} µm; the other {n - ok} "
+                f"ran out of corrections (residual up to {worst:.2f} µm)")
+
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
                 "errors": self.errors_um.tolist(), "uv_px": self.uv_px.tolist(),
-                "chips": [r.as_dict() for r in self.results]}
+                "centred": self.centred, "chips": [r.as_dict() for r in self.results]}
 
 
 @dataclass
@@ -175,7 +189,8 @@ class Station:
         chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um,
                             extra={"corrections": r.corrections, "success": r.success}) for r in out]
         errs = np.array([r.positioning_error_um for r in out]) if out else np.zeros((0, 2))
-        summary = {"chips": len(out), "max_error_um": float(np.hypot(*errs.T).max()) if len(out) else None}
+        summary = {"chips": len(out), "centred": sum(1 for r in out if r.success),
+                   "max_error_um": float(np.hypot(*errs.T).max()) if len(out) else None}
         return Run("positioning", self.recipe.name, self.profile.name if self.profile else "nominal",
                    params=self.profile.params() if self.profile else {}, summary=summary, chips=chips,
                    status=status, note=note, started=started)
