@@ -81,6 +81,11 @@ def test_edge_effect_of_alpha_is_its_uncertainty_times_the_field_radius():
 
 def test_where_a_drift_sends_the_wizard():
     assert where_to_recalibrate(DriftStatus(20, 0.3, 1e-5, 5.0, 0.1, True))[0] == "collect"
+    # a re-zoomed lens that also turned: the zoom decides once its part alone spoils the budget
+    swap = DriftStatus(20, 2.643, 0.0156, 200.0, 1.0, True)
+    assert where_to_recalibrate(swap)[0] == "collect"                 # the turn is larger...
+    assert where_to_recalibrate(swap, budget_um=6.0)[0] == "focus"    # ...but the zoom alone is 61 µm
+    assert where_to_recalibrate(DriftStatus(20, 0.5, 2e-5, 20.0, 0.1, True), budget_um=6.0)[0] == "collect"
     step, why = where_to_recalibrate(DriftStatus(20, 0.001, 0.01, 50.0, 0.1, True))
     assert step == "focus" and "+10000 ppm" in why
 

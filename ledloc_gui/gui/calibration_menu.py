@@ -46,7 +46,7 @@ class CalibrationActions(QtCore.QObject):
         return self.wizard
 
     def open_for_drift(self):
-        step, why = where_to_recalibrate(self.w.station.drift_status())
+        step, why = where_to_recalibrate(self.w.station.drift_status(), self.w.station.systematic_error_um)
         return self.open_wizard(step, why)
 
     def show_drift(self, recalibrate: bool) -> None:

@@ -87,12 +87,22 @@ class DriftWatch:
         return st
 
 
-def where_to_recalibrate(st: DriftStatus) -> tuple[str, str]:
+def where_to_recalibrate(st: DriftStatus, budget_um: float | None = None) -> tuple[str, str]:
     """The wizard step a drift calls for, and why in plain words: a changed scale means the
-    zoom or focus moved (refocus and measure again); a turn alone leaves the budget valid."""
+    zoom or focus moved (refocus and measure again); a turn alone leaves the budget valid.
+
+    With the budget known, the scale counts as changed when its part of the drift alone moves
+    the field corner by more than half the budget, however much the camera turned as well (a
+    re-zoomed lens after a wafer swap usually comes with a turn); without it, whichever of the
+    two moves the corner more decides."""
     rot = abs(np.deg2rad(st.alpha_drift_deg or 0.0))
     scale = abs(st.scale_drift or 0.0)
-    if scale > rot:
+    if budget_um is not None and st.edge_error_um is not None and (rot or scale):
+        # the corner moves by r·√(s² + θ²): the scale's share of it
+        zoomed = st.edge_error_um * scale / np.hypot(scale, rot) > 0.5 * budget_um
+    else:
+        zoomed = scale > rot
+    if zoomed:
         return "focus", (f"The scale has changed by {(st.scale_drift or 0) * 1e6:+.0f} ppm since the last calibration: "
                          "the zoom or the focus has moved. Check the focus first, then measure and calibrate again.")
     return "collect", (f"The camera has turned by {st.alpha_drift_deg or 0:+.3f}° since the last calibration. "
