@@ -362,3 +362,21 @@ def test_still_frames_without_chips_fail_the_step_instead_of_a_nan_budget(window
     assert not page.isComplete() and not wiz.button(Btn.NextButton).isEnabled()
     assert "No chip was found in all" in page.problem.text() and "nan" not in page.result_label.text()
     wiz.button(Btn.CancelButton).click()
+
+
+def test_back_stays_disabled_while_a_step_runs(window, qtbot, monkeypatch):
+    import threading
+
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "image")
+    page = wiz.currentPage()
+    release = threading.Event()
+    monkeypatch.setattr(page, "work", lambda progress, cancel: release.wait(10))
+    page.start_button.click()
+    qtbot.waitUntil(lambda: page.running, timeout=3000)
+    qtbot.wait(50)
+    assert not wiz.button(Btn.BackButton).isEnabled() and not page.start_button.isEnabled()
+    release.set()
+    qtbot.waitUntil(lambda: not page.running, timeout=5000)
+    assert wiz.button(Btn.BackButton).isEnabled()
+    wiz.button(Btn.CancelButton).click()

@@ -127,9 +127,10 @@ class WorkPage(QtWidgets.QWizardPage):
     def _set_running(self, on: bool) -> None:
         self.start_button.setEnabled(not on)
         self.stop_button.setEnabled(on)
+        self.completeChanged.emit()
+        # after it: the wizard sets its buttons on completeChanged, Back enabled among them
         back = self.wiz.button(QtWidgets.QWizard.WizardButton.BackButton)
         back.setEnabled(not on and self.wiz.currentId() != self.wiz.startId())
-        self.completeChanged.emit()
 
     def _progressed(self, p) -> None:
         self.progress.setValue(int(100 * p.fraction))
