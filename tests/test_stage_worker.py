@@ -80,3 +80,22 @@ def test_hold_stops_a_running_move_at_once_and_resume_finishes_it(ctl):
     assert wait_for(lambda: ctl.stage.position()[1] > y0 + 100)
     ctl.stop_now()
     assert ctl.errors == []
+
+
+def test_a_move_cut_short_by_stop_is_not_reported_as_a_fault():
+    from ledloc_gui.hardware.grbl import GrblStage
+
+    stage = GrblStage(port=None)           # GRBL over the in-process simulated controller
+    stage.connect()
+    errors = []
+    c = StageController(stage, None, errors.append)
+    c.start()
+    try:
+        c.move_to(150_000, 170_000, speed_um_s=2_000)
+        assert wait_for(lambda: c.last_status is not None and c.last_status.state.value == "moving")
+        c.stop_now()
+        assert wait_for(lambda: c.stage.status().state.value in ("idle", "alarm"))
+        threading.Event().wait(0.3)
+        assert errors == [], "the operator's own STOP is no fault"
+    finally:
+        c.shutdown(2.0)

@@ -128,7 +128,9 @@ class StageController:
             try:
                 fn(*args, **kw)
             except DeviceError as exc:
-                self._report(f"{what.capitalize()}: {exc}")
+                # cut short by STOP (or a released jog key) on purpose: that is no fault to report
+                if gen == self._generation:
+                    self._report(f"{what.capitalize()}: {exc}")
             except Exception as exc:
                 self._report(f"{what.capitalize()} failed: {type(exc).__name__}: {exc}")
             finally:
