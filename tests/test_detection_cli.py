@@ -127,3 +127,23 @@ def test_wrong_chip_size_is_explained(frame_files, capsys):
     doc = json.loads(out)
     assert doc["chips"] == [] and doc["warnings"]
     assert "warning" in err and "60 x 52" in err and "150 x 130" in err
+
+
+@pytest.mark.parametrize("size, words", [("500x500", "no chip of 500 x 500 px found"),   # far too big
+                                         ("10x10", "no chip of 10 x 10 px found"),      # far too small
+                                         ("48x42", "most chips measure about 60 x 52 px, not 48 x 42 px")])
+def test_every_wrong_chip_size_is_explained(frame_files, capsys, size, words):
+    import warnings as pywarnings
+
+    paths, _ = frame_files
+    with pywarnings.catch_warnings():
+        pywarnings.simplefilter("error")             # and no numpy warning on the way
+        code, out, err = run(capsys, paths["grey"], "--chip-size-px", size, "--json")
+    assert code == 0 and words in err
+    assert any(words in w for w in json.loads(out)["warnings"])
+
+
+def test_the_right_chip_size_gets_no_warning(frame_files, capsys):
+    paths, _ = frame_files
+    code, out, err = run(capsys, paths["grey"], "--chip-size-px", "60x52", "--json")
+    assert code == 0 and not json.loads(out)["warnings"] and "warning" not in err

@@ -170,6 +170,9 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
     flags = np.zeros(n, int)
     flags |= np.where((rejected >= CHIPPED_MIN_POINTS).any(1), CHIPPED, 0)
     off = (np.abs(2 * ghw - W) > max(0.06 * W, 2.5)) | (np.abs(2 * ghh - H) > max(0.06 * H, 2.5))
+    if n >= 3 and np.count_nonzero(off) > n // 2:    # not a few odd chips: the size given is off
+        res.warnings.append(f"most chips measure about {2 * median(ghw):.0f} x {2 * median(ghh):.0f} px, "
+                            f"not {W:g} x {H:g} px (check the chip size)")
     skew = ((dev_sig > 6.0) & (dev_abs > np.deg2rad(0.3))).any(1)
     flags |= np.where(off | skew | ~ok, MISSHAPEN, 0)
     low = (contrast < LOW_CONTRAST_FRACTION * median(contrast)) | (contrast < LOW_CONTRAST_CNR * max(p1.noise, 1e-9))

@@ -216,6 +216,18 @@ def _estimate_size(contours, shape, boxes=None) -> tuple[float, float] | None:
     return float(2 * (w + 1)), float(2 * (h + 1))
 
 
+def _size_warning(seeds: Seeds, half: np.ndarray, otsu, W: float, H: float, cut=None) -> None:
+    """Warn that no chip of W x H px is there when the blobs (cut: contours and their boxes,
+    else cut at the middle of otsu's class levels) measure clearly otherwise."""
+    if cut is None:
+        cs = _blobs(cv2.threshold(half, int(round(0.5 * (otsu[1] + otsu[2]))), 255, cv2.THRESH_BINARY)[1])
+        cut = cs, _boxes(cs)
+    est = _estimate_size(cut[0], half.shape, cut[1])
+    if est is not None and abs(est[0] * est[1] / (W * H) - 1) > 0.3:
+        seeds.warnings.append(f"no chip of {W:g} x {H:g} px found; the blobs in the image measure "
+                              f"about {est[0]:.0f} x {est[1]:.0f} px (check the chip size)")
+
+
 def _no_seeds(chip_size_px=None) -> Seeds:
     return Seeds(np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0), np.zeros(0, int), chip_size_px)
 
@@ -246,6 +258,7 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     seeds.threshold, seeds.separation = float(otsu[0]), float((otsu[2] - otsu[1]) / max(otsu[3], 0.5))
     if seeds.separation < min_separation:
         return seeds           # one grey level plus noise (or a smooth shading): no chips
+    otsu0 = otsu
     flat = flatten(half, max(W, H), tolerance=0.1 * (otsu[2] - otsu[1]))
     if flat is not half:
         otsu = _otsu(_hist(flat))
@@ -256,6 +269,10 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     t = int(round(0.5 * (mu0 + mu1)))
     seeds.threshold, seeds.separation = float(t), float(sep)
     if sep < min_separation:
+        if flat is not half:
+            # there were two levels before the flattening: a background window no wider than the
+            # blobs took them for background, so the size given is too small for them
+            _size_warning(seeds, half, otsu0, W, H)
         return seeds           # one grey level plus noise: no chips
     if known is not None and flat is half and known[0] == t:
         _, cs, boxes = known              # the size estimate cut the same image at the same level
@@ -281,11 +298,10 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     touching = inner & ((area > 1.6 * a0) | (np.maximum(r[:, 2], r[:, 3]) > 1.5 * max(W, H) / 2 + 2))
     flags = np.where(inner, 0, PARTIAL) | np.where(touching, TOUCHING, 0)
     r, flags = r[~small], flags[~small]
-    if unmatched and not (flags == 0).any():
-        est = _estimate_size(cs, half.shape, boxes)
-        if est is not None and abs(est[0] * est[1] / (W * H) - 1) > 0.3:
-            seeds.warnings.append(f"no chip of {W:g} x {H:g} px found; the blobs in the image measure "
-                                  f"about {est[0]:.0f} x {est[1]:.0f} px (check the chip size)")
+    # blobs of another size than the recipe's: none matched, or most are too big for one chip
+    ok, merged = int((flags == 0).sum()), int(((flags & TOUCHING) != 0).sum())
+    if (unmatched and not ok) or (len(cs) and not ok) or merged > max(ok, 3):
+        _size_warning(seeds, half, None, W, H, (cs, boxes))
     if not len(r):
         return seeds
     # half-res pixel i covers full-res 2i and 2i+1; the contour runs through boundary pixel centres
