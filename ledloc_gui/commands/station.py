@@ -41,7 +41,8 @@ def register(sub) -> None:
     p.add_argument("--wafer-swap", action="store_true", help="simulated station: swap the wafer and re-zoom first")
     p.add_argument("--recipe", metavar="NAME", help="chip type (default: the wafer's, 25mil or 35mil)")
     p.add_argument("--chips", type=positive_int, metavar="N",
-                   help="calibrate: chips to collect (default 5); position: chips in a square grid (default 25)")
+                   help="calibrate: chips to collect (default 5; a guide chip near the centre may be added "
+                        "first when the camera's turn is not known yet); position: chips in a square grid (default 25)")
     p.add_argument("--method", choices=("chips", "track"), default="chips",
                    help="calibrate: centre chips of one image, or track one chip over known table steps")
     p.add_argument("--model", default="auto", choices=[m for m in MODEL_NAMES if m not in ("common", "paper")],
