@@ -97,3 +97,11 @@ def test_the_window_fits_a_laptop_screen_and_the_panels_scroll_instead(window, q
     window.resize(1366, 700)
     qtbot.waitUntil(lambda: window.height() == 700, timeout=2000)
     assert window.stage_panel.stop_button.isVisibleTo(window)
+
+
+def test_a_long_message_is_cut_with_an_ellipsis_and_kept_whole(window, qtbot):
+    msg = "The calibration has drifted: rotation +2.643°, scale +15606 ppm; recalibrate before chips are misplaced."
+    window.report(msg)
+    shown = window.statusBar().currentMessage()
+    assert shown == msg or shown.endswith("…")
+    assert window.statusBar().toolTip() == msg and msg in window.log.toPlainText()

@@ -339,7 +339,12 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
 
     def report(self, msg: str) -> None:
         """A message for the operator: the status bar now, the Messages dock for later."""
-        self.statusBar().showMessage(msg, 10000)
+        sb = self.statusBar()
+        # beside the permanent labels the room is short: cut with an ellipsis, whole in the tooltip
+        room = sb.width() - sum(w.width() for w in sb.findChildren(
+            QtWidgets.QWidget, options=QtCore.Qt.FindChildOption.FindDirectChildrenOnly) if w.isVisible()) - 40
+        sb.showMessage(sb.fontMetrics().elidedText(msg, QtCore.Qt.TextElideMode.ElideRight, max(room, 120)), 10000)
+        sb.setToolTip(msg)
         stamp = QtCore.QTime.currentTime().toString("HH:mm:ss")
         self.log.appendPlainText(f"{stamp}  {msg}")
 
