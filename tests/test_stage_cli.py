@@ -193,7 +193,10 @@ def test_sim_controller_command_end_to_end(capsys):
     """As any serial client would: soft reset, status, a jog; then two ``ledloc stage`` runs."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     cli = [sys.executable, "-m", "ledloc_gui.cli"]
-    proc = subprocess.Popen(cli + ["sim-controller", "--pty"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    # Ctrl-C's default in the child even when this run was started in the background (where
+    # SIGINT is ignored, and a child would inherit that)
+    proc = subprocess.Popen(cli + ["sim-controller", "--pty"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         line = _first_line(proc, 30)
         path = line.strip()
