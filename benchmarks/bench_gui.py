@@ -156,6 +156,8 @@ def main() -> None:
     dt_timer.timeout.connect(count_det)
     dt_timer.start(5)
     fps, cam = measure(app, win, args.seconds)
+    # a full frame of the live view (after the jobs below the newest may be a region of interest)
+    frame, size = win.grabber.latest(), win.live_detector.chip_size_px
     det_fps = det_count[0] / args.seconds
     gaps_live = np.array(probe.gaps)
 
@@ -170,7 +172,6 @@ def main() -> None:
         run_for(app, 0.2)
     run_for(app, 0.5)                 # the results reach the plots after the job
     gaps_job = np.array(probe.gaps)
-    frame, size = win.grabber.latest(), win.live_detector.chip_size_px
     win.close()
     collector.stop()
     alone = []
