@@ -245,3 +245,14 @@ def test_a_target_typed_in_um_by_mistake_is_refused_not_cut_short(window, qtbot)
     qtbot.keyClicks(panel.go_x, "150000")
     assert panel.go_x.value() == pytest.approx(150000)
     assert not panel.go_button.isEnabled() and "Outside the travel" in panel.limit_label.text()
+
+
+def test_a_jog_step_past_the_end_of_the_travel_is_told(window, qtbot):
+    t = window.devices.stage.travel
+    window.devices.stage.move_to(t.x_max, 150_000)
+    qtbot.waitUntil(lambda: window.stage.last_status is not None
+                    and window.stage.last_status.x_um == pytest.approx(t.x_max), timeout=3000)
+    window.stage_panel.jog_step(1, 0)
+    assert "end of its X travel" in window.stage_panel.message.text()
+    window.stage_panel.jog_step(-1, 0)                 # back in is fine
+    qtbot.waitUntil(lambda: table_xy(window)[0] < t.x_max - 1 and idle(window), timeout=3000)

@@ -179,6 +179,15 @@ class StagePanel(QtWidgets.QWidget):
         if not self._manual_ok():
             return
         self.message.clear()
+        st, t = self.adapter.last_status, self.adapter.stage.travel
+        if st is not None:
+            # a jog stops at the travel's end: at it already, the step would do nothing unsaid
+            blocked = [a for a, d, v, lo, hi in (("X", dx, st.x_um, t.x_min, t.x_max), ("Y", dy, st.y_um, t.y_min, t.y_max))
+                       if (d > 0 and v >= hi - 1e-3) or (d < 0 and v <= lo + 1e-3)]
+            if blocked and len(blocked) == (dx != 0) + (dy != 0):
+                self.show_error(f"The table is at the end of its {' and '.join(blocked)} travel "
+                                f"({t.describe()}).")
+                return
         self.adapter.controller.jog(dx * self.step_um, dy * self.step_um, self.jog_speed_um_s)
 
     def jog_continuous(self, dx: int, dy: int) -> bool:
