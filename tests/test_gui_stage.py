@@ -165,10 +165,14 @@ def test_settings_survive_a_restart(qtbot):
     win = make_window(qtbot)
     win.stage_panel.set_step_um(5000)
     win.stage_panel.speed_spin.setValue(42.0)
+    win.camera_panel.exposure.setValue(7.25)
+    win.camera_panel.gain.setValue(2.5)
     win.log_dock.hide()
     win.close()
     again = make_window(qtbot)
     try:
+        assert again.devices.camera.settings()["exposure_ms"] == pytest.approx(7.25)
+        assert again.camera_panel.gain.value() == pytest.approx(2.5)
         assert again.stage_panel.step_um == 5000
         assert again.stage_panel.jog_speed_um_s == pytest.approx(42_000)
         assert again.log_dock.isHidden() and not again.stage_dock.isHidden()

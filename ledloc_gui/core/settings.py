@@ -28,6 +28,7 @@ DEFAULTS: dict[str, Any] = {
         "preset": "default",
         "seed": 0,
         "recipe": "",
+        "camera_settings": {},      # per camera plugin: the exposure and gain last set in the window
     },
     "ui": {
         "geometry": "",

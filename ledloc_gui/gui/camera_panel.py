@@ -57,6 +57,11 @@ class CameraPanel(QtWidgets.QWidget):
         missing = [k for k, b in (("exposure", self.exposure), ("gain", self.gain)) if not b.isEnabled()]
         self.note.setText(f"This camera does not let ledloc set its {' or '.join(missing)}." if missing else "")
 
+    def kept(self) -> dict:
+        """What to keep for a restart: the values shown (a change may still be on its way to the
+        camera), of the settings this camera has."""
+        return {k: box.value() for k, box in (("exposure_ms", self.exposure), ("gain", self.gain)) if box.isEnabled()}
+
     def _set(self, key: str, value: float) -> None:
         if self._loading or self.camera is None:
             return
@@ -69,3 +74,20 @@ class CameraPanel(QtWidgets.QWidget):
                 self.failed.emit(f"Camera: {key.replace('_ms', '')} could not be set to {value:g}: {exc}")
 
         threading.Thread(target=work, name=f"camera-set-{key}", daemon=True).start()
+
+
+KEPT = ("exposure_ms", "gain")
+
+
+def restore_settings(camera, saved: dict) -> list[str]:
+    """Set the exposure and gain saved for this camera (as the operator left them); what the
+    camera refuses is returned, in words, and skipped."""
+    problems = []
+    for key in KEPT:
+        v = saved.get(key)
+        if isinstance(v, (int, float)) and not isinstance(v, bool):
+            try:
+                camera.set(key, float(v))
+            except Exception as exc:      # another camera, another range: its own value stays
+                problems.append(f"The saved camera {key.replace('_ms', '')} {v:g} could not be set: {exc}")
+    return problems

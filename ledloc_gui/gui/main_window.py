@@ -13,7 +13,7 @@ from ..hardware.sim.camera import SimCamera
 from ..station_setup import build_station
 from .keyjog import KeyJogFilter
 from .calibration_menu import CalibrationActions
-from .camera_panel import CameraPanel
+from .camera_panel import CameraPanel, restore_settings
 from .chip_view import ChipViewMixin
 from .error_plots import ErrorComparison
 from .hardware_dialog import HardwareDialog
@@ -102,6 +102,10 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             self.key_jog.panel = self.stage_panel
             self.stage.error.connect(self.report)
             self.stage.status.connect(self._show_stage_status)
+        key = self._camera_key(devices)
+        if key is not None:
+            for m in restore_settings(devices.camera, self.settings.data["hardware"]["camera_settings"].get(key, {})):
+                self.report(m)
         self.camera_panel.set_camera(devices.camera)
         self.grabber = FrameGrabber(devices.camera, paced=isinstance(devices.camera, SimCamera))
         self.grabber.start()
@@ -274,7 +278,17 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.stage_panel.set_step_um(ui["jog_step_um"])
         self.stage_panel.speed_spin.setValue(ui["jog_speed_um_s"] / 1000.0)
 
+    def _camera_key(self, devices) -> str | None:
+        """Which camera the saved exposure and gain belong to: the plugin (the simulator when it
+        stands in for one that failed); none for a recorded image."""
+        if not getattr(devices.camera, "sees_table", True):
+            return None
+        return "sim" if isinstance(devices.camera, SimCamera) else self.settings.data["hardware"]["camera"]
+
     def save_ui(self) -> None:
+        key = self._camera_key(self.devices)
+        if key is not None:
+            self.settings.data["hardware"]["camera_settings"][key] = self.camera_panel.kept()
         ui = self.settings.data["ui"]
         ui["geometry"] = bytes(self.saveGeometry().toBase64()).decode("ascii")
         ui["window_state"] = bytes(self.saveState().toBase64()).decode("ascii")
