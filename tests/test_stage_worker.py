@@ -99,3 +99,20 @@ def test_a_move_cut_short_by_stop_is_not_reported_as_a_fault():
         assert errors == [], "the operator's own STOP is no fault"
     finally:
         c.shutdown(2.0)
+
+
+def test_a_stop_is_followed_by_a_readout_without_waiting_for_the_next_poll(monkeypatch):
+    import ledloc_gui.hardware.stage_worker as sw
+
+    monkeypatch.setattr(sw, "POLL_INTERVAL_S", 30.0)     # the regular readout would be far off
+    stage = SimStage(SimStation("ideal", seed=0, clock=RealClock()))
+    stage.connect()
+    c = StageController(stage)
+    c.start()
+    try:
+        assert wait_for(lambda: c.track.newest_time is not None)
+        first = c.track.newest_time
+        c.stop_now()
+        assert wait_for(lambda: c.track.newest_time != first, timeout=5.0)
+    finally:
+        assert c.shutdown(2.0)

@@ -18,6 +18,7 @@ from .position_track import PositionTrack
 from .stage import Stage, StageState, StageStatus
 
 POLL_INTERVAL_S = 0.1   # 10 Hz readout
+AFTER_STOP_S = 0.03     # a readout this soon after a stop: the table has braked, the view learns it
 _MOVING = {StageState.MOVING, StageState.JOG, StageState.HOMING, StageState.HOLD}
 
 
@@ -38,6 +39,7 @@ class StageController:
         self._poller = threading.Thread(target=self._poll, name="stage-poller", daemon=True)
         self.last_status: StageStatus | None = None
         self.track = PositionTrack()   # the readouts with their times: where was the table when?
+        self._soon = threading.Event()  # set by a stop: read the table again shortly, not in turn
         self.last_error: str | None = None
         self._started = False
 
@@ -96,12 +98,14 @@ class StageController:
         self._drop_queued()
         self.track.stopping(time.monotonic())
         self._direct("stop", self.stage.stop)
+        self._soon.set()
 
     def jog_cancel(self) -> None:
         """End a jog now (a held key was released)."""
         self._drop_queued()
         self.track.stopping(time.monotonic())
         self._direct("jog cancel", self.stage.jog_cancel)
+        self._soon.set()
 
     def _direct(self, what: str, fn: Callable[[], Any]) -> None:
         try:
@@ -148,12 +152,15 @@ class StageController:
             except Exception as exc:  # keep polling: a transient fault must not end the readout
                 self._report(f"Status: {exc}")
                 self._stop.wait(1.0)
-            self._stop.wait(POLL_INTERVAL_S)
+            if self._soon.wait(POLL_INTERVAL_S):
+                self._soon.clear()
+                self._stop.wait(AFTER_STOP_S)
 
     def shutdown(self, timeout_s: float = 2.0) -> bool:
         """Stop the table, end both threads; True if they ended within the timeout."""
         self.stop_now()
         self._stop.set()
+        self._soon.set()
         ok = True
         for th in (self._worker, self._poller):
             if th.is_alive():
