@@ -8,6 +8,7 @@ import sys
 
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
+    from .commands._io import seed_int
     from .hardware.sim.presets import PRESETS
 
     p = argparse.ArgumentParser(prog="ledloc-gui", description="ledloc station: live view, stage control, calibration.")
@@ -15,20 +16,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sim", action="store_true", help="use the simulated station (the default when no hardware is set up)")
     p.add_argument("--preset", choices=sorted(PRESETS),
                    help="simulated station preset (default: the one in the settings, else 'default')")
-    p.add_argument("--seed", type=_seed, help="simulated station seed (default: the one in the settings, else 0)")
+    p.add_argument("--seed", type=seed_int, help="simulated station seed (default: the one in the settings, else 0)")
     p.add_argument("--quit-after", type=float, metavar="S", help="quit cleanly after S seconds")
     p.add_argument("--screenshot", metavar="PATH", help="save a PNG of the window as it is when the app quits")
     return p
-
-
-def _seed(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        v = -1
-    if v < 0:
-        raise argparse.ArgumentTypeError(f"the seed must be a whole number, 0 or more (got {text!r})")
-    return v
 
 
 def sim_choice(args, hw: dict, messages: list[str]) -> tuple[str, int]:
@@ -42,7 +33,7 @@ def sim_choice(args, hw: dict, messages: list[str]) -> tuple[str, int]:
                         f"(Stage → Hardware settings chooses another).")
         preset = "default"
     seed = args.seed if args.seed is not None else hw.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+    if not isinstance(seed, int) or seed < 0:     # the settings keep its type, not its range
         messages.append(f"The simulated station seed {seed!r} in the settings is not a whole number 0 or more; using 0.")
         seed = 0
     return preset, seed

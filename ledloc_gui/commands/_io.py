@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+import math
 import os
 from pathlib import Path
 
@@ -22,8 +24,6 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
 
 
 def _whole(text: str, least: int) -> int:
-    import argparse
-
     try:
         v = int(text)
     except ValueError:
@@ -45,9 +45,6 @@ def seed_int(text: str) -> int:
 
 def positive_float(text: str) -> float:
     """A length or scale: a finite number above 0."""
-    import argparse
-    import math
-
     try:
         v = float(text)
     except ValueError:
@@ -55,3 +52,11 @@ def positive_float(text: str) -> float:
     if not (math.isfinite(v) and v > 0):
         raise argparse.ArgumentTypeError(f"{text} must be a positive number")
     return v
+
+
+
+def check_port(port: str | None) -> None:
+    """A controller's serial port, when given, is not blank: an unset $PORT in a script must not
+    leave the simulator answering for the table."""
+    if port is not None and not port.strip():
+        raise UserError("--port is empty: give the controller's serial port, or leave --port out for the simulator")

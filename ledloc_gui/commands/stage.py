@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from . import UserError
+from ._io import check_port
 
 _HELP = ("Drive the X-Y table through its GRBL 1.1 controller. Without --port an in-process "
          "simulated controller is used; each invocation is a fresh process, so the simulated "
@@ -75,9 +75,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..hardware.grbl import GrblStage
 
-    if args.port is not None and not args.port.strip():
-        # an unset $PORT in a script: the simulator must not answer for the table
-        raise UserError("--port is empty: give the controller's serial port, or leave --port out for the simulated controller")
+    check_port(args.port)
     stage = GrblStage(port=args.port or None, baud=args.baud)
     stage.connect()
     try:

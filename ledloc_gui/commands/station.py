@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from . import UserError
-from ._io import positive_int, seed_int
+from ._io import check_port, positive_int, seed_int
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget")
 
@@ -60,8 +60,7 @@ def _open(args):
     from ..hardware.sim.clock import RealClock, VirtualClock
     from ..station_setup import build_station
 
-    if args.port is not None and not args.port.strip():
-        raise UserError("--port is empty: give the controller's serial port, or leave --port out for the simulated station")
+    check_port(args.port)
     if args.sim and args.port:
         raise UserError("--sim and --port contradict each other: the simulated station has its own controller")
     if bool(args.camera) != bool(args.port):

@@ -15,6 +15,11 @@ class ChipViewMixin:
     """For MainWindow: needs its grabber, live_detector, live, overlay, station, stage,
     stage_panel, devices, inspection, actions_ and report."""
 
+    @property
+    def camera_sees_table(self) -> bool:
+        """The frames show the table as it is (not a recorded image, which its moves leave still)."""
+        return self.devices.camera.sees_table
+
     def _pull_frame(self) -> None:
         f = self.grabber.latest()
         if f is not None and f.index != self._last_index and f.offset == (0, 0):
@@ -25,7 +30,7 @@ class ChipViewMixin:
         r = self.live_detector.latest() if self.live_detector is not None else None
         if r is not None and r.frame_index != self._last_det and self.overlay.visible:
             self._last_det = r.frame_index
-            live = self.station is not None and getattr(self.devices.camera, "sees_table", True)
+            live = self.station is not None and self.camera_sees_table
             self._placement = OverlayPlacement(self.stage.controller.track.at, self.station.pixel_to_table) \
                 if live else None
             carry = self._shift(self._det_at, r.frame_host_time_s)
@@ -57,8 +62,7 @@ class ChipViewMixin:
             return
         table = None
         at = self.overlay_table_position()
-        live = getattr(self.devices.camera, "sees_table", True)    # a recorded image: not where the table is
-        if at is None and live and self.stage.last_status is not None:
+        if at is None and self.camera_sees_table and self.stage.last_status is not None:
             at = np.array([self.stage.last_status.x_um, self.stage.last_status.y_um])
         if self.station is not None and at is not None:
             table = at + self.station.pixel_to_table(res.centres - self.station.ctx.point)

@@ -16,7 +16,6 @@ Key = QtCore.Qt.Key
 DIRS = {Key.Key_Left: (-1, 0), Key.Key_Right: (1, 0), Key.Key_Up: (0, -1), Key.Key_Down: (0, 1)}
 TYPING = (QtWidgets.QLineEdit, QtWidgets.QAbstractSpinBox, QtWidgets.QPlainTextEdit, QtWidgets.QTextEdit,
           QtWidgets.QComboBox, QtWidgets.QAbstractItemView, QtWidgets.QAbstractSlider)
-LOST = (QtCore.QEvent.Type.WindowDeactivate, QtCore.QEvent.Type.ApplicationDeactivate)
 
 
 class KeyJogFilter(QtCore.QObject):
@@ -37,7 +36,10 @@ class KeyJogFilter(QtCore.QObject):
 
     def eventFilter(self, obj, event) -> bool:
         et = event.type()
-        if self.held is not None and et in LOST and (obj is self.window or et == LOST[1]):
+        # the keyboard went elsewhere: the window's, or the whole program's
+        lost = ((et == QtCore.QEvent.Type.WindowDeactivate and obj is self.window)
+                or et == QtCore.QEvent.Type.ApplicationDeactivate)
+        if self.held is not None and lost:
             self._end_held()
             return False
         if et not in (QtCore.QEvent.Type.KeyPress, QtCore.QEvent.Type.KeyRelease):

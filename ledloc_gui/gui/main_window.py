@@ -281,7 +281,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
     def _camera_key(self, devices) -> str | None:
         """Which camera the saved exposure and gain belong to: the plugin (the simulator when it
         stands in for one that failed); none for a recorded image."""
-        if not getattr(devices.camera, "sees_table", True):
+        if not devices.camera.sees_table:
             return None
         return "sim" if isinstance(devices.camera, SimCamera) else self.settings.data["hardware"]["camera"]
 

@@ -83,10 +83,10 @@ class ChipLabels(QtWidgets.QGraphicsObject):
         q.setFont(self.font)
         q.setPen(QtGui.QColor("#ffffff"))
         m = np.array([[tr.m11(), tr.m12()], [tr.m21(), tr.m22()]])
-        keep = self.inside()
         xy = self._pts @ m + np.array([tr.dx() + 4, tr.dy() - 4])
-        for (x, y), t in zip(xy[keep].tolist(), [t for t, k in zip(self._text, keep) if k]):
-            q.drawText(QtCore.QPointF(x, y), t)
+        for (x, y), t, shown in zip(xy.tolist(), self._text, self.inside().tolist()):
+            if shown:
+                q.drawText(QtCore.QPointF(x, y), t)
         q.end()
         self.recorded += 1
         return pic

@@ -37,7 +37,7 @@ class StationActions(QtCore.QObject):
         if self.w.station is None:
             self.w.report("The station is not ready (see the messages).")
             return None
-        if not getattr(self.w.devices.camera, "sees_table", True):
+        if not self.w.camera_sees_table:
             # the table would move and the picture would not: every correction would be wrong
             self.w.report(f"{name} needs the live camera: a recorded image does not follow the table. "
                           "Stage → Hardware settings… returns to a camera.")

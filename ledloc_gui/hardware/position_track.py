@@ -38,11 +38,6 @@ class PositionTrack:
             self._t.append(float(t))
             self._p.append((float(x_um), float(y_um), bool(moving)))
 
-    def clear(self) -> None:
-        with self._lock:
-            self._t.clear()
-            self._p.clear()
-
     @property
     def newest_time(self) -> float | None:
         with self._lock:

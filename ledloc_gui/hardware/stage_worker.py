@@ -95,17 +95,17 @@ class StageController:
 
     def stop_now(self) -> None:
         """Halt the table at once and forget every queued command."""
-        self._drop_queued()
-        self.track.stopping(time.monotonic())
-        self._direct("stop", self.stage.stop)
-        self._soon.set()
+        self._halt("stop", self.stage.stop)
 
     def jog_cancel(self) -> None:
         """End a jog now (a held key was released)."""
+        self._halt("jog cancel", self.stage.jog_cancel)
+
+    def _halt(self, what: str, fn: Callable[[], Any]) -> None:
         self._drop_queued()
         self.track.stopping(time.monotonic())
-        self._direct("jog cancel", self.stage.jog_cancel)
-        self._soon.set()
+        self._direct(what, fn)
+        self._soon.set()             # where it came to rest: read soon, not at the next poll
 
     def _direct(self, what: str, fn: Callable[[], Any]) -> None:
         try:

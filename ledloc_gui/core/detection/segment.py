@@ -216,13 +216,18 @@ def _estimate_size(contours, shape, boxes=None) -> tuple[float, float] | None:
     return float(2 * (w + 1)), float(2 * (h + 1))
 
 
-def _size_warning(seeds: Seeds, half: np.ndarray, otsu, W: float, H: float, cut=None) -> None:
-    """Warn that no chip of W x H px is there when the blobs (cut: contours and their boxes,
-    else cut at the middle of otsu's class levels) measure clearly otherwise."""
-    if cut is None:
-        cs = _blobs(cv2.threshold(half, int(round(0.5 * (otsu[1] + otsu[2]))), 255, cv2.THRESH_BINARY)[1])
-        cut = cs, _boxes(cs)
-    est = _estimate_size(cut[0], half.shape, cut[1])
+def _cut(img: np.ndarray, otsu) -> tuple[int, list, tuple]:
+    """img's blobs cut at the middle of Otsu's two class levels, not at its threshold (with few
+    chips in view Otsu leans toward the background and every blob comes out a pixel too big):
+    the level, the contours and their _boxes."""
+    t = int(round(0.5 * (otsu[1] + otsu[2])))
+    cs = _blobs(cv2.threshold(img, t, 255, cv2.THRESH_BINARY)[1])
+    return t, cs, _boxes(cs)
+
+
+def _size_warning(seeds: Seeds, shape, contours, boxes, W: float, H: float) -> None:
+    """Warn that no chip of W x H px is there when the blobs measure clearly otherwise."""
+    est = _estimate_size(contours, shape, boxes)
     if est is not None and abs(est[0] * est[1] / (W * H) - 1) > 0.3:
         seeds.warnings.append(f"no chip of {W:g} x {H:g} px found; the blobs in the image measure "
                               f"about {est[0]:.0f} x {est[1]:.0f} px (check the chip size)")
@@ -243,12 +248,10 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
         t, mu0, mu1, spread = otsu
         if (mu1 - mu0) / max(spread, 0.5) < min_separation:
             return _no_seeds()
-        # cut where the chips will be cut below when the lighting needs no flattening (the
-        # middle of the class levels), so that those contours serve both
-        t = int(round(0.5 * (mu0 + mu1)))
-        cs = _blobs(cv2.threshold(half, t, 255, cv2.THRESH_BINARY)[1])
-        known = t, cs, _boxes(cs)
-        est = _estimate_size(cs, half.shape, known[2])
+        # cut where the chips will be cut below when the lighting needs no flattening, so that
+        # those contours serve both
+        known = _cut(half, otsu)
+        est = _estimate_size(known[1], half.shape, known[2])
         if est is None:
             return _no_seeds()
         chip_size_px = est
@@ -264,21 +267,18 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
         otsu = _otsu(_hist(flat))
     _, mu0, mu1, spread = otsu
     sep = (mu1 - mu0) / max(spread, 0.5)
-    # cut at the middle of the two class levels, not at Otsu's threshold: with few chips in
-    # view Otsu leans toward the background and every blob comes out a pixel too big
-    t = int(round(0.5 * (mu0 + mu1)))
+    t = int(round(0.5 * (mu0 + mu1)))     # the level _cut cuts at
     seeds.threshold, seeds.separation = float(t), float(sep)
     if sep < min_separation:
         if flat is not half:
             # there were two levels before the flattening: a background window no wider than the
             # blobs took them for background, so the size given is too small for them
-            _size_warning(seeds, half, otsu0, W, H)
+            _size_warning(seeds, half.shape, *_cut(half, otsu0)[1:], W, H)
         return seeds           # one grey level plus noise: no chips
     if known is not None and flat is half and known[0] == t:
         _, cs, boxes = known              # the size estimate cut the same image at the same level
     else:
-        cs = _blobs(cv2.threshold(flat, t, 255, cv2.THRESH_BINARY)[1])
-        boxes = _boxes(cs)
+        _, cs, boxes = _cut(flat, otsu)
     a0 = W * H / 4.0                      # expected blob area at half resolution
     side_min = 0.6 * min(W, H) / 2.0
     _, x, y, w, h = boxes
@@ -287,21 +287,19 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     # a chip cut by the border still shows about its full extent along the border
     extent = np.maximum(w, h)
     cut_ok = (extent >= side_min) & (extent <= 1.3 * max(W, H) / 2 + 2)
-    unmatched = int((big & border & ~cut_ok).sum())
     cand = np.flatnonzero(big & (~border | cut_ok))
     rects = [cv2.minAreaRect(cs[k]) for k in cand.tolist()]
     r = np.array([(c[0], c[1], sz[0], sz[1], a) for c, sz, a in rects], float).reshape(-1, 5)
     area = (r[:, 2] + 1) * (r[:, 3] + 1)   # the contour runs through the boundary pixels' centres
     inner = ~border[cand]
     small = inner & (area < 0.5 * a0)      # too small for a chip: dust or debris
-    unmatched += int((small & (area > 0.05 * a0)).sum())
     touching = inner & ((area > 1.6 * a0) | (np.maximum(r[:, 2], r[:, 3]) > 1.5 * max(W, H) / 2 + 2))
     flags = np.where(inner, 0, PARTIAL) | np.where(touching, TOUCHING, 0)
     r, flags = r[~small], flags[~small]
     # blobs of another size than the recipe's: none matched, or most are too big for one chip
     ok, merged = int((flags == 0).sum()), int(((flags & TOUCHING) != 0).sum())
-    if (unmatched and not ok) or (len(cs) and not ok) or merged > max(ok, 3):
-        _size_warning(seeds, half, None, W, H, (cs, boxes))
+    if (len(cs) and not ok) or merged > max(ok, 3):
+        _size_warning(seeds, half.shape, cs, boxes, W, H)
     if not len(r):
         return seeds
     # half-res pixel i covers full-res 2i and 2i+1; the contour runs through boundary pixel centres
