@@ -221,12 +221,18 @@ def test_wizard_recipe_created_used_exported_and_imported(window, qtbot, tmp_pat
     assert dlg.isVisible() and "cannot overlap" in dlg.problem.text()
     assert "25mil-b" not in RecipeStore().names(), "nothing saved from an impossible recipe"
     dlg.pitch_x.setValue(760.0)
+    dlg.tolerance.setValue(0.0)                 # fine positioning could never end
+    dlg.accept()
+    assert dlg.isVisible() and "positioning tolerance" in dlg.problem.text()
+    dlg.tolerance.setValue(2.5)
     dlg.accept()
     assert not dlg.isVisible() and page.chosen == "25mil-b"
     assert RecipeStore().get("25mil-b").pitch_x_um == 760.0
+    assert "within 2.5 µm" in page.details.text()
     # used: moving on rebuilds the station with it, and the choice survives a restart
     next_page(wiz)
     assert window.station.recipe.name == "25mil-b"
+    assert window.station.settings.tolerance_um == 2.5, "fine positioning works to the recipe's tolerance"
     assert Settings.load().data["hardware"]["recipe"] == "25mil-b"
     wiz.button(Btn.BackButton).click()
     out = tmp_path / "exported.json"

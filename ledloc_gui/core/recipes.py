@@ -30,6 +30,7 @@ class Recipe:
     nominal_scale_um_per_px: float = 10.0
     systematic_error_um: float | None = None      # measured error budget; None until measured
     table_accuracy_um: float = 1.0                # from the table's data sheet
+    positioning_tolerance_um: float = 1.0         # fine positioning ends when the chip is this close
     exposure_ms: float | None = None              # lighting: camera settings for this chip type
     gain: float | None = None
 
@@ -41,6 +42,9 @@ class Recipe:
             v = getattr(self, k)
             if not (isinstance(v, (int, float)) and v > 0 and v == v and v < 1e6):
                 problems.append(f"{k} > 0")
+        t = self.positioning_tolerance_um
+        if not (isinstance(t, (int, float)) and 0 < t <= 1000):
+            problems.append("a positioning tolerance above 0 and at most 1000 µm")
         if not problems and (self.pitch_x_um <= self.chip_width_um or self.pitch_y_um <= self.chip_height_um):
             problems.append("a pitch larger than the chip (chips cannot overlap)")
         if problems:
@@ -139,11 +143,15 @@ class ProfileStore:
         write_json_atomic(self.budget_path, {**budget, "saved": time.time()})
 
     def load_budget(self) -> float | None:
+        return self.budget_figure("systematic_error_um")
+
+    def budget_figure(self, key: str) -> float | None:
+        """One positive figure of the measured budget (None when not measured, or damaged)."""
         try:
-            v = float(json.loads(self.budget_path.read_text())["systematic_error_um"])
+            v = float(json.loads(self.budget_path.read_text())[key])
         except (OSError, ValueError, KeyError, TypeError):
             return None
-        return v if v > 0 else None
+        return v if v > 0 and v == v and v != float("inf") else None
 
     def history(self) -> list[Path]:
         return sorted(p for p in self.dir.glob("*.json")

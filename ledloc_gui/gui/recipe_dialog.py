@@ -33,6 +33,9 @@ class RecipeDialog(QtWidgets.QDialog):
         self.pitch_y = _spin(base.pitch_y_um, " µm")
         self.scale = _spin(base.nominal_scale_um_per_px, " µm/px", 4, 1000.0)
         self.accuracy = _spin(base.table_accuracy_um, " µm", 2, 1000.0)
+        self.tolerance = _spin(base.positioning_tolerance_um, " µm", 2, 1000.0)
+        self.tolerance.setToolTip("Fine positioning ends when the chip is this close to the localization point. "
+                                  "Below the table's repeatability, chips run out of corrections.")
         self.exposure = _spin(base.exposure_ms or 0.0, " ms", 2, 1000.0)
         self.exposure.setSpecialValueText("camera's own")
         self.gain = _spin(base.gain or 0.0, " ×", 2, 16.0)
@@ -40,6 +43,7 @@ class RecipeDialog(QtWidgets.QDialog):
         for label, w in (("Name", self.name), ("Chip width", self.chip_w), ("Chip height", self.chip_h),
                          ("Pitch X (chip to chip)", self.pitch_x), ("Pitch Y", self.pitch_y),
                          ("Lens scale (nominal)", self.scale), ("Table accuracy (data sheet)", self.accuracy),
+                         ("Positioning tolerance", self.tolerance),
                          ("Exposure", self.exposure), ("Gain", self.gain)):
             form.addRow(label, w)
         self.problem = QtWidgets.QLabel("")
@@ -61,6 +65,7 @@ class RecipeDialog(QtWidgets.QDialog):
             self.recipe = Recipe(name, self.chip_w.value(), self.chip_h.value(), self.pitch_x.value(),
                                  self.pitch_y.value(), self.scale.value(),
                                  table_accuracy_um=self.accuracy.value(),
+                                 positioning_tolerance_um=self.tolerance.value(),
                                  exposure_ms=self.exposure.value() or None, gain=self.gain.value() or None)
         except ValueError as exc:
             self.problem.setText(f"This recipe cannot be used: {exc}. Nothing was saved.")

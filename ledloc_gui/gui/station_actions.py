@@ -129,5 +129,5 @@ class StationActions(QtCore.QObject):
         self.w.errors_dock.raise_()
         self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
                       f"over {len(run.results)} chips after the coarse move; "
-                      f"{run.centring_line(self.w.station.settings.tolerance_um)}.")
+                      f"{run.centring_line(self.w.station.settings)}.")
         self.w.update_station_status()

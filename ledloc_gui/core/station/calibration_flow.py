@@ -190,10 +190,13 @@ class CalibrationFlow:
         ctx = self.pos.ctx
         self._say("Centring the chip nearest the localization point", 0, 1)
         off = self.pos.nearest_in_full_frame()
-        r = Positioner(ctx, self._current).centre(off, "track", self.cancel)
-        if not r.success:
-            raise ChipLost("The tracked chip could not be centred.")
+        pos = Positioner(ctx, self._current)
+        r = pos.centre(off, "track", self.cancel)
         home = np.asarray(r.final_um)
+        # it need not sit exactly on the point (fine positioning may run out of corrections on a
+        # noisy station): where it sits, seen over a few frames, enters every correspondence
+        uv_home = np.mean([pos.offset_of_nearest() for _ in range(self.s.frames_per_point)], axis=0)
+        still = self._current(uv_home[None, :])[0]
         W, H = ctx.camera.sensor_size
         k = self.s.track_k
         g = np.linspace(-1, 1, k)
@@ -204,9 +207,9 @@ class CalibrationFlow:
             self._say(f"Tracking the chip: step {j + 1} of {len(nodes)}", j, len(nodes))
             d = -self._current(uv_goal[None, :])[0]        # moving by d puts the chip near uv_goal
             self.pos._move(*(home + d), _scratch())
-            uv = self._find_near(uv_goal)
+            uv = np.mean([self._find_near(uv_goal + uv_home) for _ in range(self.s.frames_per_point)], axis=0)
             self.uv.append(uv)
-            self.w.append(-(np.asarray(ctx.stage.position()) - home))
+            self.w.append(still - (np.asarray(ctx.stage.position()) - home))
             self._refit()
         ctx.stage.move_to(*home, wait=True)
 

@@ -6,6 +6,7 @@ is within tolerance or the corrections run out.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Callable
@@ -24,12 +25,40 @@ class ChipLost(RuntimeError):
     """No usable chip where one was expected (moved out of view, missing, or ambiguous)."""
 
 
+NOISE_PER_TOLERANCE = 3.0   # frames are averaged until the image's σ per axis is at most tolerance / this
+
+
 @dataclass
 class PositioningSettings:
     tolerance_um: float = 1.0
     max_corrections: int = 3
     settle_s: float = 0.03           # wait after the controller reports the move done
     max_offset_pitch: float = 0.35   # a nearest chip further than this (in pitches) may be a neighbour
+    image_sigma_um: float | None = None   # one frame's σ of a chip centre per axis (the measured budget's)
+    max_frames: int = 16             # most frames one check averages (each costs a grab)
+
+    def frames(self) -> int:
+        """Frames each fine-positioning check averages. A correction moves by what was measured,
+        noise and all, and the check decides on it: with one frame's noise near the tolerance the
+        table wanders by that noise and few checks pass. One frame while the noise is unknown."""
+        if not self.image_sigma_um or not self.tolerance_um > 0:
+            return 1
+        n = math.ceil((NOISE_PER_TOLERANCE * self.image_sigma_um / self.tolerance_um) ** 2 - 1e-9)
+        return int(min(max(n, 1), max(self.max_frames, 1)))
+
+    def shortfall(self) -> str:
+        """Why chips may run out of corrections here, and what to do about it."""
+        if not self.image_sigma_um:
+            return ("the image noise is not measured, so each check reads one frame: measure the "
+                    "error budget and fine positioning averages the noise out")
+        n = self.frames()
+        left = self.image_sigma_um / math.sqrt(n)
+        if left * NOISE_PER_TOLERANCE > self.tolerance_um * 1.001:
+            return (f"even {n} frames a check leave image noise of σ {left:.2f} µm, near the tolerance: "
+                    f"raise the recipe's positioning tolerance")
+        return (f"each check averages {n} frame{'s' if n > 1 else ''} (image noise σ {left:.2f} µm): the "
+                f"table does not come to rest within {self.tolerance_um:g} µm reliably; raise the recipe's "
+                f"positioning tolerance")
 
 
 @dataclass
@@ -247,7 +276,7 @@ class Positioner:
         while True:
             if cancel:
                 cancel.check()
-            e = self.residual_um(error_frames if not res.residuals_um else 1, tm)
+            e = self.residual_um(max(error_frames if not res.residuals_um else 1, s.frames()), tm)
             res.residuals_um.append((float(e[0]), float(e[1])))
             if np.hypot(*e) <= s.tolerance_um:
                 res.success = True

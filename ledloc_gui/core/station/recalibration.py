@@ -4,7 +4,7 @@ Stages: image repeatability, table repeatability and the error budget they give,
 correspondences, solve alpha and compensate (then the tilts and the rest only if the check
 misses the budget), verify on 25 other chips, save. Redoing a stage clears every later one.
 Nothing is written until `save`: a cancel or a fault anywhere keeps the previous profile
-and budget.
+and budget (the image noise measured is used by fine positioning at once, in memory).
 """
 
 from __future__ import annotations
@@ -111,6 +111,8 @@ class Recalibration:
     def measure_image(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
         self.clear_from("image")
         self.image = self.station.image_repeatability(self.frames, progress, cancel)
+        # fine positioning in the later stages averages out the noise measured now (not saved)
+        self.station.settings.image_sigma_um = self.image.sigma_um or None
         return self.image
 
     def measure_table(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
@@ -220,9 +222,7 @@ class Recalibration:
         st, v, final = self.station, self.verification, self.solution.final
         if self.budget is not None:
             st.profiles.save_budget(self.budget.as_dict())
-            st.systematic_error_um = self.budget.systematic_error_um
-            st.budget_measured = True
-            st.drift.budget_um = self.budget.systematic_error_um
+            st.use_budget(self.budget)
         self.saved_path = st.profiles.save(final, note="; ".join(self.solution.decisions), verification=v.as_dict())
         st.profile = final.map
         st.drift.reset()

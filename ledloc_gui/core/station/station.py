@@ -33,14 +33,15 @@ class PositionRun(ErrorSummary):
         """Chips that fine positioning brought within its tolerance."""
         return sum(1 for r in self.results if r.success)
 
-    def centring_line(self, tolerance_um: float) -> str:
-        """How fine positioning went, in one line (the error map shows the coarse moves only)."""
-        n, ok = len(self.results), self.centred
+    def centring_line(self, settings: PositioningSettings) -> str:
+        """How fine positioning went, in one line (the error map shows the coarse moves only),
+        and when chips ran out of corrections, why."""
+        n, ok, tol = len(self.results), self.centred, settings.tolerance_um
         if ok == n:
-            return f"fine positioning: all {n} chips centred within {tolerance_um:g} µm"
+            return f"fine positioning: all {n} chips centred within {tol:g} µm"
         worst = max(r.final_residual_um for r in self.results if not r.success)
-        return (f"fine positioning: {ok} of {n} chips centred within {tolerance_um:g} µm; the other {n - ok} "
-                f"ran out of corrections (residual up to {worst:.2f} µm)")
+        return (f"fine positioning: {ok} of {n} chips centred within {tol:g} µm; the other {n - ok} "
+                f"ran out of corrections (residual up to {worst:.2f} µm): {settings.shortfall()}")
 
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
@@ -56,11 +57,13 @@ class Station:
     recipe: Recipe
     profiles: ProfileStore
     results: ResultsStore | None = None
-    settings: PositioningSettings = field(default_factory=PositioningSettings)
+    settings: PositioningSettings | None = None     # default: from the recipe and the measured budget
     working_distance_um: float | None = None
     messages: list[str] = field(default_factory=list)
 
     def __post_init__(self):
+        if self.settings is None:
+            self.settings = PositioningSettings(tolerance_um=self.recipe.positioning_tolerance_um)
         self.ctx = StationContext(self.camera, self.stage, self.clock, self.recipe.chip_size_px(),
                                   self.recipe.pitch_px(), settings=self.settings)
         try:
@@ -75,6 +78,16 @@ class Station:
         self.systematic_error_um = measured or self.recipe.budget_um
         self.budget_measured = measured is not None
         self.drift = DriftWatch(self.systematic_error_um, self.camera.sensor_size, self.recipe.nominal_scale_um_per_px)
+        if measured is not None:
+            self.settings.image_sigma_um = self.profiles.budget_figure("image_sigma_um")
+
+    def use_budget(self, b: ErrorBudget) -> None:
+        """Judge by a budget measured on this station, and average its image noise out of fine
+        positioning's checks."""
+        self.systematic_error_um = b.systematic_error_um
+        self.budget_measured = True
+        self.drift.budget_um = b.systematic_error_um
+        self.settings.image_sigma_um = b.image_sigma_um or None
 
     def _profile_fits(self) -> bool:
         """A profile made for another lens or zoom would send the table far off: refuse it."""
@@ -218,9 +231,7 @@ class Station:
         img = self.image_repeatability(frames, progress, cancel)
         tab = self.table_repeatability(returns, img.sigma_um, progress, cancel)
         b = ErrorBudget(img.sigma_um, tab.sigma_um, self.recipe.table_accuracy_um)
-        self.systematic_error_um = b.systematic_error_um
-        self.budget_measured = True
-        self.drift.budget_um = b.systematic_error_um
         self.profiles.save_budget(b.as_dict())
+        self.use_budget(b)
         self._record(Run("budget", self.recipe.name, summary=b.as_dict()))
         return b, img, tab

@@ -79,6 +79,7 @@ class RecipePage(QtWidgets.QWizardPage):
                 f"{r.pitch_y_um:g} µm, lens {r.nominal_scale_um_per_px:g} µm/px nominal",
                 "Lighting: " + (f"exposure {r.exposure_ms:g} ms" if r.exposure_ms else "the camera's exposure")
                 + (f", gain {r.gain:g}×" if r.gain else ""),
+                f"Fine positioning to within {r.positioning_tolerance_um:g} µm",
                 "Error budget: " + (f"{budget:.2f} µm (measured on this station)" if budget else
                                     f"{r.budget_um:.2f} µm (not yet measured here)")]
         active = ps.active_file()

@@ -1,0 +1,122 @@
+"""Fine positioning against the image noise: each check averages as many frames as the
+measured noise calls for, the tolerance is the recipe's, and a run that falls short says why."""
+
+import json
+
+import numpy as np
+import pytest
+
+from ledloc_gui.core.recipes import SHIPPED, ProfileStore
+from ledloc_gui.core.station.positioning import PositioningResult, PositioningSettings
+from ledloc_gui.core.station.station import PositionRun
+from stationhelpers import make_station
+
+
+@pytest.mark.parametrize("sigma,tol,frames", [
+    (None, 1.0, 1),       # not measured: one frame, as before
+    (0.12, 1.0, 1),       # a good station: the noise is far below the tolerance
+    (1.2, 1.0, 13),       # the paper's: 3 σ / √n <= 1 µm takes 13 frames
+    (1.2, 2.0, 4),
+    (5.0, 1.0, 16),       # hopeless: capped
+])
+def test_frames_a_check_averages_follow_the_measured_noise(sigma, tol, frames):
+    assert PositioningSettings(tolerance_um=tol, image_sigma_um=sigma).frames() == frames
+
+
+def _truth_error(sim) -> float:
+    t = sim.table.true_position()
+    d = sim.wafer.pos[sim.wafer.chips_near(t, 400.0)] - t
+    return float(np.hypot(*d.T).min())
+
+
+def test_each_check_reads_the_frames_the_noise_calls_for(tmp_path):
+    st, sim = make_station(tmp_path)
+    st.settings.image_sigma_um = 0.5            # 3 x 0.5 / √n <= 1 µm: 3 frames
+    grabs = []
+    grab = st.camera.grab
+    st.camera.grab = lambda: grabs.append(1) or grab()
+    pos = st.positioner()
+    _, det = pos.full_frame()
+    uv = det.centres[det.nearest(st.ctx.point + (200, 150))] - st.ctx.point
+    grabs.clear()
+    r = pos.centre(uv)
+    assert len(grabs) == 3 * len(r.residuals_um)
+
+
+def test_the_measured_noise_is_used_and_survives_a_restart(tmp_path):
+    st, _ = make_station(tmp_path, "paper", seed=1)
+    assert st.settings.image_sigma_um is None
+    b, img, _ = st.measure_budget(frames=6, returns=4)
+    assert st.settings.image_sigma_um == pytest.approx(img.sigma_um) and st.settings.frames() > 1
+    again, _ = make_station(tmp_path, "paper", seed=1)
+    assert again.settings.image_sigma_um == pytest.approx(img.sigma_um)
+    # a budget written before the noise was kept: its systematic error still counts, one frame a check
+    path = ProfileStore("25mil", tmp_path / "profiles").budget_path
+    d = json.loads(path.read_text())
+    del d["image_sigma_um"]
+    path.write_text(json.dumps(d))
+    old, _ = make_station(tmp_path, "paper", seed=1)
+    assert old.systematic_error_um == pytest.approx(b.systematic_error_um) and old.settings.image_sigma_um is None
+
+
+def test_on_the_papers_station_averaging_centres_more_chips_and_truly(tmp_path):
+    """One frame's noise there (about 1.2 µm) is above the 1 µm tolerance: checked on single
+    frames, few chips pass and the corrections chase the noise."""
+    st, sim = make_station(tmp_path, "paper", seed=0)
+    _, img, _ = st.measure_budget(frames=8, returns=4)
+    st.calibrate(save=False)
+    pos = st.positioner()
+    origin = np.asarray(st.stage.position(), float)
+    _, det = pos.full_frame()
+    ok = np.flatnonzero(det.usable)
+    uv_all = (det.centres[ok] - st.ctx.point)[np.argsort(np.hypot(*(det.centres[ok] - st.ctx.point).T))[:12]]
+    runs = {}
+    for label, sigma in (("one", None), ("averaged", img.sigma_um)):
+        st.settings.image_sigma_um = sigma
+        out = []
+        for uv in uv_all:
+            r = pos.centre(uv, origin_um=origin)
+            out.append((r.success, _truth_error(sim)))
+        runs[label] = np.array(out)
+    one, avg = runs["one"], runs["averaged"]
+    assert avg[:, 0].sum() >= 8 and avg[:, 0].sum() > one[:, 0].sum() + 2
+    assert np.median(avg[:, 1]) < 1.0 < np.median(one[:, 1])
+    claimed = avg[avg[:, 0] > 0, 1]
+    assert np.mean(claimed <= 1.0) >= 0.75 and claimed.max() < 1.6
+
+
+def test_track_calibration_does_not_need_the_chip_centred_exactly(tmp_path):
+    st, sim = make_station(tmp_path, "paper", seed=2, width=1280, height=1024)
+    res = st.calibrate(method="track", track_k=4, save=False)
+    assert res.step1.params["alpha_deg"] == pytest.approx(sim.truth_params()["alpha_deg"], abs=0.05)
+    assert res.passed
+
+
+def test_the_tolerance_is_the_recipes(tmp_path):
+    st, _ = make_station(tmp_path)
+    assert st.settings.tolerance_um == SHIPPED["25mil"].positioning_tolerance_um == 1.0
+    st.recipe = st.recipe.with_(positioning_tolerance_um=3.0)
+    st.settings = None
+    st.__post_init__()
+    assert st.settings.tolerance_um == 3.0
+    with pytest.raises(ValueError, match="positioning tolerance"):
+        SHIPPED["25mil"].with_(positioning_tolerance_um=float("nan"))
+
+
+def _run(success):
+    rs = [PositioningResult(f"S{k}", (0.0, 0.0), (0.0, 0.0), (0.0, 0.0), [(3.0, 0.0), (1.5, 0.2)], success=s)
+          for k, s in enumerate(success)]
+    return PositionRun(rs, np.zeros((len(rs), 2)), np.zeros((len(rs), 2)))
+
+
+def test_a_run_that_falls_short_says_why():
+    assert _run([True, True]).centring_line(PositioningSettings()) == \
+        "fine positioning: all 2 chips centred within 1 µm"
+    short = _run([True, False])
+    line = short.centring_line(PositioningSettings())
+    assert "1 of 2 chips centred within 1 µm" in line and "1.51 µm" in line
+    assert "not measured" in line and "measure the error budget" in line
+    line = short.centring_line(PositioningSettings(image_sigma_um=5.0))
+    assert "even 16 frames" in line and "raise the recipe's positioning tolerance" in line
+    line = short.centring_line(PositioningSettings(image_sigma_um=0.1))
+    assert "averages 1 frame " in line and "table does not come to rest" in line
