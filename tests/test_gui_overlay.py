@@ -58,6 +58,17 @@ def test_click_selects_and_double_click_centres_the_chip(window, qtbot):
     qtbot.waitUntil(lambda: not window.grabber.paused, timeout=3000)
 
 
+def test_a_chip_not_centred_is_told_with_the_tolerance_and_why(window, qtbot):
+    window.station.settings.tolerance_um = 0.001          # below any table's repeatability
+    res = window.overlay.result
+    k = int(np.flatnonzero(res.flags == 0)[0])
+    assert window.actions_.centre_at(float(res.x[k]), float(res.y[k]))
+    qtbot.waitUntil(lambda: window.actions_.last_centring is not None, timeout=20000)
+    assert not window.actions_.last_centring.success
+    text = window.log.toPlainText()
+    assert "Chip NOT centred" in text and "The tolerance is 0.001 µm" in text and "error budget" in text
+
+
 def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     assert window.actions_.s_order_run(3)
     qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)

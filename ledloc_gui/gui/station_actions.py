@@ -105,10 +105,12 @@ class StationActions(QtCore.QObject):
     def _centred(self, r) -> None:
         self.last_centring = r
         e = r.positioning_error_um
+        s = self.w.station.settings
         verdict = "centred" if r.success else "NOT centred"
+        why = "" if r.success else f" The tolerance is {s.tolerance_um:g} µm: {s.shortfall()}."
         self.w.report(f"Chip {verdict}: error after the coarse move ({e[0]:+.2f}, {e[1]:+.2f}) µm, "
                       f"{r.corrections} correction(s), final residual {r.final_residual_um:.2f} µm, "
-                      f"{1000 * r.timings.total_s:.0f} ms.")
+                      f"{1000 * r.timings.total_s:.0f} ms.{why}")
         self.w.update_station_status()
 
     def s_order_run(self, k: int = 5) -> bool:
