@@ -120,3 +120,5 @@ def test_a_run_that_falls_short_says_why():
     assert "even 16 frames" in line and "raise the recipe's positioning tolerance" in line
     line = short.centring_line(PositioningSettings(image_sigma_um=0.1))
     assert "averages 1 frame " in line and "table does not come to rest" in line
+    line = short.centring_line(PositioningSettings(image_sigma_um=0.1), calibrated=False)
+    assert "nominal scale" in line and "calibrate the station" in line

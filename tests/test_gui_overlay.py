@@ -66,7 +66,8 @@ def test_a_chip_not_centred_is_told_with_the_tolerance_and_why(window, qtbot):
     qtbot.waitUntil(lambda: window.actions_.last_centring is not None, timeout=20000)
     assert not window.actions_.last_centring.success
     text = window.log.toPlainText()
-    assert "Chip NOT centred" in text and "The tolerance is 0.001 µm" in text and "error budget" in text
+    assert "Chip NOT centred" in text and "The tolerance is 0.001 µm" in text
+    assert not window.station.calibrated and "nominal scale" in text and "calibrate the station" in text
 
 
 def test_an_s_order_run_fills_the_error_plots(window, qtbot):

@@ -171,7 +171,7 @@ def _do(args, station, devices) -> dict[str, Any]:
         out.update(run_.as_dict(), calibrated=station.calibrated, drift=station.drift_status().message)
         if not args.json:
             _print_error_map(run_, k)
-            print(run_.centring_line(station.settings))
+            print(run_.centring_line(station.settings, station.calibrated))
             print(station.drift_status().message)
     elif args.action == "repeatability":
         try:

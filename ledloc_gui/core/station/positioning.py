@@ -46,8 +46,11 @@ class PositioningSettings:
         n = math.ceil((NOISE_PER_TOLERANCE * self.image_sigma_um / self.tolerance_um) ** 2 - 1e-9)
         return int(min(max(n, 1), max(self.max_frames, 1)))
 
-    def shortfall(self) -> str:
+    def shortfall(self, calibrated: bool = True) -> str:
         """Why chips may run out of corrections here, and what to do about it."""
+        if not calibrated:
+            return ("positioning uses the nominal scale, so every correction misses by that map's error: "
+                    "calibrate the station")
         if not self.image_sigma_um:
             return ("the image noise is not measured, so each check reads one frame: measure the "
                     "error budget and fine positioning averages the noise out")

@@ -33,7 +33,7 @@ class PositionRun(ErrorSummary):
         """Chips that fine positioning brought within its tolerance."""
         return sum(1 for r in self.results if r.success)
 
-    def centring_line(self, settings: PositioningSettings) -> str:
+    def centring_line(self, settings: PositioningSettings, calibrated: bool = True) -> str:
         """How fine positioning went, in one line (the error map shows the coarse moves only),
         and when chips ran out of corrections, why."""
         n, ok, tol = len(self.results), self.centred, settings.tolerance_um
@@ -41,7 +41,7 @@ class PositionRun(ErrorSummary):
             return f"fine positioning: all {n} chips centred within {tol:g} µm"
         worst = max(r.final_residual_um for r in self.results if not r.success)
         return (f"fine positioning: {ok} of {n} chips centred within {tol:g} µm; the other {n - ok} "
-                f"ran out of corrections (residual up to {worst:.2f} µm): {settings.shortfall()}")
+                f"ran out of corrections (residual up to {worst:.2f} µm): {settings.shortfall(calibrated)}")
 
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
