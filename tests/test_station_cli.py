@@ -130,3 +130,34 @@ def test_position_says_how_many_chips_fine_positioning_centred(capsys):
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines() if ln.startswith("fine positioning:"))
     assert (f"all 9 chips centred" in line) if pos["centred"] == 9 else (f"{pos['centred']} of 9 chips" in line)
+
+
+def test_a_swapped_wafer_keeps_profiles_of_its_own(capsys):
+    """Each call is a fresh process: the swapped station starts from the profile the station had
+    before the swap (which the drift watch then finds off), and what is calibrated after the swap
+    stays with the swapped wafer."""
+    base = ["--preset", "paper", "--seed", "4"]
+    rc, cal, _ = run_json(capsys, *base, "calibrate")
+    assert rc == 0 and cal["passed"]
+    rc, pos, _ = run_json(capsys, *base, "--wafer-swap", "position")
+    assert rc == 0 and pos["calibrated"] and "drifted" in pos["drift"]
+    rc, swapped, _ = run_json(capsys, *base, "--wafer-swap", "calibrate")
+    assert rc == 0 and swapped["passed"] and swapped["profile"] != cal["profile"]
+    rc, pos, _ = run_json(capsys, *base, "position", "--chips", "9")
+    assert rc == 0 and pos["max_error_um"] < 6.0, "the unswapped wafer still has its own profile"
+    rc, pos, _ = run_json(capsys, *base, "--wafer-swap", "position", "--chips", "9")
+    assert rc == 0 and pos["max_error_um"] < 6.0 and "drifted" not in pos["drift"]
+
+
+def test_a_swap_whose_profiles_cannot_be_written_says_so(capsys, monkeypatch):
+    import ledloc_gui.station_setup as setup
+
+    assert run_json(capsys, "--seed", "6", "calibrate")[0] == 0
+
+    def refuse(path, data):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(setup, "write_atomic", refuse)
+    rc, pos, err = run_json(capsys, "--seed", "6", "--wafer-swap", "position", "--chips", "1")
+    assert rc == 0 and not pos["calibrated"]
+    assert "could not be copied" in err and "Permission denied" in err

@@ -38,7 +38,9 @@ def register(sub) -> None:
     p.add_argument("--baud", type=int, default=115200)
     p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="simulated station preset")
     p.add_argument("--seed", type=seed_int, default=0, help="simulated station seed")
-    p.add_argument("--wafer-swap", action="store_true", help="simulated station: swap the wafer and re-zoom first")
+    p.add_argument("--wafer-swap", action="store_true",
+                   help="simulated station: swap the wafer and re-zoom first (the swapped station keeps "
+                        "profiles of its own, starting from the one before the swap)")
     p.add_argument("--recipe", metavar="NAME", help="chip type (default: the wafer's, 25mil or 35mil)")
     p.add_argument("--chips", type=positive_int, metavar="N",
                    help="calibrate: chips to collect (default 5; a guide chip near the centre may be added "
