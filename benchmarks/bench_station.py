@@ -107,7 +107,7 @@ def fine_positioning(trials: int) -> None:
             done += 1
     print(f"B. Fine positioning on default: {trials} trials, tolerance 1 µm, at most 3 corrections")
     c = np.bincount(corrections, minlength=4)
-    print(f"   corrections used: " + ", ".join(f"{k}: {c[k]}" for k in range(len(c))))
+    print("   corrections used: " + ", ".join(f"{k}: {c[k]}" for k in range(len(c))))
     print(f"   reached 1 µm (as measured by vision) in <= 2 corrections: {100 * within2 / trials:.1f} % "
           f"(target >= 99 %) -> {'met' if within2 >= 0.99 * trials else 'NOT met'}")
     print(f"   true final error (simulator truth): median {np.median(true_err):.2f} µm, "

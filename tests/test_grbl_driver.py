@@ -16,7 +16,6 @@ from ledloc_gui.hardware.errors import (DeviceDisconnected, DeviceError, DeviceN
 from ledloc_gui.hardware.grbl import GrblStage
 from ledloc_gui.hardware.grbl.protocol import GrblAlarm, GrblError
 from ledloc_gui.hardware.sim import protocol_simgrbl
-from ledloc_gui.hardware.sim.grbl_faults import Faults
 from ledloc_gui.hardware.stage import StageState
 
 FAST = dict(reply_timeout_s=0.25, banner_timeout_s=0.25)

@@ -129,7 +129,7 @@ def test_position_says_how_many_chips_fine_positioning_centred(capsys):
     assert main(["station", "--preset", "paper", "position", "--chips", "9"]) == 0
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines() if ln.startswith("fine positioning:"))
-    assert (f"all 9 chips centred" in line) if pos["centred"] == 9 else (f"{pos['centred']} of 9 chips" in line)
+    assert ("all 9 chips centred" in line) if pos["centred"] == 9 else (f"{pos['centred']} of 9 chips" in line)
 
 
 def test_a_swapped_wafer_keeps_profiles_of_its_own(capsys):

@@ -79,10 +79,10 @@ def refine(model: Model, uv, w, theta0, loss="linear", f_scale=1.0) -> np.ndarra
     def fun(th):
         return (w - model.predict(th, uv)).ravel()
 
-    jac = "2-point"
-    if hasattr(model, "jacobian"):
-        def jac(th):
-            return -model.jacobian(th, uv)
+    def analytic(th):
+        return -model.jacobian(th, uv)
+
+    jac = analytic if hasattr(model, "jacobian") else "2-point"
 
     method = "lm" if loss == "linear" and 2 * len(uv) >= len(theta0) else "trf"
     res = least_squares(fun, theta0, jac=jac, method=method, loss=loss, f_scale=f_scale,
