@@ -224,6 +224,8 @@ def test_wizard_recipe_created_used_exported_and_imported(window, qtbot, tmp_pat
     dlg.tolerance.setValue(0.0)                 # fine positioning could never end
     dlg.accept()
     assert dlg.isVisible() and "positioning tolerance" in dlg.problem.text()
+    qtbot.wait(50)
+    assert dlg.problem.height() >= dlg.problem.heightForWidth(dlg.problem.width()), "the whole message shows"
     dlg.tolerance.setValue(2.5)
     dlg.accept()
     assert not dlg.isVisible() and page.chosen == "25mil-b"

@@ -59,7 +59,7 @@ class RecipeDialog(QtWidgets.QDialog):
     def accept(self) -> None:
         name = self.name.text().strip()
         if name in self.taken:
-            self.problem.setText(f"A recipe named {name!r} exists already: choose another name.")
+            self._tell(f"A recipe named {name!r} exists already: choose another name.")
             return
         try:
             self.recipe = Recipe(name, self.chip_w.value(), self.chip_h.value(), self.pitch_x.value(),
@@ -68,6 +68,10 @@ class RecipeDialog(QtWidgets.QDialog):
                                  positioning_tolerance_um=self.tolerance.value(),
                                  exposure_ms=self.exposure.value() or None, gain=self.gain.value() or None)
         except ValueError as exc:
-            self.problem.setText(f"This recipe cannot be used: {exc}. Nothing was saved.")
+            self._tell(f"This recipe cannot be used: {exc}. Nothing was saved.")
             return
         super().accept()
+
+    def _tell(self, text: str) -> None:
+        self.problem.setText(text)
+        self.adjustSize()           # the dialog grows to show the whole message

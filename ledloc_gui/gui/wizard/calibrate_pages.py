@@ -56,8 +56,9 @@ class SolvePage(WorkPage):
     def __init__(self, wizard):
         super().__init__(wizard, "6. Solve",
                          "First the camera rotation alpha and the scale are solved from the collected chips and "
-                         "compensated. The result is checked by positioning 25 other chips: if the largest error "
-                         "stays inside the error budget, and the 30 chips show no pattern that a richer model "
+                         "compensated. The result is checked by positioning other chips (5 × 5 in S order, fewer "
+                         "when the field holds fewer unused ones): if the largest error stays inside the error "
+                         "budget, and the chips collected and checked so far show no pattern that a richer model "
                          "would explain by more than a quarter of the budget at the field corners, that is the "
                          "calibration. Only otherwise are the tilts beta and gamma (and lens distortion) solved as "
                          "well: they matter far less than alpha and need more points to be seen at all.")
@@ -119,12 +120,13 @@ def _num(v) -> str:
 
 class VerifyPage(WorkPage):
     stage = "verify"
-    start_text = "Verify on 25 chips"
+    start_text = "Verify"
     again_text = "Verify again"
 
     def __init__(self, wizard):
         super().__init__(wizard, "7. Verify",
-                         "The new calibration positions 25 chips none of the earlier steps used, in S order. "
+                         "The new calibration positions chips none of the earlier steps used (5 × 5 in S order, fewer "
+                         "when the field holds fewer). "
                          "Left: the error the old calibration would have made on them; right: the error now.")
         self.map = ChipMap()
         self.map.setMinimumWidth(260)
