@@ -126,6 +126,7 @@ def test_a_results_store_that_cannot_be_written_does_not_cost_the_profile(capsys
 def test_position_says_how_many_chips_fine_positioning_centred(capsys):
     rc, pos, _ = run_json(capsys, "--preset", "paper", "position", "--chips", "9")
     assert rc == 0 and pos["centred"] == sum(1 for c in pos["chips"] if c["success"])
+    assert pos["tolerance_um"] == 1.0 and pos["frames_per_check"] == 1, "no budget measured: one frame a check"
     assert main(["station", "--preset", "paper", "position", "--chips", "9"]) == 0
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines() if ln.startswith("fine positioning:"))
@@ -161,3 +162,14 @@ def test_a_swap_whose_profiles_cannot_be_written_says_so(capsys, monkeypatch):
     rc, pos, err = run_json(capsys, "--seed", "6", "--wafer-swap", "position", "--chips", "1")
     assert rc == 0 and not pos["calibrated"]
     assert "could not be copied" in err and "Permission denied" in err
+
+
+def test_budget_is_measured_and_fine_positioning_then_averages_its_noise(capsys):
+    rc, b, _ = run_json(capsys, "--preset", "paper", "--seed", "5", "budget", "--frames", "5", "--returns", "3")
+    assert rc == 0 and b["budget"]["systematic_error_um"] > 0
+    sigma = b["image"]["sigma_um"]
+    assert b["frames_per_check"] == min(16, int(np.ceil((3 * sigma / 1.0) ** 2))) > 1
+    rc, pos, _ = run_json(capsys, "--preset", "paper", "--seed", "5", "position", "--chips", "1")
+    assert rc == 0 and pos["frames_per_check"] == b["frames_per_check"], "the next call reads the measured noise"
+    assert main(["station", "--preset", "paper", "--seed", "5", "budget", "--frames", "5", "--returns", "3"]) == 0
+    assert "fine positioning averages" in capsys.readouterr().out

@@ -170,7 +170,8 @@ def _do(args, station, devices) -> dict[str, Any]:
             print("ledloc station: no calibration profile for this recipe yet; positioning with the "
                   "nominal scale (run `ledloc station calibrate` first)", file=sys.stderr)
         run_ = station.position_run(k, _progress(args))
-        out.update(run_.as_dict(), calibrated=station.calibrated, drift=station.drift_status().message)
+        out.update(run_.as_dict(), calibrated=station.calibrated, drift=station.drift_status().message,
+                   tolerance_um=station.settings.tolerance_um, frames_per_check=station.settings.frames())
         if not args.json:
             _print_error_map(run_, k)
             print(run_.centring_line(station.settings, station.calibrated))
@@ -188,13 +189,16 @@ def _do(args, station, devices) -> dict[str, Any]:
                   f"{r.result.summary()['range_max_px']:.3f} px")
     else:
         b, img, tab = station.measure_budget(args.frames, args.returns, _progress(args))
-        out.update(budget=b.as_dict(), image=img.as_dict(), table=tab.as_dict())
+        n = station.settings.frames()
+        out.update(budget=b.as_dict(), image=img.as_dict(), table=tab.as_dict(), frames_per_check=n)
         if not args.json:
             d = b.as_dict()
             print(f"image   ±{d['image_um']:.2f} µm  (σ {img.sigma_px:.4f} px = {img.sigma_um:.3f} µm)")
             print(f"table   ±{d['table_um']:.2f} µm  (σ {tab.sigma_um:.3f} µm out and back)")
             print(f"table accuracy (data sheet) ±{d['table_accuracy_um']:.2f} µm")
             print(f"systematic error (error budget): {d['systematic_error_um']:.2f} µm")
+            print(f"fine positioning averages {n} frame{'s' if n > 1 else ''} a check from now on "
+                  f"(tolerance {station.settings.tolerance_um:g} µm)")
     return out
 
 
