@@ -64,12 +64,13 @@ def test_on_the_papers_station_averaging_centres_more_chips_and_truly(tmp_path):
     frames, few chips pass and the corrections chase the noise."""
     st, sim = make_station(tmp_path, "paper", seed=0)
     _, img, _ = st.measure_budget(frames=8, returns=4)
+    st.systematic_error_um = 20.0       # alpha and scale are map enough for corrections of a few µm
     st.calibrate(save=False)
     pos = st.positioner()
     origin = np.asarray(st.stage.position(), float)
     _, det = pos.full_frame()
     ok = np.flatnonzero(det.usable)
-    uv_all = (det.centres[ok] - st.ctx.point)[np.argsort(np.hypot(*(det.centres[ok] - st.ctx.point).T))[:12]]
+    uv_all = (det.centres[ok] - st.ctx.point)[np.argsort(np.hypot(*(det.centres[ok] - st.ctx.point).T))[:20]]
     runs = {}
     for label, sigma in (("one", None), ("averaged", img.sigma_um)):
         st.settings.image_sigma_um = sigma
@@ -79,10 +80,11 @@ def test_on_the_papers_station_averaging_centres_more_chips_and_truly(tmp_path):
             out.append((r.success, _truth_error(sim)))
         runs[label] = np.array(out)
     one, avg = runs["one"], runs["averaged"]
-    assert avg[:, 0].sum() >= 8 and avg[:, 0].sum() > one[:, 0].sum() + 2
-    assert np.median(avg[:, 1]) < 1.0 < np.median(one[:, 1])
-    claimed = avg[avg[:, 0] > 0, 1]
-    assert np.mean(claimed <= 1.0) >= 0.75 and claimed.max() < 1.6
+    assert avg[:, 0].sum() >= 14 and avg[:, 0].sum() > one[:, 0].sum() + 4      # of 20
+    assert np.median(avg[:, 1]) < 0.9 and np.median(one[:, 1]) > 1.0
+    # of the chips each claims centred, how many truly are: one frame's noise lets many through
+    truly = [np.mean(run[run[:, 0] > 0, 1] <= 1.0) for run in (one, avg)]
+    assert truly[1] >= max(0.85, truly[0] + 0.15) and avg[avg[:, 0] > 0, 1].max() < 1.6
 
 
 def test_track_calibration_does_not_need_the_chip_centred_exactly(tmp_path):
@@ -122,3 +124,14 @@ def test_a_run_that_falls_short_says_why():
     assert "averages 1 frame " in line and "table does not come to rest" in line
     line = short.centring_line(PositioningSettings(image_sigma_um=0.1), calibrated=False)
     assert "nominal scale" in line and "calibrate the station" in line
+
+
+def test_table_repeatability_sees_the_table_through_a_noisy_image(tmp_path):
+    """The paper's image noise (about 1.1 µm a frame) is twice the table's random error: seen on
+    one frame a return, the table's spread drowns in it and comes out as 0."""
+    st, sim = make_station(tmp_path, "paper", seed=1)
+    b, img, tab = st.measure_budget(frames=10, returns=10)
+    truth = sim.config.table.repeatability_um / 2          # σ of the random part of each move
+    assert tab.frames == st.settings.frames() > 1
+    assert 0.5 * truth < tab.sigma_um < 1.8 * truth
+    assert b.table_sigma_um == tab.sigma_um

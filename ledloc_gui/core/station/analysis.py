@@ -48,8 +48,9 @@ class ImageRepeatability:
 @dataclass
 class TableRepeatability:
     offsets_um: np.ndarray        # (N, 2) where the chip was seen after each return, µm
-    image_sigma_um: float         # the image's own spread, taken out of the table's
+    image_sigma_um: float         # one frame's spread of the image, taken out of the table's
     distance_um: float
+    frames: int = 1               # frames averaged after each return
 
     @property
     def measured_sigma_um(self) -> float:
@@ -57,14 +58,15 @@ class TableRepeatability:
 
     @property
     def sigma_um(self) -> float:
-        return float(np.sqrt(max(self.measured_sigma_um ** 2 - self.image_sigma_um ** 2, 0.0)))
+        left = self.image_sigma_um ** 2 / max(self.frames, 1)
+        return float(np.sqrt(max(self.measured_sigma_um ** 2 - left, 0.0)))
 
     @property
     def range_um(self) -> float:
         return float(np.ptp(self.offsets_um, axis=0).max())
 
     def as_dict(self) -> dict[str, Any]:
-        return {"returns": len(self.offsets_um), "distance_um": self.distance_um,
+        return {"returns": len(self.offsets_um), "distance_um": self.distance_um, "frames": self.frames,
                 "measured_sigma_um": self.measured_sigma_um, "sigma_um": self.sigma_um, "range_um": self.range_um}
 
 
@@ -115,8 +117,9 @@ def image_repeatability(pos: Positioner, scale_um_per_px: float, frames: int = 1
 
 def table_repeatability(pos: Positioner, returns: int = 10, distance_um: float = 5_000.0,
                         image_sigma_um: float = 0.0, progress: ProgressFn = no_progress,
-                        cancel: CancelToken | None = None) -> TableRepeatability:
-    """Out and back N times (alternating directions), seeing where the chip comes back to."""
+                        cancel: CancelToken | None = None, frames: int = 1) -> TableRepeatability:
+    """Out and back N times (alternating directions), seeing where the chip comes back to, over
+    a few frames each time: a noisy image would otherwise bury the table's spread in its own."""
     if returns < 2:
         raise ValueError("table repeatability needs at least 2 returns")
     ctx = pos.ctx
@@ -138,5 +141,5 @@ def table_repeatability(pos: Positioner, returns: int = 10, distance_um: float =
             out = home - dirs[k % 4] * distance_um
         pos._move(*out, tm)
         pos._move(*home, tm)
-        seen.append(pos.pixel_to_table(pos.offset_of_nearest()[None, :])[0])
-    return TableRepeatability(np.array(seen), image_sigma_um, distance_um)
+        seen.append(pos.residual_um(frames))
+    return TableRepeatability(np.array(seen), image_sigma_um, distance_um, max(int(frames), 1))

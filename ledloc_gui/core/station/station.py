@@ -7,7 +7,7 @@ and a profile is saved only when a calibration flow has ended with its verificat
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -221,8 +221,10 @@ class Station:
                             cancel: CancelToken | None = None) -> TableRepeatability:
         cancel = cancel or CancelToken()
         cancel.on_cancel.append(self.stage.stop)
+        # seen as precisely as fine positioning sees a chip with that image noise
+        frames = replace(self.settings, image_sigma_um=image_sigma_um or None).frames()
         res = table_repeatability(self.positioner(), returns, image_sigma_um=image_sigma_um,
-                                  progress=progress, cancel=cancel)
+                                  progress=progress, cancel=cancel, frames=frames)
         self._record(Run("repeatability", self.recipe.name, summary={"table": res.as_dict()}))
         return res
 
