@@ -67,7 +67,7 @@ def main() -> None:
             st, sim = make(name, seed)
             st.settings.tolerance_um = tol
             b, img, _ = st.measure_budget(frames=10, returns=5)
-            st.calibrate(save=False)
+            st.calibrate()          # saved in a scratch folder, so positioning uses it
             sigmas.append(img.sigma_um)
             rows["one frame"] += s_order_run(st, sim, None)
             rows["by the noise"] += s_order_run(st, sim, img.sigma_um)

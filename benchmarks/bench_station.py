@@ -83,7 +83,7 @@ def chip_truth_error(sim: SimStation) -> float:
 
 def fine_positioning(trials: int) -> None:
     st, sim = make("default", 1)
-    st.calibrate(save=False)
+    st.calibrate()          # saved (in a scratch folder): the positioner then uses the profile
     pos = st.positioner()
     rng = np.random.default_rng(0)
     tm = Timings()

@@ -65,7 +65,7 @@ def test_on_the_papers_station_averaging_centres_more_chips_and_truly(tmp_path):
     st, sim = make_station(tmp_path, "paper", seed=0)
     _, img, _ = st.measure_budget(frames=8, returns=4)
     st.systematic_error_um = 20.0       # alpha and scale are map enough for corrections of a few µm
-    st.calibrate(save=False)
+    st.calibrate()                      # saved (in tmp_path): fine positioning uses it
     pos = st.positioner()
     origin = np.asarray(st.stage.position(), float)
     _, det = pos.full_frame()
