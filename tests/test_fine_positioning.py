@@ -46,10 +46,12 @@ def test_each_check_reads_the_frames_the_noise_calls_for(tmp_path):
 def test_the_measured_noise_is_used_and_survives_a_restart(tmp_path):
     st, _ = make_station(tmp_path, "paper", seed=1)
     assert st.settings.image_sigma_um is None
-    b, img, _ = st.measure_budget(frames=6, returns=4)
+    b, img, tab = st.measure_budget(frames=6, returns=4)
     assert st.settings.image_sigma_um == pytest.approx(img.sigma_um) and st.settings.frames() > 1
+    assert st.settings.table_sigma_um == (pytest.approx(tab.sigma_um) if tab.sigma_um else None)
     again, _ = make_station(tmp_path, "paper", seed=1)
     assert again.settings.image_sigma_um == pytest.approx(img.sigma_um)
+    assert again.settings.table_sigma_um == st.settings.table_sigma_um
     # a budget written before the noise was kept: its systematic error still counts, one frame a check
     path = ProfileStore("25mil", tmp_path / "profiles").budget_path
     d = json.loads(path.read_text())
@@ -112,18 +114,25 @@ def _run(success):
 
 
 def test_a_run_that_falls_short_says_why():
-    assert _run([True, True]).centring_line(PositioningSettings()) == \
-        "fine positioning: all 2 chips centred within 1 µm"
-    short = _run([True, False])
-    line = short.centring_line(PositioningSettings())
-    assert "1 of 2 chips centred within 1 µm" in line and "1.51 µm" in line
-    assert "not measured" in line and "measure the error budget" in line
-    line = short.centring_line(PositioningSettings(image_sigma_um=5.0))
-    assert "even 16 frames" in line and "raise the recipe's positioning tolerance" in line
-    line = short.centring_line(PositioningSettings(image_sigma_um=0.1))
-    assert "averages 1 frame " in line and "table does not come to rest" in line
-    line = short.centring_line(PositioningSettings(image_sigma_um=0.1), calibrated=False)
-    assert "nominal scale" in line and "calibrate the station" in line
+    assert _run([True, True]).centring_line(1.0, "never said") == "fine positioning: all 2 chips centred within 1 µm"
+    line = _run([True, False]).centring_line(1.0, "the reason")
+    assert "1 of 2 chips centred within 1 µm" in line and "1.51 µm" in line and line.endswith(": the reason")
+
+
+@pytest.mark.parametrize("settings,calibrated,drifted,says,not_says", [
+    # a tolerance the table cannot repeat: nothing else would help, so nothing else is said
+    (dict(tolerance_um=0.05, table_sigma_um=0.1, image_sigma_um=0.1), False, False,
+     ["below what the table repeats", "0.2 µm or more"], ["calibrate", "noise"]),
+    (dict(), False, False, ["nominal scale", "calibrate the station", "measure the error budget"], ["table"]),
+    (dict(image_sigma_um=0.1), True, True, ["drifted", "recalibrate"], ["table does not"]),
+    (dict(), True, False, ["not measured", "measure the error budget"], ["calibrate"]),
+    (dict(image_sigma_um=5.0), True, False, ["even 16 frames", "raise the recipe's positioning tolerance"], []),
+    (dict(image_sigma_um=0.1, table_sigma_um=0.3), True, False, ["averages 1 frame ", "table does not come to rest"],
+     ["calibrate"]),
+])
+def test_the_shortfall_names_what_the_station_knows(settings, calibrated, drifted, says, not_says):
+    why = PositioningSettings(**settings).shortfall(calibrated, drifted)
+    assert all(w in why for w in says) and not any(w in why for w in not_says), why
 
 
 def test_table_repeatability_sees_the_table_through_a_noisy_image(tmp_path):

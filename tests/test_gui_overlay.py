@@ -60,6 +60,7 @@ def test_click_selects_and_double_click_centres_the_chip(window, qtbot):
 
 def test_a_chip_not_centred_is_told_with_the_tolerance_and_why(window, qtbot):
     window.station.settings.tolerance_um = 0.001          # below any table's repeatability
+    window.station.settings.table_sigma_um = 0.1          # as a measured budget gives it
     res = window.overlay.result
     k = int(np.flatnonzero(res.flags == 0)[0])
     assert window.actions_.centre_at(float(res.x[k]), float(res.y[k]))
@@ -67,7 +68,7 @@ def test_a_chip_not_centred_is_told_with_the_tolerance_and_why(window, qtbot):
     assert not window.actions_.last_centring.success
     text = window.log.toPlainText()
     assert "Chip NOT centred" in text and "The tolerance is 0.001 µm" in text
-    assert not window.station.calibrated and "nominal scale" in text and "calibrate the station" in text
+    assert "below what the table repeats" in text and "0.2 µm or more" in text
 
 
 def test_an_s_order_run_fills_the_error_plots(window, qtbot):

@@ -174,7 +174,7 @@ def _do(args, station, devices) -> dict[str, Any]:
                    tolerance_um=station.settings.tolerance_um, frames_per_check=station.settings.frames())
         if not args.json:
             _print_error_map(run_, k)
-            print(run_.centring_line(station.settings, station.calibrated))
+            print(run_.centring_line(station.settings.tolerance_um, station.shortfall()))
             print(station.drift_status().message)
     elif args.action == "repeatability":
         try:

@@ -107,8 +107,7 @@ class StationActions(QtCore.QObject):
         e = r.positioning_error_um
         st = self.w.station
         verdict = "centred" if r.success else "NOT centred"
-        why = "" if r.success else f" The tolerance is {st.settings.tolerance_um:g} µm: " \
-                                   f"{st.settings.shortfall(st.calibrated)}."
+        why = "" if r.success else f" The tolerance is {st.settings.tolerance_um:g} µm: {st.shortfall()}."
         self.w.report(f"Chip {verdict}: error after the coarse move ({e[0]:+.2f}, {e[1]:+.2f}) µm, "
                       f"{r.corrections} correction(s), final residual {r.final_residual_um:.2f} µm, "
                       f"{1000 * r.timings.total_s:.0f} ms.{why}")
@@ -132,5 +131,5 @@ class StationActions(QtCore.QObject):
         self.w.errors_dock.raise_()
         self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
                       f"over {len(run.results)} chips after the coarse move; "
-                      f"{run.centring_line(self.w.station.settings, self.w.station.calibrated)}.")
+                      f"{run.centring_line(self.w.station.settings.tolerance_um, self.w.station.shortfall())}.")
         self.w.update_station_status()

@@ -26,6 +26,7 @@ class ChipLost(RuntimeError):
 
 
 NOISE_PER_TOLERANCE = 3.0   # frames are averaged until the image's σ per axis is at most tolerance / this
+TABLE_SIGMAS = 2.0          # a tolerance under this many table σ is missed by most corrections' landing
 
 
 @dataclass
@@ -35,6 +36,7 @@ class PositioningSettings:
     settle_s: float = 0.03           # wait after the controller reports the move done
     max_offset_pitch: float = 0.35   # a nearest chip further than this (in pitches) may be a neighbour
     image_sigma_um: float | None = None   # one frame's σ of a chip centre per axis (the measured budget's)
+    table_sigma_um: float | None = None   # one move's random error per axis (the measured budget's)
     max_frames: int = 16             # most frames one check averages (each costs a grab)
 
     def frames(self) -> int:
@@ -46,22 +48,34 @@ class PositioningSettings:
         n = math.ceil((NOISE_PER_TOLERANCE * self.image_sigma_um / self.tolerance_um) ** 2 - 1e-9)
         return int(min(max(n, 1), max(self.max_frames, 1)))
 
-    def shortfall(self, calibrated: bool = True) -> str:
-        """Why chips may run out of corrections here, and what to do about it."""
+    def shortfall(self, calibrated: bool = True, drifted: bool = False) -> str:
+        """Why chips may run out of corrections here, and what to do about it: what the station
+        knows of its table, map and image, most telling first."""
+        tol, table = self.tolerance_um, self.table_sigma_um
+        if table and tol < TABLE_SIGMAS * table:
+            # no map or frame count helps: each correction lands with the table's own spread
+            return (f"the tolerance is below what the table repeats (σ {table:.2f} µm a move): raise the "
+                    f"recipe's positioning tolerance to {TABLE_SIGMAS * table:.1f} µm or more")
+        why = []
         if not calibrated:
-            return ("positioning uses the nominal scale, so every correction misses by that map's error: "
-                    "calibrate the station")
+            why.append("positioning uses the nominal scale, so every correction misses by that map's error: "
+                       "calibrate the station")
+        elif drifted:
+            why.append("the calibration has drifted, so every correction misses by its error: recalibrate")
         if not self.image_sigma_um:
-            return ("the image noise is not measured, so each check reads one frame: measure the "
-                    "error budget and fine positioning averages the noise out")
+            why.append("the image noise is not measured, so each check reads one frame: measure the error "
+                       "budget (fine positioning then averages as many frames as the noise calls for)")
+            return "; ".join(why)
         n = self.frames()
         left = self.image_sigma_um / math.sqrt(n)
-        if left * NOISE_PER_TOLERANCE > self.tolerance_um * 1.001:
-            return (f"even {n} frames a check leave image noise of σ {left:.2f} µm, near the tolerance: "
-                    f"raise the recipe's positioning tolerance")
-        return (f"each check averages {n} frame{'s' if n > 1 else ''} (image noise σ {left:.2f} µm): the "
-                f"table does not come to rest within {self.tolerance_um:g} µm reliably; raise the recipe's "
-                f"positioning tolerance")
+        if left * NOISE_PER_TOLERANCE > tol * 1.001:
+            why.append(f"even {n} frames a check leave image noise of σ {left:.2f} µm, near the tolerance: "
+                       f"raise the recipe's positioning tolerance")
+        elif not why:
+            why.append(f"each check averages {n} frame{'s' if n > 1 else ''} (image noise σ {left:.2f} µm): the "
+                       f"table does not come to rest within {tol:g} µm reliably; raise the recipe's "
+                       f"positioning tolerance")
+        return "; ".join(why)
 
 
 @dataclass

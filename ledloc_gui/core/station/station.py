@@ -33,15 +33,15 @@ class PositionRun(ErrorSummary):
         """Chips that fine positioning brought within its tolerance."""
         return sum(1 for r in self.results if r.success)
 
-    def centring_line(self, settings: PositioningSettings, calibrated: bool = True) -> str:
+    def centring_line(self, tolerance_um: float, why: str) -> str:
         """How fine positioning went, in one line (the error map shows the coarse moves only),
-        and when chips ran out of corrections, why."""
-        n, ok, tol = len(self.results), self.centred, settings.tolerance_um
+        and when chips ran out of corrections, why (Station.shortfall)."""
+        n, ok = len(self.results), self.centred
         if ok == n:
-            return f"fine positioning: all {n} chips centred within {tol:g} µm"
+            return f"fine positioning: all {n} chips centred within {tolerance_um:g} µm"
         worst = max(r.final_residual_um for r in self.results if not r.success)
-        return (f"fine positioning: {ok} of {n} chips centred within {tol:g} µm; the other {n - ok} "
-                f"ran out of corrections (residual up to {worst:.2f} µm): {settings.shortfall(calibrated)}")
+        return (f"fine positioning: {ok} of {n} chips centred within {tolerance_um:g} µm; the other {n - ok} "
+                f"ran out of corrections (residual up to {worst:.2f} µm): {why}")
 
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
@@ -80,6 +80,7 @@ class Station:
         self.drift = DriftWatch(self.systematic_error_um, self.camera.sensor_size, self.recipe.nominal_scale_um_per_px)
         if measured is not None:
             self.settings.image_sigma_um = self.profiles.budget_figure("image_sigma_um")
+            self.settings.table_sigma_um = self.profiles.budget_figure("table_sigma_um")
 
     def use_budget(self, b: ErrorBudget) -> None:
         """Judge by a budget measured on this station, and average its image noise out of fine
@@ -88,6 +89,7 @@ class Station:
         self.budget_measured = True
         self.drift.budget_um = b.systematic_error_um
         self.settings.image_sigma_um = b.image_sigma_um or None
+        self.settings.table_sigma_um = b.table_sigma_um or None
 
     def _profile_fits(self) -> bool:
         """A profile made for another lens or zoom would send the table far off: refuse it."""
@@ -114,6 +116,10 @@ class Station:
     @property
     def calibrated(self) -> bool:
         return self.profile is not None
+
+    def shortfall(self) -> str:
+        """Why fine positioning may run out of corrections on this station, and what to do."""
+        return self.settings.shortfall(self.calibrated, self.drift_status().recalibrate)
 
     def positioner(self) -> Positioner:
         return Positioner(self.ctx, self.pixel_to_table)
