@@ -125,3 +125,19 @@ def test_a_large_turn_without_a_profile_is_found_through_a_guide_chip(tmp_path):
     res = st.calibrate(progress=lambda p: steps.append(p.step))
     assert any("chip 6 of 6" in s for s in steps), "a guide chip before the far ones"
     assert res.final.params["alpha_deg"] == pytest.approx(4.5, abs=0.01)
+
+
+def test_the_noise_the_wizard_measures_is_used_at_once_and_given_back_unsaved(tmp_path):
+    st, _ = make_station(tmp_path, "paper", seed=1)
+    st.measure_budget(frames=4, returns=3)
+    before = (st.settings.image_sigma_um, st.settings.table_sigma_um)
+    rc = Recalibration(st, frames=8, returns=4)
+    rc.measure_image()
+    assert st.settings.image_sigma_um == pytest.approx(rc.image.sigma_um) != before[0]
+    rc.measure_table()
+    assert st.settings.table_sigma_um == (pytest.approx(rc.table.sigma_um) if rc.table.sigma_um else None)
+    rc.abandon()                               # the wizard cancelled: nothing saved
+    assert (st.settings.image_sigma_um, st.settings.table_sigma_um) == before
+    rc.measure_image()
+    rc.clear_from("image")                     # redone from the start: the old figures until measured
+    assert (st.settings.image_sigma_um, st.settings.table_sigma_um) == before

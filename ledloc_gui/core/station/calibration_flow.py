@@ -3,11 +3,11 @@
 1. Collect correspondences: centre a few well-spread chips from one image (or track one
    chip while the table steps over the field) and record, for each, its pixel offset in
    the first image and the table displacement that centred it.
-2. Solve alpha (and the scale, first order), compensate, and verify on 25 other chips in
-   S order against the systematic error.
+2. Solve alpha (and the scale, first order), compensate, and verify on other chips (5 x 5
+   in S order, fewer when the field holds fewer unused ones) against the systematic error.
 3. Only if the verification misses the budget, fit the full model (tilts, perspective,
    distortion, table non-orthogonality) on every correspondence gathered so far, saying
-   why, and verify again on another 25 chips.
+   why, and verify again on other chips.
 
 Chips are visited nearest to the localization point first and the map is refitted after
 each, so a large rotation after a wafer swap cannot make the flow centre the wrong chip.

@@ -2,9 +2,10 @@
 
 Stages: image repeatability, table repeatability and the error budget they give, collect
 correspondences, solve alpha and compensate (then the tilts and the rest only if the check
-misses the budget), verify on 25 other chips, save. Redoing a stage clears every later one.
-Nothing is written until `save`: a cancel or a fault anywhere keeps the previous profile
-and budget (the image noise measured is used by fine positioning at once, in memory).
+misses the budget), verify on other chips (5 x 5 in S order), save. Redoing a stage clears every
+later one. Nothing is written until `save`: a cancel or a fault anywhere keeps the previous
+profile and budget (the noise measured is used by fine positioning at once, and given back on
+leaving without saving).
 """
 
 from __future__ import annotations
@@ -66,6 +67,7 @@ class Recalibration:
         self.verification: Verification | None = None
         self.saved_path: Path | None = None
         self.started = time.time()
+        self._noise_before = (station.settings.image_sigma_um, station.settings.table_sigma_um)
 
     # ---- state --------------------------------------------------------------------------------
     def clear_from(self, stage: str) -> None:
@@ -73,6 +75,7 @@ class Recalibration:
         later = STAGES[STAGES.index(stage):]
         if "image" in later:
             self.image = None
+            self._use_noise(*self._noise_before)
         if "table" in later:
             self.table = self.budget = None
         if "collect" in later:
@@ -111,8 +114,8 @@ class Recalibration:
     def measure_image(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
         self.clear_from("image")
         self.image = self.station.image_repeatability(self.frames, progress, cancel)
-        # fine positioning in the later stages averages out the noise measured now (not saved)
-        self.station.settings.image_sigma_um = self.image.sigma_um or None
+        # fine positioning in the later stages averages out the noise measured now
+        self._use_noise(self.image.sigma_um, self.station.settings.table_sigma_um)
         return self.image
 
     def measure_table(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
@@ -120,7 +123,17 @@ class Recalibration:
         img = self.image.sigma_um if self.image is not None else 0.0
         self.table = self.station.table_repeatability(self.returns, img, progress, cancel)
         self.budget = ErrorBudget(img, self.table.sigma_um, self.station.recipe.table_accuracy_um)
+        self._use_noise(self.station.settings.image_sigma_um, self.table.sigma_um)
         return self.budget
+
+    def _use_noise(self, image_sigma_um, table_sigma_um) -> None:
+        st = self.station.settings
+        st.image_sigma_um, st.table_sigma_um = image_sigma_um or None, table_sigma_um or None
+
+    def abandon(self) -> None:
+        """Leaving without saving: the station goes back to the noise figures of its saved budget."""
+        if self.saved_path is None:
+            self._use_noise(*self._noise_before)
 
     def collect(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> None:
         self.clear_from("collect")

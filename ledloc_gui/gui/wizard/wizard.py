@@ -71,6 +71,7 @@ class CalibrationWizard(QtWidgets.QWizard):
             page.job.cancel()
             page.job.join(2.0)
         self.focus_page.leave()
+        self.session.abandon()
         if self.session.saved_path is None:
             self.host.report("Calibration wizard cancelled: the table was stopped and the previous calibration "
                              "profile is still the active one.")
@@ -78,5 +79,6 @@ class CalibrationWizard(QtWidgets.QWizard):
 
     def _finished(self) -> None:
         self.focus_page.leave()
+        self.session.abandon()
         if self.session.saved_path is not None:
             self.host.calibration.recalibrated(self.session)
