@@ -35,50 +35,66 @@ def recipe_for(devices: Devices, name: str | None = None) -> Recipe:
     return recipe
 
 
-def _inherit(src: ProfileStore, dst: ProfileStore) -> None:
-    """Give dst src's active profile and budget, unless dst has its own (calibrated or measured
-    since): a swapped wafer starts from the calibration the station had before the swap."""
-    def own(path: Path) -> bool:
-        try:
-            return "inherited_from" not in json.loads(path.read_text())
-        except (OSError, ValueError, TypeError):
-            return False
-    active = src.active_file()
+def _inherited(path: Path) -> bool:
+    """Whether path is missing or a copy of the unswapped station's (not calibrated or measured
+    since on the swapped one)."""
+    try:
+        return "inherited_from" in json.loads(path.read_text())
+    except (OSError, ValueError, TypeError):
+        return True
+
+
+def _inherit(src: ProfileStore, dst: ProfileStore) -> list[str]:
+    """Give dst src's active profile and budget, unless dst has its own: a swapped wafer starts
+    from the calibration the station had before the swap. What could not be done, in words."""
+    problems = []
     dst.dir.mkdir(parents=True, exist_ok=True)
-    if active is not None and not own(dst.active_path):
-        write_atomic(dst.dir / active.name, active.read_bytes())
-        write_json_atomic(dst.active_path, {"active": active.name, "inherited_from": str(src.dir)})
-    if src.budget_path.exists() and not own(dst.budget_path):
+    if _inherited(dst.active_path):
+        active = src.active_file()
         try:
-            budget = json.loads(src.budget_path.read_text())
-        except (OSError, ValueError):
-            return
-        if isinstance(budget, dict):
-            write_json_atomic(dst.budget_path, {**budget, "inherited_from": str(src.dir)})
+            if active is not None:
+                write_atomic(dst.dir / active.name, active.read_bytes())
+                write_json_atomic(dst.active_path, {"active": active.name, "inherited_from": str(src.dir)})
+            elif dst.active_path.exists():
+                dst.active_path.unlink()      # the unswapped station has none any more: nor has this one
+        except OSError as exc:
+            now = "the profile already there" if dst.active_file() is not None else "the nominal scale"
+            problems.append(f"The profile from before the wafer swap could not be copied to {dst.dir} "
+                            f"({exc.strerror or exc}); the swapped station positions with {now}.")
+    if _inherited(dst.budget_path):
+        try:
+            if src.budget_path.exists():
+                budget = json.loads(src.budget_path.read_text())
+                write_json_atomic(dst.budget_path, {**budget, "inherited_from": str(src.dir)})
+            elif dst.budget_path.exists():
+                dst.budget_path.unlink()
+        except (OSError, ValueError, TypeError) as exc:
+            problems.append(f"The error budget from before the wafer swap could not be copied to {dst.dir} "
+                            f"({getattr(exc, 'strerror', None) or exc}).")
+    return problems
 
 
-def _sim_profiles(st, recipe: str) -> tuple[ProfileStore, str]:
+def _sim_profiles(st, recipe: str) -> tuple[ProfileStore, list[str]]:
     """A simulated station keeps its own profiles (its camera is not the real one), and each
-    wafer swap of it is another state of the station, with profiles of its own. And what kept
-    the swapped one from the profile before the swap, if anything."""
+    wafer swap of it is another state of the station, with profiles of its own; and what kept
+    the swapped one from those before the swap, if anything."""
     base = ProfileStore(recipe, data_dir() / "profiles" / f"sim-{st.preset_name}-{st.seed}")
     if not st.swaps:
-        return base, ""
+        return base, []
     swapped = ProfileStore(recipe, data_dir() / "profiles" / f"sim-{st.preset_name}-{st.seed}-swap{st.swaps}")
     try:
-        _inherit(base, swapped)
+        return swapped, _inherit(base, swapped)
     except OSError as exc:
-        return swapped, (f"The profile from before the wafer swap could not be copied to {swapped.dir} "
-                         f"({exc.strerror or exc}); the swapped station starts without it.")
-    return swapped, ""
+        return swapped, [f"The folder {swapped.dir} for the swapped station could not be made "
+                         f"({exc.strerror or exc}); it positions with the nominal scale."]
 
 
 def build_station(devices: Devices, recipe_name: str | None = None, results: ResultsStore | None = None) -> Station:
     st = devices.station
     recipe = recipe_for(devices, recipe_name)
-    problem = ""
+    problems: list[str] = []
     if st is not None:
-        profiles, problem = _sim_profiles(st, recipe.name)
+        profiles, problems = _sim_profiles(st, recipe.name)
         clock = st.clock
         wd = None if st.camera.telecentric else st.camera.working_distance_um
     else:
@@ -86,6 +102,5 @@ def build_station(devices: Devices, recipe_name: str | None = None, results: Res
     if results is None:
         results = ResultsStore(data_dir() / "results.sqlite")
     station = Station(devices.camera, devices.stage, clock, recipe, profiles, results, working_distance_um=wd)
-    if problem:
-        station.messages.insert(0, problem)
+    station.messages[:0] = problems
     return station

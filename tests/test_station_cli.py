@@ -173,3 +173,35 @@ def test_budget_is_measured_and_fine_positioning_then_averages_its_noise(capsys)
     assert rc == 0 and pos["frames_per_check"] == b["frames_per_check"], "the next call reads the measured noise"
     assert main(["station", "--preset", "paper", "--seed", "5", "budget", "--frames", "5", "--returns", "3"]) == 0
     assert "fine positioning averages" in capsys.readouterr().out
+
+
+def test_the_swapped_station_follows_the_unswapped_until_it_has_its_own(tmp_path):
+    from ledloc_gui.core.files import write_json_atomic
+    from ledloc_gui.core.recipes import ProfileStore
+    from ledloc_gui.station_setup import _inherit
+
+    src, dst = ProfileStore("25mil", tmp_path / "base"), ProfileStore("25mil", tmp_path / "swap1")
+    src.dir.mkdir(parents=True)
+    write_json_atomic(src.dir / "p1.json", {"model": "similarity"})
+    write_json_atomic(src.active_path, {"active": "p1.json"})
+    src.save_budget({"systematic_error_um": 7.0, "image_sigma_um": 1.1})
+    assert _inherit(src, dst) == []
+    assert dst.active_file().name == "p1.json" and dst.load_budget() == 7.0
+    assert dst.budget_figure("image_sigma_um") == 1.1
+    # the unswapped station recalibrates and remeasures: the swapped one, still inheriting, follows
+    write_json_atomic(src.dir / "p2.json", {"model": "physical"})
+    write_json_atomic(src.active_path, {"active": "p2.json"})
+    src.save_budget({"systematic_error_um": 8.0, "image_sigma_um": 1.2})
+    _inherit(src, dst)
+    assert dst.active_file().name == "p2.json" and dst.load_budget() == 8.0
+    # its own budget measured after the swap stays; the unswapped one losing its profile takes the copy away
+    dst.save_budget({"systematic_error_um": 9.0, "image_sigma_um": 1.3})
+    src.active_path.unlink()
+    _inherit(src, dst)
+    assert dst.active_file() is None and dst.load_budget() == 9.0
+    # a profile calibrated after the swap is its own too
+    write_json_atomic(dst.dir / "own.json", {"model": "affine"})
+    write_json_atomic(dst.active_path, {"active": "own.json", "saved": 0})
+    write_json_atomic(src.active_path, {"active": "p1.json"})
+    _inherit(src, dst)
+    assert dst.active_file().name == "own.json"
