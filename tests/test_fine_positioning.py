@@ -48,6 +48,8 @@ def test_the_measured_noise_is_used_and_survives_a_restart(tmp_path):
     assert st.settings.image_sigma_um is None
     b, img, tab = st.measure_budget(frames=6, returns=4)
     assert st.settings.image_sigma_um == pytest.approx(img.sigma_um) and st.settings.frames() > 1
+    # the verification's check after a coarse move averages that many frames: the budget counts them
+    assert b.frames_after == max(3, st.settings.frames())
     assert st.settings.table_sigma_um == (pytest.approx(tab.sigma_um) if tab.sigma_um else None)
     again, _ = make_station(tmp_path, "paper", seed=1)
     assert again.settings.image_sigma_um == pytest.approx(img.sigma_um)

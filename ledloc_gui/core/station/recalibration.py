@@ -122,7 +122,7 @@ class Recalibration:
         self.clear_from("table")
         img = self.image.sigma_um if self.image is not None else 0.0
         self.table = self.station.table_repeatability(self.returns, img, progress, cancel)
-        self.budget = ErrorBudget(img, self.table.sigma_um, self.station.recipe.table_accuracy_um)
+        self.budget = self.station.error_budget(img, self.table.sigma_um)
         self._use_noise(self.station.settings.image_sigma_um, self.table.sigma_um)
         return self.budget
 

@@ -14,7 +14,8 @@ import numpy as np
 
 from ..recipes import ProfileStore, Recipe
 from ..results import ChipRecord, ResultsStore, Run
-from .analysis import ErrorBudget, ImageRepeatability, TableRepeatability, image_repeatability, table_repeatability
+from .analysis import (VERIFY_FRAMES, ErrorBudget, ImageRepeatability, TableRepeatability, image_repeatability,
+                       table_repeatability)
 from .calibration_flow import CalibrationFlow, FlowResult, FlowSettings
 from .control import CancelToken, Cancelled, ProgressFn, no_progress
 from .drift import DriftStatus, DriftWatch
@@ -81,6 +82,13 @@ class Station:
         if measured is not None:
             self.settings.image_sigma_um = self.profiles.budget_figure("image_sigma_um")
             self.settings.table_sigma_um = self.profiles.budget_figure("table_sigma_um")
+
+    def error_budget(self, image_sigma_um: float, table_sigma_um: float) -> ErrorBudget:
+        """The budget of these repeatabilities: a verification's check after the coarse move
+        averages at least VERIFY_FRAMES frames, more where the image noise calls for them."""
+        frames = replace(self.settings, image_sigma_um=image_sigma_um or None).frames()
+        return ErrorBudget(image_sigma_um, table_sigma_um, self.recipe.table_accuracy_um,
+                           frames_after=max(VERIFY_FRAMES, frames))
 
     def use_budget(self, b: ErrorBudget) -> None:
         """Judge by a budget measured on this station, and average its image noise out of fine
@@ -238,7 +246,7 @@ class Station:
                        cancel: CancelToken | None = None) -> tuple[ErrorBudget, ImageRepeatability, TableRepeatability]:
         img = self.image_repeatability(frames, progress, cancel)
         tab = self.table_repeatability(returns, img.sigma_um, progress, cancel)
-        b = ErrorBudget(img.sigma_um, tab.sigma_um, self.recipe.table_accuracy_um)
+        b = self.error_budget(img.sigma_um, tab.sigma_um)
         self.profiles.save_budget(b.as_dict())
         self.use_budget(b)
         self._record(Run("budget", self.recipe.name, summary=b.as_dict()))
