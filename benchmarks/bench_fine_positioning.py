@@ -1,17 +1,18 @@
 """Fine positioning against the image noise: one frame a check, or as many as the measured
 noise calls for (PositioningSettings.frames), on the simulated station.
 
-Run:  python benchmarks/bench_fine_positioning.py [--seeds N] [--quick]
+Run:  python benchmarks/bench_fine_positioning.py [--seeds N] [--quick] [--noise-per-tolerance K]
 
 Each seed: a fresh station, its error budget measured (image and table repeatability), a
 calibration, then S-order fine positioning of 5 x 5 chips from one image. "centred" is what
 the station claims (its last check within the tolerance); "true" is the simulator's truth:
 how far the chip really is from the localization point when fine positioning ends. "claims
 true" is the share of the centred chips that truly are within the tolerance: the figure an
-operator trusts. The table's own limit (its random error per move and its backlash, from the
-simulator's settings) is printed beside: no check can centre a chip better than the last
-move lands. Times are simulated seconds (moves, settling, grabs) plus this machine's
-detection time.
+operator trusts; the true median's range over the seeds shows how much of a difference is
+chance. The arms take turns going first. The table's own limit (its random error per move
+and its backlash, from the simulator's settings) is printed beside: no check can centre a
+chip better than the last move lands. Times are simulated seconds (moves, settling, grabs)
+plus this machine's detection time.
 """
 
 from __future__ import annotations
@@ -58,7 +59,7 @@ def main() -> None:
     seeds = 2 if a.quick else a.seeds
     print(f"S-order fine positioning, 5 x 5 chips per seed, {seeds} seeds, at most 3 corrections a chip; "
           f"frames averaged to image σ <= tolerance / {a.noise_per_tolerance:g}")
-    print(f"{'preset':<8} {'tol':>5} {'checks':<15} {'frames':>7} {'centred':>8} {'true median':>12} "
+    print(f"{'preset':<8} {'tol':>5} {'checks':<15} {'frames':>7} {'centred':>8} {'true median (seeds)':>24} "
           f"{'true p95':>9} {'claims true':>12} {'s/chip':>7}   table limit (σ per move, backlash)")
     for name, tol in (("default", 1.0), ("paper", 1.0), ("paper", 2.0)):
         rows = {"one frame": [], "by the noise": []}
@@ -69,19 +70,25 @@ def main() -> None:
             b, img, _ = st.measure_budget(frames=10, returns=5)
             st.calibrate()          # saved in a scratch folder, so positioning uses it
             sigmas.append(img.sigma_um)
-            rows["one frame"] += s_order_run(st, sim, None)
-            rows["by the noise"] += s_order_run(st, sim, img.sigma_um)
-            frames.append(st.settings.frames())
+            # the arms take turns going first: the second runs on a table the first has moved
+            arms = [("one frame", None), ("by the noise", img.sigma_um)]
+            for label, sigma in arms[::(-1) ** seed]:
+                rows[label].append(s_order_run(st, sim, sigma))
+                if sigma is not None:
+                    frames.append(st.settings.frames())
         tp = sim.config.table
         limit = f"{tp.repeatability_um / 2:.2f} µm, {tp.backlash_um:.2f} µm"
-        for label, r in rows.items():
+        for label, per_seed in rows.items():
+            r = [chip for run in per_seed for chip in run]
+            spread = [np.median([t for _, t, _ in run]) for run in per_seed]
             ok = np.array([c for c, _, _ in r], bool)
             e = np.array([t for _, t, _ in r])
             secs = np.array([s for _, _, s in r])
             fr = "1" if label == "one frame" else f"{min(frames)}-{max(frames)}"
             trust = f"{100 * np.mean(e[ok] <= tol):.0f} %" if ok.any() else "-"
             print(f"{name:<8} {tol:4.1f}  {label:<15} {fr:>7} {100 * ok.mean():6.0f} % {np.median(e):9.2f} µm "
-                  f"{np.percentile(e, 95):6.2f} µm {trust:>12} {secs.mean():7.3f}   {limit}")
+                  f"({min(spread):.2f}-{max(spread):.2f}) {np.percentile(e, 95):6.2f} µm {trust:>12} "
+                  f"{secs.mean():7.3f}   {limit}")
         print(f"{'':<8} image noise measured: σ {min(sigmas):.2f}-{max(sigmas):.2f} µm per frame and axis")
 
 
