@@ -253,6 +253,23 @@ def test_wizard_recipe_created_used_exported_and_imported(window, qtbot, tmp_pat
     wiz.button(Btn.CancelButton).click()
 
 
+def test_wizard_edits_the_recipe_in_use_and_the_station_takes_it(window, qtbot):
+    wiz = open_wizard(window, qtbot)
+    page = wiz.recipe_page
+    name = window.station.recipe.name
+    assert page.chosen == name and window.station.settings.tolerance_um == 1.0
+    dlg = page.edit_recipe()
+    assert dlg.name.text() == name and dlg.name.isReadOnly()
+    dlg.tolerance.setValue(2.0)
+    dlg.accept()
+    assert not dlg.isVisible() and page.problem.text() == ""
+    assert RecipeStore().get(name).positioning_tolerance_um == 2.0
+    assert window.station.settings.tolerance_um == 2.0, "the station in use took the change"
+    assert wiz.session.station is window.station
+    assert "within 2 µm" in page.details.text()
+    wiz.button(Btn.CancelButton).click()
+
+
 def test_wizard_damaged_recipe_file_is_reported_and_left_alone(window, qtbot, tmp_path):
     d = data_dir() / "recipes"
     d.mkdir(parents=True)

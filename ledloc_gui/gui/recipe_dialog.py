@@ -1,4 +1,5 @@
-"""A new chip type: the sizes a recipe needs, checked before anything is saved."""
+"""A new chip type, or a change to one: the sizes and settings a recipe needs, checked before
+anything is saved."""
 
 from __future__ import annotations
 
@@ -19,13 +20,16 @@ def _spin(value: float, suffix: str, decimals: int = 1, top: float = 100_000.0) 
 class RecipeDialog(QtWidgets.QDialog):
     """Fill in a recipe; OK only when it makes sense. `recipe` holds it afterwards."""
 
-    def __init__(self, base: Recipe, taken: list[str], parent: QtWidgets.QWidget | None = None):
+    def __init__(self, base: Recipe, taken: list[str], parent: QtWidgets.QWidget | None = None,
+                 edit: bool = False):
+        """edit: change base itself (its name stays); otherwise a new recipe starting from base."""
         super().__init__(parent)
-        self.setWindowTitle("New recipe")
-        self.taken = set(taken)
+        self.setWindowTitle(f"Edit recipe {base.name}" if edit else "New recipe")
+        self.taken = set(taken) - ({base.name} if edit else set())
         self.recipe: Recipe | None = None
         form = QtWidgets.QFormLayout(self)
-        self.name = QtWidgets.QLineEdit("")
+        self.name = QtWidgets.QLineEdit(base.name if edit else "")
+        self.name.setReadOnly(edit)     # profiles and settings know the recipe by its name
         self.name.setPlaceholderText("e.g. 30mil-blue")
         self.chip_w = _spin(base.chip_width_um, " µm")
         self.chip_h = _spin(base.chip_height_um, " µm")

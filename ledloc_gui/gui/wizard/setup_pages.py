@@ -30,7 +30,7 @@ class RecipePage(QtWidgets.QWizardPage):
         self.combo = QtWidgets.QComboBox()
         self.combo.currentTextChanged.connect(self._show)
         row.addWidget(self.combo, 1)
-        for text, fn in (("New…", self.new_recipe), ("Import…", self._import_dialog),
+        for text, fn in (("New…", self.new_recipe), ("Edit…", self.edit_recipe), ("Import…", self._import_dialog),
                          ("Export…", self._export_dialog), ("Delete", self.delete_recipe)):
             b = QtWidgets.QPushButton(text)
             b.clicked.connect(fn)
@@ -109,14 +109,39 @@ class RecipePage(QtWidgets.QWizardPage):
         self.dialog = dlg
         return dlg
 
-    def _created(self, recipe) -> None:
+    def edit_recipe(self) -> RecipeDialog | None:
+        """Change the chosen recipe (a shipped one is kept as it was shipped and overlaid)."""
+        try:
+            base = self.store.get(self.chosen)
+        except KeyError:
+            return None
+        dlg = RecipeDialog(base, self.store.names(), self, edit=True)
+        dlg.accepted.connect(lambda: self._edited(dlg.recipe))
+        dlg.open()
+        self.dialog = dlg
+        return dlg
+
+    def _edited(self, recipe) -> None:
+        if not self._created(recipe):
+            return
+        host = self.wiz.host
+        if host.station is not None and host.station.recipe.name == recipe.name:
+            try:            # the recipe in use: the station takes the change at once
+                host.calibration.use_recipe(recipe.name)
+            except (ValueError, OSError) as exc:
+                self.problem.setText(f"Saved, but the station cannot use it: {exc}")
+                return
+            self.wiz.new_session()
+
+    def _created(self, recipe) -> bool:
         try:
             self.store.save(recipe)
         except OSError as exc:
             self.problem.setText(f"The recipe could not be saved: {exc}")
-            return
+            return False
         self.problem.setText("")
         self.reload(recipe.name)
+        return True
 
     def _import_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Import recipe", "", "Recipes (*.json)")
