@@ -205,3 +205,15 @@ def test_the_swapped_station_follows_the_unswapped_until_it_has_its_own(tmp_path
     write_json_atomic(src.active_path, {"active": "p1.json"})
     _inherit(src, dst)
     assert dst.active_file().name == "own.json"
+
+
+def test_the_tolerance_can_be_set_for_a_run(capsys):
+    rc, pos, _ = run_json(capsys, "--seed", "7", "--tolerance-um", "2.5", "position", "--chips", "1")
+    assert rc == 0 and pos["tolerance_um"] == 2.5
+    for bad in ("0", "-1", "nan", "5000"):
+        try:
+            rc = main(["station", "--tolerance-um", bad, "position"])
+        except SystemExit as exc:          # argparse's own refusals exit from parse_args
+            rc = exc.code
+        err = capsys.readouterr().err
+        assert rc == 2 and "tolerance" in err and "Traceback" not in err, (bad, err)

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from . import UserError
-from ._io import check_port, positive_int, seed_int
+from ._io import check_port, positive_float, positive_int, seed_int
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget")
 
@@ -51,6 +51,8 @@ def register(sub) -> None:
                    help="calibrate: the full model for step 2, used only if step 1 misses the budget")
     p.add_argument("--frames", type=positive_int, default=10, help="repeatability/budget: still frames")
     p.add_argument("--returns", type=positive_int, default=10, help="budget: out-and-back moves")
+    p.add_argument("--tolerance-um", type=positive_float, metavar="T",
+                   help="fine positioning ends when the chip is within T µm (default: the recipe's)")
     p.add_argument("--no-save", action="store_true", help="calibrate: do not save the profile")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
@@ -96,6 +98,11 @@ def _open(args):
         raise UserError(str(exc)) from None
     for m in station.messages:
         print(f"ledloc station: {m}", file=sys.stderr)
+    if args.tolerance_um is not None:
+        if args.tolerance_um > 1000:
+            devices.close()
+            raise UserError(f"--tolerance-um {args.tolerance_um:g}: at most 1000 µm")
+        station.settings.tolerance_um = args.tolerance_um
     return station, devices
 
 
