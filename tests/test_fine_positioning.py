@@ -122,9 +122,11 @@ def test_a_run_that_falls_short_says_why():
 
 
 @pytest.mark.parametrize("settings,calibrated,drifted,says,not_says", [
-    # a tolerance the table cannot repeat: nothing else would help, so nothing else is said
-    (dict(tolerance_um=0.05, table_sigma_um=0.1, image_sigma_um=0.1), False, False,
-     ["below what the table repeats", "0.2 µm or more"], ["calibrate", "noise"]),
+    # a tolerance the table cannot repeat: first, and no frame count would help (the map still might)
+    (dict(tolerance_um=0.05, table_sigma_um=0.1), False, False,
+     ["below what the table repeats", "0.2 µm or more", "calibrate the station"], ["noise"]),
+    (dict(tolerance_um=0.05, table_sigma_um=0.1, image_sigma_um=0.1), True, False,
+     ["below what the table repeats"], ["calibrate", "noise"]),
     (dict(), False, False, ["nominal scale", "calibrate the station", "measure the error budget"], ["table"]),
     (dict(image_sigma_um=0.1), True, True, ["drifted", "recalibrate"], ["table does not"]),
     (dict(), True, False, ["not measured", "measure the error budget"], ["calibrate"]),

@@ -52,16 +52,18 @@ class PositioningSettings:
         """Why chips may run out of corrections here, and what to do about it: what the station
         knows of its table, map and image, most telling first."""
         tol, table = self.tolerance_um, self.table_sigma_um
-        if table and tol < TABLE_SIGMAS * table:
-            # no map or frame count helps: each correction lands with the table's own spread
-            return (f"the tolerance is below what the table repeats (σ {table:.2f} µm a move): raise the "
-                    f"recipe's positioning tolerance to {TABLE_SIGMAS * table:.1f} µm or more")
         why = []
+        below = bool(table and tol < TABLE_SIGMAS * table)
+        if below:   # no frame count helps: each correction lands with the table's own spread
+            why.append(f"the tolerance is below what the table repeats (σ {table:.2f} µm a move): raise the "
+                       f"recipe's positioning tolerance to {TABLE_SIGMAS * table:.1f} µm or more")
         if not calibrated:
             why.append("positioning uses the nominal scale, so every correction misses by that map's error: "
                        "calibrate the station")
         elif drifted:
             why.append("the calibration has drifted, so every correction misses by its error: recalibrate")
+        if below:
+            return "; ".join(why)
         if not self.image_sigma_um:
             why.append("the image noise is not measured, so each check reads one frame: measure the error "
                        "budget (fine positioning then averages as many frames as the noise calls for)")
