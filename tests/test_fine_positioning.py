@@ -148,3 +148,22 @@ def test_table_repeatability_sees_the_table_through_a_noisy_image(tmp_path):
     assert tab.frames == st.settings.frames() > 1
     assert 0.5 * truth < tab.sigma_um < 1.8 * truth
     assert b.table_sigma_um == tab.sigma_um
+
+
+def test_fine_positioning_finds_every_chip_in_its_region_of_interest(tmp_path):
+    """A region a couple of pitches wide was flattened as a whole frame is: its background window
+    saw mostly the dark beyond the border and spoiled the levels, and on the paper preset the
+    chip on the localization point went unseen (a calibration failed with "no usable chip")."""
+    from ledloc_gui.core.detection import detect, roi_around
+
+    st, _ = make_station(tmp_path, "paper", seed=5, width=1280, height=1024)
+    img = st.camera.grab().image
+    full = detect(img, st.ctx.chip_size_px)
+    lost = []
+    for k in np.flatnonzero(full.usable):
+        c = full.centres[k]
+        r = detect(img, st.ctx.chip_size_px, roi=roi_around(c, st.ctx.chip_size_px, img.shape, st.ctx.pitch_px))
+        j = r.nearest(c, usable_only=False)
+        if j is None or np.hypot(*(r.centres[j] - c)) > 0.5:
+            lost.append(k)
+    assert len(full.usable.nonzero()[0]) > 50 and lost == []

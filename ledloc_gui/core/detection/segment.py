@@ -14,6 +14,8 @@ import numpy as np
 
 from .types import PARTIAL, TOUCHING
 
+FLATTEN_MIN_CHIPS = 4      # images narrower than this many chips are segmented without flattening
+
 
 class ImageError(ValueError):
     """The array is not a grey or colour image we can measure."""
@@ -262,7 +264,10 @@ def find_seeds(gray8: np.ndarray, chip_size_px: tuple[float, float] | None = Non
     if seeds.separation < min_separation:
         return seeds           # one grey level plus noise (or a smooth shading): no chips
     otsu0 = otsu
-    flat = flatten(half, max(W, H), tolerance=0.1 * (otsu[2] - otsu[1]))
+    # an image a few chips across (a region of interest) has no lighting to flatten across it,
+    # and a background window there sees mostly the dark beyond its border and spoils the levels
+    wide = min(half.shape) >= FLATTEN_MIN_CHIPS * max(W, H) / 2
+    flat = flatten(half, max(W, H), tolerance=0.1 * (otsu[2] - otsu[1])) if wide else half
     if flat is not half:
         otsu = _otsu(_hist(flat))
     _, mu0, mu1, spread = otsu
