@@ -217,3 +217,11 @@ def test_the_tolerance_can_be_set_for_a_run(capsys):
             rc = exc.code
         err = capsys.readouterr().err
         assert rc == 2 and "tolerance" in err and "Traceback" not in err, (bad, err)
+
+
+def test_a_refused_argument_leaves_nothing_written(capsys):
+    from ledloc_gui.core.settings import data_dir
+
+    assert main(["station", "--preset", "paper", "--seed", "8", "--wafer-swap", "position", "--chips", "3"]) == 2
+    assert "square number" in capsys.readouterr().err
+    assert not list((data_dir() / "profiles").glob("sim-paper-8*"))

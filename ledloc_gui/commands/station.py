@@ -65,6 +65,12 @@ def _open(args):
     from ..station_setup import build_station
 
     check_port(args.port)
+    # the arguments first: a refusal must not come after the station has been set up (and its
+    # folders written)
+    if args.action == "position" and args.chips and math.isqrt(args.chips) ** 2 != args.chips:
+        raise UserError(f"--chips {args.chips}: the S-order run takes a square number of chips (k x k, e.g. 25)")
+    if args.tolerance_um is not None and args.tolerance_um > 1000:
+        raise UserError(f"--tolerance-um {args.tolerance_um:g}: at most 1000 µm")
     if args.sim and args.port:
         raise UserError("--sim and --port contradict each other: the simulated station has its own controller")
     if bool(args.camera) != bool(args.port):
@@ -99,9 +105,6 @@ def _open(args):
     for m in station.messages:
         print(f"ledloc station: {m}", file=sys.stderr)
     if args.tolerance_um is not None:
-        if args.tolerance_um > 1000:
-            devices.close()
-            raise UserError(f"--tolerance-um {args.tolerance_um:g}: at most 1000 µm")
         station.settings.tolerance_um = args.tolerance_um
     return station, devices
 
@@ -169,10 +172,7 @@ def _do(args, station, devices) -> dict[str, Any]:
         if res.problems:
             out["problems"] = res.problems
     elif args.action == "position":
-        n = args.chips or 25
-        k = int(round(math.sqrt(n)))
-        if k * k != n or k < 1:
-            raise UserError(f"--chips {n}: the S-order run takes a square number of chips (k x k, e.g. 25)")
+        k = math.isqrt(args.chips or 25)         # a square: checked before the station was set up
         if not station.calibrated:
             print("ledloc station: no calibration profile for this recipe yet; positioning with the "
                   "nominal scale (run `ledloc station calibrate` first)", file=sys.stderr)
