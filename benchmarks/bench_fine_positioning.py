@@ -24,7 +24,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from bench_station import chip_truth_error, make  # noqa: E402
+from bench_station import make  # noqa: E402
 
 import ledloc_gui.core.station.positioning as positioning  # noqa: E402
 from ledloc_gui.core.station.sorder import grid_chips  # noqa: E402
@@ -42,7 +42,7 @@ def s_order_run(st, sim, image_sigma_um):
     for i in grid_chips(uv_all + st.ctx.point, 5, st.camera.sensor_size, 60.0):
         t0 = st.clock.now()
         r = pos.centre(uv_all[i], origin_um=origin)
-        out.append((r.success, chip_truth_error(sim), st.clock.now() - t0 + r.timings.detect_s))
+        out.append((r.success, sim.centring_error_um(), st.clock.now() - t0 + r.timings.detect_s))
     st.stage.move_to(*origin, wait=True)
     return out
 

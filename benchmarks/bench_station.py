@@ -73,14 +73,6 @@ def calibration_accuracy(seeds: int) -> None:
 
 
 # ---- B, C: fine positioning and cycle time --------------------------------------------------------
-def chip_truth_error(sim: SimStation) -> float:
-    """How far the chip now on the localization point really is from it (µm), from the truth."""
-    t = sim.table.true_position()
-    i = sim.wafer.chips_near(t, 400.0)
-    d = sim.wafer.pos[i] - t
-    return float(np.hypot(*d.T).min())
-
-
 def fine_positioning(trials: int) -> None:
     st, sim = make("default", 1)
     st.calibrate()          # saved (in a scratch folder): the positioner then uses the profile
@@ -101,7 +93,7 @@ def fine_positioning(trials: int) -> None:
             tm.add(r.timings)
             corrections.append(r.corrections)
             within2 += r.success and r.corrections <= 2
-            e = chip_truth_error(sim)
+            e = sim.centring_error_um()
             true_err.append(e)
             true_ok += e <= 1.0
             done += 1

@@ -5,11 +5,7 @@ Shared by ``ledloc station`` and the desktop application so both run the same st
 
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 from .core.recipe_store import RecipeStore
-from .core.files import write_atomic, write_json_atomic
 from .core.recipes import SHIPPED, ProfileStore, Recipe
 from .core.results import ResultsStore
 from .core.settings import data_dir
@@ -35,45 +31,6 @@ def recipe_for(devices: Devices, name: str | None = None) -> Recipe:
     return recipe
 
 
-def _inherited(path: Path) -> bool:
-    """Whether path is missing or a copy of the unswapped station's (not calibrated or measured
-    since on the swapped one)."""
-    try:
-        return "inherited_from" in json.loads(path.read_text())
-    except (OSError, ValueError, TypeError):
-        return True
-
-
-def _inherit(src: ProfileStore, dst: ProfileStore) -> list[str]:
-    """Give dst src's active profile and budget, unless dst has its own: a swapped wafer starts
-    from the calibration the station had before the swap. What could not be done, in words."""
-    problems = []
-    dst.dir.mkdir(parents=True, exist_ok=True)
-    if _inherited(dst.active_path):
-        active = src.active_file()
-        try:
-            if active is not None:
-                write_atomic(dst.dir / active.name, active.read_bytes())
-                write_json_atomic(dst.active_path, {"active": active.name, "inherited_from": str(src.dir)})
-            elif dst.active_path.exists():
-                dst.active_path.unlink()      # the unswapped station has none any more: nor has this one
-        except OSError as exc:
-            now = "the profile already there" if dst.active_file() is not None else "the nominal scale"
-            problems.append(f"The profile from before the wafer swap could not be copied to {dst.dir} "
-                            f"({exc.strerror or exc}); the swapped station positions with {now}.")
-    if _inherited(dst.budget_path):
-        try:
-            if src.budget_path.exists():
-                budget = json.loads(src.budget_path.read_text())
-                write_json_atomic(dst.budget_path, {**budget, "inherited_from": str(src.dir)})
-            elif dst.budget_path.exists():
-                dst.budget_path.unlink()
-        except (OSError, ValueError, TypeError) as exc:
-            problems.append(f"The error budget from before the wafer swap could not be copied to {dst.dir} "
-                            f"({getattr(exc, 'strerror', None) or exc}).")
-    return problems
-
-
 def _sim_profiles(st, recipe: str) -> tuple[ProfileStore, list[str]]:
     """A simulated station keeps its own profiles (its camera is not the real one), and each
     wafer swap of it is another state of the station, with profiles of its own; and what kept
@@ -83,7 +40,7 @@ def _sim_profiles(st, recipe: str) -> tuple[ProfileStore, list[str]]:
         return base, []
     swapped = ProfileStore(recipe, data_dir() / "profiles" / f"sim-{st.preset_name}-{st.seed}-swap{st.swaps}")
     try:
-        return swapped, _inherit(base, swapped)
+        return swapped, swapped.follow(base)
     except OSError as exc:
         return swapped, [f"The folder {swapped.dir} for the swapped station could not be made "
                          f"({exc.strerror or exc}); it positions with the nominal scale."]

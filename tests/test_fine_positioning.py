@@ -23,12 +23,6 @@ def test_frames_a_check_averages_follow_the_measured_noise(sigma, tol, frames):
     assert PositioningSettings(tolerance_um=tol, image_sigma_um=sigma).frames() == frames
 
 
-def _truth_error(sim) -> float:
-    t = sim.table.true_position()
-    d = sim.wafer.pos[sim.wafer.chips_near(t, 400.0)] - t
-    return float(np.hypot(*d.T).min())
-
-
 def test_each_check_reads_the_frames_the_noise_calls_for(tmp_path):
     st, sim = make_station(tmp_path)
     st.settings.image_sigma_um = 0.5            # 3 x 0.5 / √n <= 1 µm: 3 frames
@@ -81,7 +75,7 @@ def test_on_the_papers_station_averaging_centres_more_chips_and_truly(tmp_path):
         out = []
         for uv in uv_all:
             r = pos.centre(uv, origin_um=origin)
-            out.append((r.success, _truth_error(sim)))
+            out.append((r.success, sim.centring_error_um()))
         runs[label] = np.array(out)
     one, avg = runs["one"], runs["averaged"]
     assert avg[:, 0].sum() >= 14 and avg[:, 0].sum() > one[:, 0].sum() + 4      # of 20

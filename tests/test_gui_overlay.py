@@ -50,10 +50,7 @@ def test_click_selects_and_double_click_centres_the_chip(window, qtbot):
     r = window.actions_.last_centring
     assert r.success and r.final_residual_um <= window.station.settings.tolerance_um
     # the truth: that chip now sits on the localization point
-    sim = window.devices.station
-    t = sim.table.true_position()
-    near = sim.wafer.chips_near(t, 400)
-    assert np.hypot(*(sim.wafer.pos[near] - t).T).min() < 2.0
+    assert window.devices.station.centring_error_um() < 2.0
     assert "Chip centred" in window.log.toPlainText()
     qtbot.waitUntil(lambda: not window.grabber.paused, timeout=3000)
 

@@ -151,14 +151,14 @@ def test_a_swapped_wafer_keeps_profiles_of_its_own(capsys):
 
 
 def test_a_swap_whose_profiles_cannot_be_written_says_so(capsys, monkeypatch):
-    import ledloc_gui.station_setup as setup
+    import ledloc_gui.core.recipes as recipes
 
     assert run_json(capsys, "--seed", "6", "calibrate")[0] == 0
 
     def refuse(path, data):
         raise PermissionError(13, "Permission denied")
 
-    monkeypatch.setattr(setup, "write_atomic", refuse)
+    monkeypatch.setattr(recipes, "write_atomic", refuse)
     rc, pos, err = run_json(capsys, "--seed", "6", "--wafer-swap", "position", "--chips", "1")
     assert rc == 0 and not pos["calibrated"]
     assert "could not be copied" in err and "Permission denied" in err
@@ -178,32 +178,31 @@ def test_budget_is_measured_and_fine_positioning_then_averages_its_noise(capsys)
 def test_the_swapped_station_follows_the_unswapped_until_it_has_its_own(tmp_path):
     from ledloc_gui.core.files import write_json_atomic
     from ledloc_gui.core.recipes import ProfileStore
-    from ledloc_gui.station_setup import _inherit
 
     src, dst = ProfileStore("25mil", tmp_path / "base"), ProfileStore("25mil", tmp_path / "swap1")
     src.dir.mkdir(parents=True)
     write_json_atomic(src.dir / "p1.json", {"model": "similarity"})
     write_json_atomic(src.active_path, {"active": "p1.json"})
     src.save_budget({"systematic_error_um": 7.0, "image_sigma_um": 1.1})
-    assert _inherit(src, dst) == []
+    assert dst.follow(src) == []
     assert dst.active_file().name == "p1.json" and dst.load_budget() == 7.0
     assert dst.budget_figure("image_sigma_um") == 1.1
     # the unswapped station recalibrates and remeasures: the swapped one, still inheriting, follows
     write_json_atomic(src.dir / "p2.json", {"model": "physical"})
     write_json_atomic(src.active_path, {"active": "p2.json"})
     src.save_budget({"systematic_error_um": 8.0, "image_sigma_um": 1.2})
-    _inherit(src, dst)
+    dst.follow(src)
     assert dst.active_file().name == "p2.json" and dst.load_budget() == 8.0
     # its own budget measured after the swap stays; the unswapped one losing its profile takes the copy away
     dst.save_budget({"systematic_error_um": 9.0, "image_sigma_um": 1.3})
     src.active_path.unlink()
-    _inherit(src, dst)
+    dst.follow(src)
     assert dst.active_file() is None and dst.load_budget() == 9.0
     # a profile calibrated after the swap is its own too
     write_json_atomic(dst.dir / "own.json", {"model": "affine"})
     write_json_atomic(dst.active_path, {"active": "own.json", "saved": 0})
     write_json_atomic(src.active_path, {"active": "p1.json"})
-    _inherit(src, dst)
+    dst.follow(src)
     assert dst.active_file().name == "own.json"
 
 

@@ -54,7 +54,6 @@ def positive_float(text: str) -> float:
     return v
 
 
-
 def check_port(port: str | None) -> None:
     """A controller's serial port, when given, is not blank: an unset $PORT in a script must not
     leave the simulator answering for the table."""

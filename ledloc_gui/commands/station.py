@@ -59,6 +59,7 @@ def register(sub) -> None:
 
 
 def _open(args):
+    from ..core.recipes import MAX_TOLERANCE_UM
     from ..core.settings import parse_options
     from ..hardware.devices import open_devices
     from ..hardware.sim.clock import RealClock, VirtualClock
@@ -69,8 +70,8 @@ def _open(args):
     # folders written)
     if args.action == "position" and args.chips and math.isqrt(args.chips) ** 2 != args.chips:
         raise UserError(f"--chips {args.chips}: the S-order run takes a square number of chips (k x k, e.g. 25)")
-    if args.tolerance_um is not None and args.tolerance_um > 1000:
-        raise UserError(f"--tolerance-um {args.tolerance_um:g}: at most 1000 µm")
+    if args.tolerance_um is not None and args.tolerance_um > MAX_TOLERANCE_UM:
+        raise UserError(f"--tolerance-um {args.tolerance_um:g}: at most {MAX_TOLERANCE_UM:g} µm")
     if args.sim and args.port:
         raise UserError("--sim and --port contradict each other: the simulated station has its own controller")
     if bool(args.camera) != bool(args.port):
@@ -177,12 +178,13 @@ def _do(args, station, devices) -> dict[str, Any]:
             print("ledloc station: no calibration profile for this recipe yet; positioning with the "
                   "nominal scale (run `ledloc station calibrate` first)", file=sys.stderr)
         run_ = station.position_run(k, _progress(args))
-        out.update(run_.as_dict(), calibrated=station.calibrated, drift=station.drift_status().message,
+        drift = station.drift_status()
+        out.update(run_.as_dict(), calibrated=station.calibrated, drift=drift.message,
                    tolerance_um=station.settings.tolerance_um, frames_per_check=station.settings.frames())
         if not args.json:
             _print_error_map(run_, k)
-            print(run_.centring_line(station.settings.tolerance_um, station.shortfall()))
-            print(station.drift_status().message)
+            print(run_.centring_line(station.settings.tolerance_um, station.shortfall(drift)))
+            print(drift.message)
     elif args.action == "repeatability":
         try:
             r = station.image_repeatability(args.frames, _progress(args))

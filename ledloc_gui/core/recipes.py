@@ -14,10 +14,11 @@ from pathlib import Path
 from typing import Any
 
 from .calibration import CalibrationMap, load_profile, profile_dict
-from .files import write_json_atomic
+from .files import write_atomic, write_json_atomic
 from .settings import data_dir
 
 DEFAULT_SYSTEMATIC_ERROR_UM = 6.0   # the paper's figure, used until the station has measured its own
+MAX_TOLERANCE_UM = 1000.0           # a positioning tolerance beyond this is a typing slip (mm for µm)
 
 
 @dataclass(frozen=True)
@@ -43,8 +44,8 @@ class Recipe:
             if not (isinstance(v, (int, float)) and v > 0 and v == v and v < 1e6):
                 problems.append(f"{k} > 0")
         t = self.positioning_tolerance_um
-        if not (isinstance(t, (int, float)) and 0 < t <= 1000):
-            problems.append("a positioning tolerance above 0 and at most 1000 µm")
+        if not (isinstance(t, (int, float)) and 0 < t <= MAX_TOLERANCE_UM):
+            problems.append(f"a positioning tolerance above 0 and at most {MAX_TOLERANCE_UM:g} µm")
         if not problems and (self.pitch_x_um <= self.chip_width_um or self.pitch_y_um <= self.chip_height_um):
             problems.append("a pitch larger than the chip (chips cannot overlap)")
         if problems:
@@ -153,6 +154,44 @@ class ProfileStore:
             return None
         return v if v > 0 and v == v and v != float("inf") else None
 
+    def follow(self, src: "ProfileStore") -> list[str]:
+        """Take src's active profile and budget, unless this store has its own (calibrated or
+        measured here since): a swapped wafer starts from the calibration the station had before
+        the swap. What could not be done, in words."""
+        problems = []
+        self.dir.mkdir(parents=True, exist_ok=True)
+        if _copied(self.active_path):
+            active = src.active_file()
+            try:
+                if active is not None:
+                    write_atomic(self.dir / active.name, active.read_bytes())
+                    write_json_atomic(self.active_path, {"active": active.name, "inherited_from": str(src.dir)})
+                elif self.active_path.exists():
+                    self.active_path.unlink()    # src has none any more: nor has this store
+            except OSError as exc:
+                now = "the profile already there" if self.active_file() is not None else "the nominal scale"
+                problems.append(f"The profile from before the wafer swap could not be copied to {self.dir} "
+                                f"({exc.strerror or exc}); the swapped station positions with {now}.")
+        if _copied(self.budget_path):
+            try:
+                if src.budget_path.exists():
+                    budget = json.loads(src.budget_path.read_text())
+                    write_json_atomic(self.budget_path, {**budget, "inherited_from": str(src.dir)})
+                elif self.budget_path.exists():
+                    self.budget_path.unlink()
+            except (OSError, ValueError, TypeError) as exc:
+                problems.append(f"The error budget from before the wafer swap could not be copied to {self.dir} "
+                                f"({getattr(exc, 'strerror', None) or exc}).")
+        return problems
+
     def history(self) -> list[Path]:
         return sorted(p for p in self.dir.glob("*.json")
                       if p.name not in ("active.json", "budget.json")) if self.dir.exists() else []
+
+
+def _copied(path: Path) -> bool:
+    """Whether path is missing or a copy ProfileStore.follow made (not saved by this store since)."""
+    try:
+        return "inherited_from" in json.loads(path.read_text())
+    except (OSError, ValueError, TypeError):
+        return True

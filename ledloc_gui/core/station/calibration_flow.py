@@ -195,8 +195,8 @@ class CalibrationFlow:
         home = np.asarray(r.final_um)
         # it need not sit exactly on the point (fine positioning may run out of corrections on a
         # noisy station): where it sits, seen over a few frames, enters every correspondence
-        uv_home = np.mean([pos.offset_of_nearest() for _ in range(self.s.frames_per_point)], axis=0)
-        still = anchored(self._current)(uv_home[None, :])[0]
+        uv_home = pos.mean_offset(self.s.frames_per_point)
+        still = pos.pixel_to_table(uv_home[None, :])[0]
         W, H = ctx.camera.sensor_size
         k = self.s.track_k
         g = np.linspace(-1, 1, k)

@@ -43,10 +43,18 @@ class PositioningSettings:
         """Frames each fine-positioning check averages. A correction moves by what was measured,
         noise and all, and the check decides on it: with one frame's noise near the tolerance the
         table wanders by that noise and few checks pass. One frame while the noise is unknown."""
-        if not self.image_sigma_um or not self.tolerance_um > 0:
+        return self.frames_for(self.image_sigma_um)
+
+    def frames_for(self, image_sigma_um: float | None) -> int:
+        """frames() for an image noise of image_sigma_um (µm per frame and axis; None: unknown)."""
+        if not image_sigma_um or not self.tolerance_um > 0:
             return 1
-        n = math.ceil((NOISE_PER_TOLERANCE * self.image_sigma_um / self.tolerance_um) ** 2 - 1e-9)
+        n = math.ceil((NOISE_PER_TOLERANCE * image_sigma_um / self.tolerance_um) ** 2 - 1e-9)
         return int(min(max(n, 1), max(self.max_frames, 1)))
+
+    def use_noise(self, image_sigma_um: float | None, table_sigma_um: float | None) -> None:
+        """The station's measured noise figures (0 or None: not known)."""
+        self.image_sigma_um, self.table_sigma_um = image_sigma_um or None, table_sigma_um or None
 
     def shortfall(self, calibrated: bool = True, drifted: bool = False) -> str:
         """Why chips may run out of corrections here, and what to do about it: what the station
@@ -261,11 +269,15 @@ class Positioner:
                            "to be sure it is the chip that was meant; check the calibration.")
         return off
 
+    def mean_offset(self, frames: int = 1, timings: Timings | None = None) -> np.ndarray:
+        """offset_of_nearest averaged over a few frames (image noise and vibration average out;
+        the table is still)."""
+        return np.mean([self.offset_of_nearest(timings) for _ in range(max(1, frames))], axis=0)
+
     def residual_um(self, frames: int = 1, timings: Timings | None = None) -> np.ndarray:
         """The displacement still needed to centre the chip nearest the localization point,
-        averaged over a few frames (image noise and vibration average out; the table is still)."""
-        offs = np.array([self.offset_of_nearest(timings) for _ in range(max(1, frames))])
-        return self.pixel_to_table(offs.mean(0)[None, :])[0]
+        seen over a few frames."""
+        return self.pixel_to_table(self.mean_offset(frames, timings)[None, :])[0]
 
     # ---- moving -------------------------------------------------------------------------------
     def _move(self, x: float, y: float, timings: Timings) -> None:

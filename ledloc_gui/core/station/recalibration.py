@@ -75,7 +75,7 @@ class Recalibration:
         later = STAGES[STAGES.index(stage):]
         if "image" in later:
             self.image = None
-            self._use_noise(*self._noise_before)
+            self.station.settings.use_noise(*self._noise_before)
         if "table" in later:
             self.table = self.budget = None
         if "collect" in later:
@@ -115,7 +115,7 @@ class Recalibration:
         self.clear_from("image")
         self.image = self.station.image_repeatability(self.frames, progress, cancel)
         # fine positioning in the later stages averages out the noise measured now
-        self._use_noise(self.image.sigma_um, self.station.settings.table_sigma_um)
+        self.station.settings.use_noise(self.image.sigma_um, self.station.settings.table_sigma_um)
         return self.image
 
     def measure_table(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
@@ -123,17 +123,13 @@ class Recalibration:
         img = self.image.sigma_um if self.image is not None else 0.0
         self.table = self.station.table_repeatability(self.returns, img, progress, cancel)
         self.budget = self.station.error_budget(img, self.table.sigma_um)
-        self._use_noise(self.station.settings.image_sigma_um, self.table.sigma_um)
+        self.station.settings.use_noise(self.station.settings.image_sigma_um, self.table.sigma_um)
         return self.budget
-
-    def _use_noise(self, image_sigma_um, table_sigma_um) -> None:
-        st = self.station.settings
-        st.image_sigma_um, st.table_sigma_um = image_sigma_um or None, table_sigma_um or None
 
     def abandon(self) -> None:
         """Leaving without saving: the station goes back to the noise figures of its saved budget."""
         if self.saved_path is None:
-            self._use_noise(*self._noise_before)
+            self.station.settings.use_noise(*self._noise_before)
 
     def collect(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> None:
         self.clear_from("collect")

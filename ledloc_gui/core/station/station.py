@@ -7,7 +7,7 @@ and a profile is saved only when a calibration flow has ended with its verificat
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -80,15 +80,14 @@ class Station:
         self.budget_measured = measured is not None
         self.drift = DriftWatch(self.systematic_error_um, self.camera.sensor_size, self.recipe.nominal_scale_um_per_px)
         if measured is not None:
-            self.settings.image_sigma_um = self.profiles.budget_figure("image_sigma_um")
-            self.settings.table_sigma_um = self.profiles.budget_figure("table_sigma_um")
+            self.settings.use_noise(self.profiles.budget_figure("image_sigma_um"),
+                                    self.profiles.budget_figure("table_sigma_um"))
 
     def error_budget(self, image_sigma_um: float, table_sigma_um: float) -> ErrorBudget:
         """The budget of these repeatabilities: a verification's check after the coarse move
         averages at least VERIFY_FRAMES frames, more where the image noise calls for them."""
-        frames = replace(self.settings, image_sigma_um=image_sigma_um or None).frames()
         return ErrorBudget(image_sigma_um, table_sigma_um, self.recipe.table_accuracy_um,
-                           frames_after=max(VERIFY_FRAMES, frames))
+                           frames_after=max(VERIFY_FRAMES, self.settings.frames_for(image_sigma_um)))
 
     def use_budget(self, b: ErrorBudget) -> None:
         """Judge by a budget measured on this station, and average its image noise out of fine
@@ -96,8 +95,7 @@ class Station:
         self.systematic_error_um = b.systematic_error_um
         self.budget_measured = True
         self.drift.budget_um = b.systematic_error_um
-        self.settings.image_sigma_um = b.image_sigma_um or None
-        self.settings.table_sigma_um = b.table_sigma_um or None
+        self.settings.use_noise(b.image_sigma_um, b.table_sigma_um)
 
     def _profile_fits(self) -> bool:
         """A profile made for another lens or zoom would send the table far off: refuse it."""
@@ -125,9 +123,10 @@ class Station:
     def calibrated(self) -> bool:
         return self.profile is not None
 
-    def shortfall(self) -> str:
-        """Why fine positioning may run out of corrections on this station, and what to do."""
-        return self.settings.shortfall(self.calibrated, self.drift_status().recalibrate)
+    def shortfall(self, drift: DriftStatus | None = None) -> str:
+        """Why fine positioning may run out of corrections on this station, and what to do
+        (drift: the drift status, when the caller has it already)."""
+        return self.settings.shortfall(self.calibrated, (drift or self.drift_status()).recalibrate)
 
     def positioner(self) -> Positioner:
         return Positioner(self.ctx, self.pixel_to_table)
@@ -236,9 +235,8 @@ class Station:
         cancel = cancel or CancelToken()
         cancel.on_cancel.append(self.stage.stop)
         # seen as precisely as fine positioning sees a chip with that image noise
-        frames = replace(self.settings, image_sigma_um=image_sigma_um or None).frames()
         res = table_repeatability(self.positioner(), returns, image_sigma_um=image_sigma_um,
-                                  progress=progress, cancel=cancel, frames=frames)
+                                  progress=progress, cancel=cancel, frames=self.settings.frames_for(image_sigma_um))
         self._record(Run("repeatability", self.recipe.name, summary={"table": res.as_dict()}))
         return res
 

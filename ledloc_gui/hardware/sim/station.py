@@ -138,6 +138,13 @@ class SimStation:
             "chips": chips, "partial_chips": partial,
         }
 
+    def centring_error_um(self) -> float:
+        """Truth, for benchmarks and tests: how far the chip on the localization point really is
+        from it now (µm)."""
+        t = self.table.true_position()
+        d = self.wafer.pos[self.wafer.chips_near(t, 400.0)] - t
+        return float(np.hypot(*d.T).min(initial=np.inf))
+
     def truth_params(self) -> dict[str, float]:
         """The calibration a perfect estimator would find (for tests and --json output)."""
         p = self._camera
