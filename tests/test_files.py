@@ -34,3 +34,32 @@ def test_a_failed_write_keeps_the_previous_file(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         write_atomic(p, b"half")
     assert p.read_bytes() == b"good" and [f.name for f in tmp_path.iterdir()] == ["b.json"]
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="symbolic links and FIFOs")
+def test_a_link_is_followed_and_kept(tmp_path):
+    target = tmp_path / "real.json"
+    target.write_bytes(b"old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    write_atomic(link, b"new")
+    assert link.is_symlink() and target.read_bytes() == b"new"
+
+
+@pytest.mark.skipif(sys.platform == "win32", reason="FIFOs")
+def test_a_pipe_is_written_to_not_replaced(tmp_path):
+    import threading
+
+    fifo = tmp_path / "out"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(open(fifo, "rb").read()))
+    reader.start()
+    write_atomic(fifo, b"rows\n")
+    reader.join(10)
+    assert got == [b"rows\n"] and stat.S_ISFIFO(os.stat(fifo).st_mode)
+
+
+def test_a_folder_is_refused(tmp_path):
+    with pytest.raises(IsADirectoryError, match="is a folder"):
+        write_atomic(tmp_path, b"x")

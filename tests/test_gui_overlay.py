@@ -76,6 +76,21 @@ def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     assert "S-order run: max error" in window.log.toPlainText() and "fine positioning:" in window.log.toPlainText()
 
 
+def test_a_run_the_results_store_cannot_keep_is_shown_and_the_reason_told(window, qtbot, monkeypatch):
+    import sqlite3
+
+    def refuse(run):
+        raise sqlite3.OperationalError("disk I/O error")
+
+    monkeypatch.setattr(window.station.results, "record", refuse)
+    assert window.actions_.s_order_run(2)
+    qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
+    text = window.log.toPlainText()
+    assert "S-order run: max error" in text
+    assert "could not be recorded" in text and "disk I/O error" in text
+    assert window.station.problems == []           # told once
+
+
 def test_stop_cancels_a_running_job_and_halts_the_table(window, qtbot):
     assert window.actions_.s_order_run(5)
     qtbot.waitUntil(lambda: window.devices.stage.status().state.value == "moving", timeout=20000)

@@ -123,6 +123,37 @@ def test_a_results_store_that_cannot_be_written_does_not_cost_the_profile(capsys
     assert pos["calibrated"]                          # the saved profile is the one in use
 
 
+@pytest.mark.parametrize("action", [["position", "--chips", "4"], ["budget", "--frames", "3", "--returns", "3"],
+                                    ["repeatability", "--frames", "3"]])
+def test_a_results_store_that_cannot_be_written_does_not_cost_a_job_its_results(capsys, monkeypatch, action):
+    import sqlite3
+
+    from ledloc_gui.core.results import ResultsStore
+
+    def refuse(self, run):
+        raise sqlite3.OperationalError("attempt to write a readonly database")
+
+    monkeypatch.setattr(ResultsStore, "record", refuse)
+    rc, out, err = run_json(capsys, "--seed", "4", *action)
+    assert rc == 1 and out is not None, "the results are printed all the same"
+    assert out["problems"] and "could not be recorded" in out["problems"][0]
+    assert "could not be recorded" in err and "readonly" in err and "Traceback" not in err
+    if action[0] == "budget":
+        assert out["budget"]["systematic_error_um"] > 0
+
+
+def test_a_budget_that_cannot_be_saved_is_still_reported(capsys, monkeypatch):
+    from ledloc_gui.core.recipes import ProfileStore
+
+    def refuse(self, budget):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(ProfileStore, "save_budget", refuse)
+    rc, out, err = run_json(capsys, "--seed", "4", "budget", "--frames", "3", "--returns", "3")
+    assert rc == 1 and out["budget"]["systematic_error_um"] > 0
+    assert "error budget could not be saved" in err and "Permission denied" in err and "Traceback" not in err
+
+
 def test_position_says_how_many_chips_fine_positioning_centred(capsys):
     rc, pos, _ = run_json(capsys, "--preset", "paper", "position", "--chips", "9")
     assert rc == 0 and pos["centred"] == sum(1 for c in pos["chips"] if c["success"])

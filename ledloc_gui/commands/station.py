@@ -123,18 +123,24 @@ def run(args) -> int:
     station, devices = _open(args)
     try:
         out = _do(args, station, devices)
-    except (ChipLost, CalibrationError) as exc:
-        raise UserError(str(exc)) from None
-    except ValueError as exc:
+    except (ChipLost, CalibrationError, ValueError) as exc:
+        _print_problems(station.take_problems())
         raise UserError(str(exc)) from None
     finally:
         devices.close()
+    problems = out.get("problems", []) + station.take_problems()
+    if problems:
+        out["problems"] = problems
     if args.json:
         json.dump(out, sys.stdout, indent=1, default=_json_default)
         print()
-    for p in out.get("problems", []):    # after the results, which are printed all the same
+    _print_problems(problems)            # after the results, which are printed all the same
+    return 1 if problems else 0
+
+
+def _print_problems(problems) -> None:
+    for p in problems:
         print(f"ledloc station: {p}", file=sys.stderr)
-    return 1 if out.get("problems") else 0
 
 
 def _json_default(o):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import stat
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -21,12 +22,24 @@ _UMASK = _umask()    # read once: setting it to read it is not safe while other 
 def write_atomic(path: str | os.PathLike, data: bytes) -> None:
     """Write to a temporary file beside the target, fsync, then rename over it. The file gets
     the mode a plain open() would give it (the temporary file's own is owner-only), or keeps
-    the one of the file it replaces."""
-    path = Path(path)
+    the one of the file it replaces.
+
+    A symbolic link is followed: the file it points to is replaced, the link kept. A target
+    that is no regular file (a terminal, a pipe, /dev/stdout, /dev/null) is written to as it
+    is: renaming over it would put a plain file in the device's place."""
+    path = Path(os.path.realpath(path))
     try:
-        mode = path.stat().st_mode & 0o7777
+        st = path.stat()
     except OSError:
         mode = 0o666 & ~_UMASK
+    else:
+        if stat.S_ISDIR(st.st_mode):
+            raise IsADirectoryError(f"{path} is a folder, not a file")
+        if not stat.S_ISREG(st.st_mode):
+            with open(path, "wb") as f:
+                f.write(data)
+            return
+        mode = st.st_mode & 0o7777
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:

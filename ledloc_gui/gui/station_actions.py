@@ -73,6 +73,9 @@ class StationActions(QtCore.QObject):
 
     def _ended(self, *_):
         self._active = False
+        if self.w.station is not None:
+            for m in self.w.station.take_problems():    # e.g. a results store that could not be written
+                self.w.report(m)
         self.w.stage_panel.set_job(None)
         self.w.show_progress("", 1.0)
         # the results are painted first: a resumed camera and live detection compete for the

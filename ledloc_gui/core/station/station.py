@@ -61,6 +61,8 @@ class Station:
     settings: PositioningSettings | None = None     # default: from the recipe and the measured budget
     working_distance_um: float | None = None
     messages: list[str] = field(default_factory=list)
+    # what a job could not keep (its record, the budget file), until the caller takes it
+    problems: list[str] = field(default_factory=list)
 
     def __post_init__(self):
         if self.settings is None:
@@ -132,8 +134,21 @@ class Station:
         return Positioner(self.ctx, self.pixel_to_table)
 
     def _record(self, run: Run) -> None:
-        if self.results is not None:
+        """Record a run. A results store that cannot be written (damaged, read-only, a full
+        disk) must not cost the job its results: the reason goes to problems instead."""
+        if self.results is None:
+            return
+        try:
             self.results.record(run)
+        except Exception as exc:    # sqlite3 or OSError
+            where = getattr(self.results, "path", "the results store")
+            self.problems.append(f"The {run.kind} run could not be recorded in {where}: {exc}. Its results "
+                                 "are shown all the same; see `ledloc results` for what the store holds.")
+
+    def take_problems(self) -> list[str]:
+        """What the jobs since the last call could not keep, for the caller to show once."""
+        out, self.problems = self.problems, []
+        return out
 
     # ---- jobs ---------------------------------------------------------------------------------
     def calibrate(self, method: str = "chips", n_chips: int = 5, full_model: str = "auto",
@@ -169,15 +184,12 @@ class Station:
                                     f"{self.profiles.dir}: {exc.strerror or exc}. The previous profile "
                                     f"stays in use; make the folder writable and calibrate again.")
         chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in ver.results]
-        try:
-            self._record(Run("calibration", self.recipe.name, res.final.model, params=res.final.params,
-                             summary={"passed": res.passed, "max_error_um": ver.max_error_um,
-                                      "rms_error_um": ver.rms_error_um, "decisions": res.decisions},
-                             chips=chips, started=started, status="failed" if res.problems else "ok",
-                             note=" ".join(res.problems)))
-        except Exception as exc:    # sqlite3 or OSError: the store is damaged or read-only
-            where = getattr(self.results, "path", "the results store")
-            res.problems.append(f"The run could not be recorded in {where}: {exc}.")
+        self._record(Run("calibration", self.recipe.name, res.final.model, params=res.final.params,
+                         summary={"passed": res.passed, "max_error_um": ver.max_error_um,
+                                  "rms_error_um": ver.rms_error_um, "decisions": res.decisions},
+                         chips=chips, started=started, status="failed" if res.problems else "ok",
+                         note=" ".join(res.problems)))
+        res.problems.extend(self.take_problems())
         return res
 
     def position_run(self, k: int = 5, progress: ProgressFn = no_progress,
@@ -245,7 +257,12 @@ class Station:
         img = self.image_repeatability(frames, progress, cancel)
         tab = self.table_repeatability(returns, img.sigma_um, progress, cancel)
         b = self.error_budget(img.sigma_um, tab.sigma_um)
-        self.profiles.save_budget(b.as_dict())
+        try:
+            self.profiles.save_budget(b.as_dict())
+        except OSError as exc:
+            self.problems.append(f"The error budget could not be saved in {self.profiles.dir}: "
+                                 f"{exc.strerror or exc}. It is used until the station is closed; make the "
+                                 "folder writable and measure it again to keep it.")
         self.use_budget(b)
         self._record(Run("budget", self.recipe.name, summary=b.as_dict()))
         return b, img, tab

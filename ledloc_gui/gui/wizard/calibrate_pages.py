@@ -249,6 +249,8 @@ class SavePage(QtWidgets.QWizardPage):
         except (RuntimeError, OSError) as exc:
             self.problem.setText(f"The profile was not saved: {exc}")
             return False
+        for m in s.station.take_problems():      # saved, but its run could not be recorded
+            self.wiz.host.report(m)
         if self.write_report.isChecked():
             try:
                 self.report_paths = s.write_report(self.folder.text(), self.wiz.verify_page.plots_png())
