@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from .core.recipe_store import RecipeStore
 from .core.recipes import SHIPPED, ProfileStore, Recipe
-from .core.results import ResultsStore
+from .core.results import ResultsStore, ResultsStoreError
 from .core.settings import data_dir
 from .core.station.station import Station
 from .hardware.devices import Devices
@@ -56,8 +56,14 @@ def build_station(devices: Devices, recipe_name: str | None = None, results: Res
         wd = None if st.camera.telecentric else st.camera.working_distance_um
     else:
         profiles, clock, wd = ProfileStore(recipe.name, data_dir() / "profiles"), RealClock(), None
+    unrecorded = None
     if results is None:
-        results = ResultsStore(data_dir() / "results.sqlite")
-    station = Station(devices.camera, devices.stage, clock, recipe, profiles, results, working_distance_um=wd)
+        try:
+            results = ResultsStore(data_dir() / "results.sqlite")
+        except ResultsStoreError as exc:
+            # the station still works; only its record of runs is missing until this is mended
+            unrecorded = f"{str(exc)[0].upper()}{str(exc)[1:]}. Until then the runs are not recorded."
+    station = Station(devices.camera, devices.stage, clock, recipe, profiles, results, working_distance_um=wd,
+                      unrecorded=unrecorded)
     station.messages[:0] = problems
     return station

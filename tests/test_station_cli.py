@@ -255,3 +255,38 @@ def test_a_refused_argument_leaves_nothing_written(capsys):
     assert main(["station", "--preset", "paper", "--seed", "8", "--wafer-swap", "position", "--chips", "3"]) == 2
     assert "square number" in capsys.readouterr().err
     assert not list((data_dir() / "profiles").glob("sim-paper-8*"))
+
+
+def test_a_damaged_results_database_is_named_and_the_job_still_runs(capsys):
+    from ledloc_gui.core.settings import data_dir
+
+    db = data_dir() / "results.sqlite"
+    db.parent.mkdir(parents=True, exist_ok=True)
+    db.write_bytes(b"\x13garbage" * 512)
+    rc, pos, err = run_json(capsys, "--seed", "4", "position", "--chips", "4")
+    assert rc == 1 and len(pos["errors"]) == 4
+    assert f"{db} is damaged" in err and "move it aside" in err and "Traceback" not in err
+    assert db.read_bytes().startswith(b"\x13garbage"), "the damaged file is left for someone to look at"
+    assert main(["results"]) == 2
+    err = capsys.readouterr().err
+    assert str(db) in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_results_are_listed_from_a_store_that_cannot_be_written(capsys, monkeypatch):
+    import sqlite3
+
+    from ledloc_gui.core import results
+
+    assert main(["station", "--seed", "5", "position", "--chips", "4"]) == 0
+    capsys.readouterr()
+    opened = []
+    real = sqlite3.connect
+
+    def spy(target, *a, **k):
+        opened.append(str(target))
+        return real(target, *a, **k)
+
+    monkeypatch.setattr(results.sqlite3, "connect", spy)
+    assert main(["results"]) == 0
+    assert "positioning" in capsys.readouterr().out
+    assert opened and all("mode=ro" in t or "immutable=1" in t for t in opened), "listing opens read-only"

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sqlite3
 import sys
 import time
 
@@ -27,19 +28,22 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..core.files import write_atomic
-    from ..core.results import ResultsStore
+    from ..core.results import ResultsStore, ResultsStoreError
     from ..core.settings import data_dir
 
     path = data_dir() / "results.sqlite"
     if not path.exists():
         raise UserError(f"no results yet: {path} does not exist (run `ledloc station ...` first)")
     try:
-        store = ResultsStore(path)
-    except ValueError as exc:
+        store = ResultsStore(path, readonly=True)        # listing must work where recording cannot
+        runs = store.runs(args.kind, args.recipe, args.limit)
+        text = store.export_csv([r.id for r in runs]) if args.csv else ""
+    except ResultsStoreError as exc:
         raise UserError(str(exc)) from None
-    runs = store.runs(args.kind, args.recipe, args.limit)
+    except (sqlite3.Error, ValueError) as exc:      # ValueError: a run's JSON fields are damaged
+        raise UserError(f"the results database {path} cannot be read ({exc}); move it aside and a new one "
+                        "is started at the next run") from None
     if args.csv:
-        text = store.export_csv([r.id for r in runs])
         if args.csv == "-":
             sys.stdout.write(text)
         else:

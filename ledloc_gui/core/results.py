@@ -79,29 +79,72 @@ class Run:
     id: int | None = None
 
 
+def _make_folder(folder: Path) -> None:
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except (FileExistsError, NotADirectoryError):
+        raise ResultsStoreError(f"the results database cannot be kept in {folder}: a file of that name (or of "
+                                "a folder above it) is in the way; move it aside") from None
+
+
+def _cannot_open(path: Path, exc: Exception) -> str:
+    why = getattr(exc, "strerror", None) or str(exc)
+    if isinstance(exc, sqlite3.DatabaseError) and not isinstance(exc, sqlite3.OperationalError):
+        return (f"the results database {path} is damaged ({why}); move it aside (a copy may still be read "
+                "with sqlite3) and a new one is started in its place")
+    return (f"the results database {path} cannot be opened ({why}); check that it and its folder "
+            f"{path.parent} can be read and written")
+
+
 def _f(v):
     return None if v is None else float(v)
 
 
-class ResultsStore:
-    """Thread-safe: one connection guarded by a lock (workers record, the GUI reads)."""
+class ResultsStoreError(ValueError):
+    """The results database cannot be opened: says which file, why, and what to do."""
 
-    def __init__(self, path: str | Path):
+
+class ResultsStore:
+    """Thread-safe: one connection guarded by a lock (workers record, the GUI reads).
+
+    readonly: open an existing database for reading only (listing and export), which works
+    where the file or its folder cannot be written."""
+
+    def __init__(self, path: str | Path, readonly: bool = False):
         self.path = Path(path)
-        if str(path) != ":memory:":
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+        memory = str(path) == ":memory:"
         self._lock = threading.Lock()
-        self._db = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None)
-        self._db.execute("PRAGMA foreign_keys = ON")
-        self._db.execute("PRAGMA journal_mode = WAL" if str(path) != ":memory:" else "PRAGMA journal_mode = MEMORY")
-        with self._lock:
-            self._db.executescript(_SCHEMA)
-            row = self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
-            if row is None:
-                self._db.execute("INSERT INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
-            elif int(row[0]) > SCHEMA_VERSION:
-                raise ValueError(f"the results database {self.path} was written by a newer ledloc "
-                                 f"(schema {row[0]}); open it with that version")
+        try:
+            if readonly:
+                row = self._open_readonly()
+            else:
+                if not memory:
+                    _make_folder(self.path.parent)
+                self._db = sqlite3.connect(str(path), check_same_thread=False, isolation_level=None)
+                self._db.execute("PRAGMA foreign_keys = ON")
+                self._db.execute("PRAGMA journal_mode = MEMORY" if memory else "PRAGMA journal_mode = WAL")
+                with self._lock:
+                    self._db.executescript(_SCHEMA)
+                    row = self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
+                    if row is None:
+                        self._db.execute("INSERT INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
+        except (sqlite3.Error, OSError) as exc:
+            raise ResultsStoreError(_cannot_open(self.path, exc)) from None
+        if row is not None and int(row[0]) > SCHEMA_VERSION:
+            raise ResultsStoreError(f"the results database {self.path} was written by a newer ledloc "
+                                    f"(schema {row[0]}); open it with that version")
+
+    def _open_readonly(self):
+        uri = self.path.resolve().as_uri()
+        try:
+            self._db = sqlite3.connect(f"{uri}?mode=ro", uri=True, check_same_thread=False, isolation_level=None)
+            return self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
+        except sqlite3.OperationalError:
+            # a write-ahead-log database in a folder that cannot be written: its shared-memory
+            # file cannot be made, and nobody can be writing it either, so read it as it lies
+            self._db = sqlite3.connect(f"{uri}?immutable=1", uri=True, check_same_thread=False,
+                                       isolation_level=None)
+            return self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
 
     def close(self) -> None:
         with self._lock:

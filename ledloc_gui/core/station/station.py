@@ -63,6 +63,7 @@ class Station:
     messages: list[str] = field(default_factory=list)
     # what a job could not keep (its record, the budget file), until the caller takes it
     problems: list[str] = field(default_factory=list)
+    unrecorded: str | None = None      # why there is no results store (told after every job)
 
     def __post_init__(self):
         if self.settings is None:
@@ -137,6 +138,8 @@ class Station:
         """Record a run. A results store that cannot be written (damaged, read-only, a full
         disk) must not cost the job its results: the reason goes to problems instead."""
         if self.results is None:
+            if self.unrecorded:
+                self.problems.append(self.unrecorded)
             return
         try:
             self.results.record(run)
