@@ -33,6 +33,22 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:       # before a command started (its own handler says which)
+        print("ledloc: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:         # the reader went away (`ledloc ... | head`): nothing left to say
+        import os
+
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except OSError:
+            pass
+        return 1
+
+
+def _main(argv: list[str] | None) -> int:
     import logging
 
     # the commands say what happened themselves, once; no second copy from the log
@@ -50,6 +66,8 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"ledloc {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        raise
     except Exception as exc:  # a device fault or a bug: still one line, never a traceback
         from .hardware.errors import DeviceError
 

@@ -147,3 +147,27 @@ def test_the_right_chip_size_gets_no_warning(frame_files, capsys):
     paths, _ = frame_files
     code, out, err = run(capsys, paths["grey"], "--chip-size-px", "60x52", "--json")
     assert code == 0 and not json.loads(out)["warnings"] and "warning" not in err
+
+
+def test_an_interrupt_before_the_command_starts_is_one_line(capsys, monkeypatch):
+    from ledloc_gui import cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["detect", "x.png"]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == "ledloc: interrupted"
+
+
+def test_a_reader_that_goes_away_is_no_traceback(capsys, monkeypatch, tmp_path):
+    from ledloc_gui import cli
+    from ledloc_gui.commands import detect
+
+    def gone(args):
+        raise BrokenPipeError(32, "Broken pipe")
+
+    monkeypatch.setattr(detect, "run", gone)
+    assert cli.main(["detect", str(tmp_path / "x.png")]) == 1
+    assert "Traceback" not in capsys.readouterr().err
