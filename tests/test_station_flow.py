@@ -172,3 +172,15 @@ def test_big_chips_verify_on_the_grid_their_field_holds(tmp_path):
     used = np.array(res.uv_px[:-n2])
     d = np.linalg.norm(res.verification2.uv_px[:, None] - used[None], axis=2)
     assert d.min() > 10                          # none of them used before
+
+
+def test_the_budget_bounds_each_axis_as_the_papers_six_micrometres_do():
+    from ledloc_gui.core.station.calibration_flow import Verification
+
+    def v(errors):
+        e = np.array(errors, float)
+        return Verification([], e, np.zeros_like(e))
+
+    corner = v([[1.0, -1.0], [0.2, 0.3]])          # 1.41 µm long, 1 µm on each axis
+    assert corner.within(1.0) and corner.max_error_um > 1.0
+    assert not v([[1.01, 0.0]]).within(1.0)

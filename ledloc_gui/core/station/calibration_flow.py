@@ -87,7 +87,7 @@ class FlowResult:
 
     @property
     def passed(self) -> bool:
-        return self.final_verification.max_error_um <= self.budget_um
+        return self.final_verification.within(self.budget_um)
 
 
 class CalibrationFlow:
@@ -297,20 +297,21 @@ class CalibrationFlow:
     def _judge(self, step1: CalibrationResult, v1: Verification) -> tuple[CalibrationResult | None, str]:
         """The fit of the tilts and the rest when the check v1 says they are needed, and why."""
         b = self.s.systematic_error_um
-        if v1.max_error_um > b:
+        if not v1.within(b):
             return self.solve_full(), (
-                f"Verification max error {v1.max_error_um:.2f} µm exceeds the systematic error {b:.2f} µm: "
+                f"Verification max error {v1.max_axis_error_um:.2f} µm (along an axis) exceeds the systematic "
+                f"error ±{b:.2f} µm: "
                 f"solving the tilts and the rest ({self.s.full_model}) on all {len(self.uv)} correspondences.")
         # within the budget; yet with the check's 25 chips the pairs may show a pattern the
         # tilts explain (a budget is a bound, the pattern is evidence): take them then too
         full, shift = self._edge_shift(step1)
         if shift > EDGE_SHIFT_FRACTION * b:
-            return full, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
-                          f"{b:.2f} µm, but the {len(self.uv)} pairs show a pattern the {full.model} model "
+            return full, (f"Verification max error {v1.max_axis_error_um:.2f} µm (along an axis) is within the "
+                          f"systematic error ±{b:.2f} µm, but the {len(self.uv)} pairs show a pattern the {full.model} model "
                           f"explains better, and it moves the field corners by {shift:.2f} µm: solving "
                           f"the tilts and the rest ({self.s.full_model}) on them.")
-        return None, (f"Verification max error {v1.max_error_um:.2f} µm is within the systematic error "
-                      f"{b:.2f} µm: beta and gamma are not needed.")
+        return None, (f"Verification max error {v1.max_axis_error_um:.2f} µm (along an axis) is within the "
+                      f"systematic error ±{b:.2f} µm: beta and gamma are not needed.")
 
     def _edge_shift(self, step1: CalibrationResult) -> tuple[CalibrationResult | None, float]:
         """The model the information criterion prefers on every pair so far, and how far it moves
@@ -346,8 +347,8 @@ class CalibrationFlow:
         if step2 is not None:
             v2 = self.verify_again(step2)
             res.step2, res.verification2 = step2, v2
-            decisions.append(f"Step 2 ({step2.model}): verification max error {v2.max_error_um:.2f} µm, "
-                             f"RMS {v2.rms_error_um:.2f} µm.")
+            decisions.append(f"Step 2 ({step2.model}): verification max error {v2.max_axis_error_um:.2f} µm "
+                             f"along an axis ({v2.max_error_um:.2f} µm in length), RMS {v2.rms_error_um:.2f} µm.")
             if v2.note:
                 decisions.append(v2.note)
         res.uv_px, res.w_um = np.array(self.uv), np.array(self.w)

@@ -185,6 +185,12 @@ class ErrorSummary:
         """The largest error in x or y alone: what the paper's "±6 µm" bounds."""
         return float(np.abs(self.errors_um).max()) if len(self.errors_um) else float("nan")
 
+    def within(self, budget_um: float) -> bool:
+        """Every error inside the budget on each axis. The budget bounds an axis: its terms are
+        per-axis spreads (3 σ) and the table's ± accuracy, as the paper's ±6 µm is; against the
+        length of the error, a chip off by the budget in x and y both would count √2 times it."""
+        return self.max_axis_error_um <= budget_um
+
 
 MapFn = Callable[[np.ndarray], np.ndarray]     # (N, 2) pixel offsets -> (N, 2) table displacements µm
 

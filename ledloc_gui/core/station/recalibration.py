@@ -103,7 +103,7 @@ class Recalibration:
 
     @property
     def passed(self) -> bool:
-        return self.verification is not None and self.verification.max_error_um <= self.budget_um
+        return self.verification is not None and self.verification.within(self.budget_um)
 
     def _old_map(self, uv: np.ndarray) -> np.ndarray:
         if self.previous is not None:
@@ -226,8 +226,8 @@ class Recalibration:
         if self.verification is None or self.solution is None:
             raise RuntimeError("verify the calibration before saving it")
         if not self.passed:
-            raise RuntimeError(f"the verification missed the error budget ({self.verification.max_error_um:.2f} µm "
-                               f"> {self.budget_um:.2f} µm); the profile is not saved")
+            raise RuntimeError(f"the verification missed the error budget ({self.verification.max_axis_error_um:.2f} "
+                               f"µm along an axis > ±{self.budget_um:.2f} µm); the profile is not saved")
         st, v, final = self.station, self.verification, self.solution.final
         if self.budget is not None:
             st.profiles.save_budget(self.budget.as_dict())

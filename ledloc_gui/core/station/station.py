@@ -218,8 +218,10 @@ class Station:
                 out.append(r)
                 self.drift.add(self.pixel_to_table(uv_all[i][None, :])[0], r.positioning_error_um)
         except BaseException as exc:
-            status = "cancelled" if isinstance(exc, Cancelled) or cancel.cancelled else "failed"
-            self._record(self._position_record(out, started, status, str(exc)))
+            # an interrupt (Ctrl-C at the command line) is the operator's cancel too
+            stopped = isinstance(exc, (Cancelled, KeyboardInterrupt)) or cancel.cancelled
+            self._record(self._position_record(out, started, "cancelled" if stopped else "failed",
+                                               str(exc) or type(exc).__name__))
             raise
         self.stage.move_to(*origin, wait=True)
         run = PositionRun(out, uv_all[idx], np.array([r.positioning_error_um for r in out]))

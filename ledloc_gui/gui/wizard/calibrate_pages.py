@@ -170,11 +170,13 @@ class VerifyPage(WorkPage):
         self.plots.set_runs(v.uv_px + pt, before, v.uv_px + pt, v.errors_um, field_px=float(w),
                             budget_um=s.budget_um, field_size=(w, h))
         if s.passed:
-            _verdict(self.verdict, True, f"PASS: every chip within {v.max_error_um:.2f} µm (RMS {v.rms_error_um:.2f} "
-                                         f"µm), inside the error budget of {s.budget_um:.2f} µm.")
+            _verdict(self.verdict, True, f"PASS: every chip within ±{v.max_axis_error_um:.2f} µm on each axis "
+                                         f"(largest error {v.max_error_um:.2f} µm, RMS {v.rms_error_um:.2f} µm), "
+                                         f"inside the error budget of ±{s.budget_um:.2f} µm.")
         else:
             _verdict(self.verdict, False,
-                     f"FAIL: the largest error is {v.max_error_um:.2f} µm, more than the budget of {s.budget_um:.2f} µm. "
+                     f"FAIL: the largest error along an axis is {v.max_axis_error_um:.2f} µm, more than the budget "
+                     f"of ±{s.budget_um:.2f} µm. "
                      "Go Back: check focus and lighting, measure the budget again, or collect the chips again.")
         self.result_label.setText(v.note)
 
