@@ -53,3 +53,17 @@ def test_separate_scales_show_the_pattern_of_small_errors(qtbot):
     w.same_scale.setChecked(False)
     assert w.after.scale == pytest.approx(40 * w.before.scale)
     assert "arrow scales" in w.summary.text()
+
+
+@pytest.mark.parametrize("grid", [False, True])
+def test_the_whole_field_stays_in_view_whatever_the_plots_shape(qtbot, grid):
+    w = ErrorComparison(grid=grid)
+    qtbot.addWidget(w)
+    w.set_field((1280, 1024))          # set while the widget is still unshown and small
+    w.show()
+    for size in ((700, 700), (1400, 400), (500, 900)):
+        w.resize(*size)
+        qtbot.wait(50)
+        for m in (w.before, w.after):
+            (x0, x1), (y0, y1) = m.getPlotItem().viewRange()
+            assert x0 <= 0 and x1 >= 1280 and y0 <= 0 and y1 >= 1024, (size, m.getPlotItem().viewRange())

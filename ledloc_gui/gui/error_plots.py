@@ -62,6 +62,9 @@ class ErrorMap(pg.PlotWidget):
         self.dots.setData(pos=np.zeros((0, 2)))
         self.scale = 1.0
         self._field: tuple[float, float] | None = None
+        # the aspect is locked: a plot that changes shape would keep its old scale and crop the
+        # field, so the whole field is shown again whenever it is resized
+        self.getViewBox().sigResized.connect(self._show_field)
 
     def set_field(self, size: tuple[float, float]) -> None:
         """Show the whole camera field, fixed: the axes then stay as they are from run to run
@@ -69,9 +72,13 @@ class ErrorMap(pg.PlotWidget):
         if self._field == tuple(size):
             return
         self._field = tuple(size)
-        w, h = size
         self.getPlotItem().disableAutoRange()
-        self.setRange(xRange=(0, w), yRange=(0, h), padding=0.05)
+        self._show_field()
+
+    def _show_field(self, *_) -> None:
+        if self._field is not None:
+            w, h = self._field
+            self.setRange(xRange=(0, w), yRange=(0, h), padding=0.05)
 
     def set_errors(self, pos_px: np.ndarray, err_um: np.ndarray, scale: float, vmax_um: float | None = None) -> None:
         pos_px = np.asarray(pos_px, float).reshape(-1, 2)
@@ -111,9 +118,12 @@ class ErrorHistogram(pg.PlotWidget):
 
 
 class ErrorComparison(QtWidgets.QWidget):
-    """Before and after runs side by side with one arrow scale, and their histogram."""
+    """Before and after runs side by side with one arrow scale, and their histogram.
 
-    def __init__(self, parent: QtWidgets.QWidget | None = None):
+    grid: two by two (before, after; histogram, summary) for a page with room in height, such
+    as the wizard's; else one row, for the dock under the live view."""
+
+    def __init__(self, parent: QtWidgets.QWidget | None = None, grid: bool = False):
         super().__init__(parent)
         lay = QtWidgets.QGridLayout(self)
         self.before = ErrorMap("Before")
@@ -133,14 +143,23 @@ class ErrorComparison(QtWidgets.QWidget):
         side.addWidget(self.summary)
         side.addWidget(self.same_scale)
         side.addStretch(1)
-        # one row: the dock sits under the live view, wide and low; stacked two by two each plot
-        # came out a flat strip there
-        for k, w in enumerate((self.before, self.after, self.hist)):
-            w.setMinimumSize(160, 120)
-            lay.addWidget(w, 0, k)
-            lay.setColumnStretch(k, 3)
-        lay.addLayout(side, 0, 3)
-        lay.setColumnStretch(3, 2)
+        if grid:
+            for k, w in enumerate((self.before, self.after, self.hist)):
+                w.setMinimumSize(240, 200)
+                lay.addWidget(w, k // 2, k % 2)
+            lay.addLayout(side, 1, 1)
+            for k in range(2):
+                lay.setColumnStretch(k, 1)
+                lay.setRowStretch(k, 1)
+        else:
+            # one row: the dock sits under the live view, wide and low; stacked two by two each
+            # plot came out a flat strip there
+            for k, w in enumerate((self.before, self.after, self.hist)):
+                w.setMinimumSize(160, 120)
+                lay.addWidget(w, 0, k)
+                lay.setColumnStretch(k, 3)
+            lay.addLayout(side, 0, 3)
+            lay.setColumnStretch(3, 2)
         self._last: tuple | None = None
 
     def set_field(self, size: tuple[float, float]) -> None:
@@ -175,7 +194,7 @@ class ErrorComparison(QtWidgets.QWidget):
             lines.append(f"<b>{name}</b>: max {m.max():.2f} µm, RMS {np.sqrt(np.mean(m ** 2)):.2f} µm "
                          f"over {m.size} chips")
         if budget_um:
-            lines.append(f"error budget (systematic error): {budget_um:.2f} µm")
+            lines.append(f"error budget (systematic error): ±{budget_um:.2f} µm on each axis")
         if same:
             lines.append(f"arrow scale: 1 µm = {scale:.1f} px")
         else:

@@ -130,7 +130,7 @@ class VerifyPage(WorkPage):
                          "Left: the error the old calibration would have made on them; right: the error now.")
         self.map = ChipMap()
         self.map.setMinimumWidth(260)
-        self.plots = ErrorComparison()
+        self.plots = ErrorComparison(grid=True)
         self.plots.setMinimumHeight(420)
         self.verdict = QtWidgets.QLabel("")
         self.verdict.setWordWrap(True)
