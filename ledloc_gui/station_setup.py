@@ -14,15 +14,19 @@ from .hardware.devices import Devices
 from .hardware.sim.clock import RealClock
 
 
-def recipe_for(devices: Devices, name: str | None = None) -> Recipe:
+def recipe_for(devices: Devices, name: str | None = None, problems: list[str] | None = None) -> Recipe:
     """The recipe by name, or the simulated wafer's chip type; on the simulated station the
-    nominal scale and table accuracy come from its lens and table data sheets."""
+    nominal scale and table accuracy come from its lens and table data sheets. problems: gets
+    what is wrong with the recipe's own file (damaged: it is left as it is, and not used)."""
     st = devices.station
     if name:
+        store = RecipeStore()
         try:
-            recipe = RecipeStore().get(name)
+            recipe = store.get(name)
         except KeyError as exc:
-            raise ValueError(str(exc).strip('"')) from None
+            raise ValueError("; ".join([str(exc).strip('"')] + store.problems_of(name))) from None
+        if problems is not None:
+            problems += [f"{p}; the shipped {name} recipe is used instead" for p in store.problems_of(name)]
     else:
         recipe = SHIPPED.get(st.wafer.spec.chip.name, SHIPPED["25mil"]) if st is not None else SHIPPED["25mil"]
     if st is not None:
@@ -48,10 +52,11 @@ def _sim_profiles(st, recipe: str) -> tuple[ProfileStore, list[str]]:
 
 def build_station(devices: Devices, recipe_name: str | None = None, results: ResultsStore | None = None) -> Station:
     st = devices.station
-    recipe = recipe_for(devices, recipe_name)
     problems: list[str] = []
+    recipe = recipe_for(devices, recipe_name, problems)
     if st is not None:
-        profiles, problems = _sim_profiles(st, recipe.name)
+        profiles, swap_problems = _sim_profiles(st, recipe.name)
+        problems += swap_problems
         clock = st.clock
         wd = None if st.camera.telecentric else st.camera.working_distance_um
     else:

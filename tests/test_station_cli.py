@@ -290,3 +290,35 @@ def test_results_are_listed_from_a_store_that_cannot_be_written(capsys, monkeypa
     assert main(["results"]) == 0
     assert "positioning" in capsys.readouterr().out
     assert opened and all("mode=ro" in t or "immutable=1" in t for t in opened), "listing opens read-only"
+
+
+def test_damaged_profile_files_are_told_and_set_aside_not_overwritten(capsys):
+    from ledloc_gui.core.settings import data_dir
+
+    d = data_dir() / "profiles" / "sim-default-4" / "25mil"
+    d.mkdir(parents=True)
+    (d / "active.json").write_text("garbage")
+    (d / "budget.json").write_text('{"x":')
+    rc, pos, err = run_json(capsys, "--seed", "4", "position", "--chips", "4")
+    assert rc == 0 and not pos["calibrated"]
+    assert f"{d / 'active.json'} is damaged" in err and f"{d / 'budget.json'} is damaged" in err
+    assert "6 µm stands in" in err
+    rc, cal, _ = run_json(capsys, "--seed", "4", "calibrate")
+    assert rc == 0 and cal["profile"]
+    aside = sorted(p.name for p in d.iterdir() if ".damaged-" in p.name)
+    assert len(aside) == 1 and aside[0].startswith("active.json.damaged-")
+    assert (d / aside[0]).read_text() == "garbage"
+
+
+def test_a_damaged_recipe_file_is_told(capsys):
+    from ledloc_gui.core.settings import data_dir
+
+    d = data_dir() / "recipes"
+    d.mkdir(parents=True)
+    (d / "25mil.json").write_text("junk")
+    (d / "mychip.json").write_text("junk")
+    rc, _, err = run_json(capsys, "--seed", "4", "--recipe", "25mil", "position", "--chips", "4")
+    assert rc == 0 and f"{d / '25mil.json'} is damaged" in err and "shipped 25mil recipe is used" in err
+    rc = main(["station", "--recipe", "mychip", "position"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "unknown recipe 'mychip'" in err and f"{d / 'mychip.json'} is damaged" in err

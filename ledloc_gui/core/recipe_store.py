@@ -67,6 +67,11 @@ class RecipeStore:
                 out[r.name] = r
         return out
 
+    def problems_of(self, name: str) -> list[str]:
+        """The problems all() found with the file of this recipe (after a call of all())."""
+        where = str(self._path(name))
+        return [p for p in self.problems if p.startswith(where)]
+
     def names(self) -> list[str]:
         return list(self.all())
 

@@ -7,6 +7,7 @@ active one; every write is atomic, so the previous good profile survives any fai
 from __future__ import annotations
 
 import json
+import os
 import re
 import time
 from dataclasses import asdict, dataclass, replace
@@ -119,6 +120,7 @@ class ProfileStore:
         if verification is not None:
             d["verification"] = verification
         write_json_atomic(path, d)
+        _set_aside_if_damaged(self.active_path, "active")
         write_json_atomic(self.active_path, {"active": path.name, "saved": time.time()})
         return path
 
@@ -131,7 +133,12 @@ class ProfileStore:
         return p if p.exists() else None
 
     def load_active(self) -> CalibrationMap | None:
+        """The active profile; None when there is none yet. Raises ValueError when active.json is
+        there but damaged, or names a profile that is gone: the caller says so."""
         p = self.active_file()
+        if p is None and self.active_path.exists():
+            raise ValueError(f"{self.active_path} is damaged or names a profile that is not there; it and "
+                             f"the profiles beside it are left as they are")
         return load_profile(p) if p else None
 
     @property
@@ -141,6 +148,7 @@ class ProfileStore:
     def save_budget(self, budget: dict) -> None:
         """The error budget measured on this station for this recipe (the systematic error)."""
         self.dir.mkdir(parents=True, exist_ok=True)
+        _set_aside_if_damaged(self.budget_path, "systematic_error_um")
         write_json_atomic(self.budget_path, {**budget, "saved": time.time()})
 
     def load_budget(self) -> float | None:
@@ -153,6 +161,13 @@ class ProfileStore:
         except (OSError, ValueError, KeyError, TypeError):
             return None
         return v if v > 0 and v == v and v != float("inf") else None
+
+    def budget_problem(self) -> str | None:
+        """What is wrong with a budget file that is there but gives no budget (None: no file,
+        or a good one)."""
+        if self.budget_path.exists() and self.load_budget() is None:
+            return f"{self.budget_path} is damaged (no positive systematic_error_um in it); it is left as it is"
+        return None
 
     def follow(self, src: "ProfileStore") -> list[str]:
         """Take src's active profile and budget, unless this store has its own (calibrated or
@@ -187,6 +202,20 @@ class ProfileStore:
     def history(self) -> list[Path]:
         return sorted(p for p in self.dir.glob("*.json")
                       if p.name not in ("active.json", "budget.json")) if self.dir.exists() else []
+
+
+def _set_aside_if_damaged(path: Path, key: str) -> None:
+    """Before a file is written anew: one that is there but unreadable (no key in it) is renamed
+    aside rather than overwritten, for someone to look at."""
+    try:
+        doc = json.loads(path.read_text())
+        ok = isinstance(doc, dict) and key in doc
+    except FileNotFoundError:
+        return
+    except (OSError, ValueError, TypeError):
+        ok = False
+    if not ok:
+        os.replace(path, path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%d-%H%M%S')}"))
 
 
 def _copied(path: Path) -> bool:

@@ -79,6 +79,10 @@ class Station:
         if self.profile is not None and not self._profile_fits():
             self.profile = None
         measured = self.profiles.load_budget()
+        damaged = self.profiles.budget_problem()
+        if damaged:
+            self.messages.append(f"The measured error budget could not be read: {damaged}. The recipe's "
+                                 f"{self.recipe.budget_um:g} µm stands in until the budget is measured again.")
         self.systematic_error_um = measured or self.recipe.budget_um
         self.budget_measured = measured is not None
         self.drift = DriftWatch(self.systematic_error_um, self.camera.sensor_size, self.recipe.nominal_scale_um_per_px)
