@@ -405,3 +405,23 @@ def test_back_stays_disabled_while_a_step_runs(window, qtbot, monkeypatch):
     qtbot.waitUntil(lambda: not page.running, timeout=5000)
     assert wiz.button(Btn.BackButton).isEnabled()
     wiz.button(Btn.CancelButton).click()
+
+
+def test_the_recipe_dialog_refuses_a_half_typed_number_rather_than_keep_the_old_one(qtbot):
+    from PySide6.QtTest import QTest
+
+    from ledloc_gui.core.recipes import SHIPPED
+    from ledloc_gui.gui.recipe_dialog import RecipeDialog
+
+    dlg = RecipeDialog(SHIPPED["25mil"], list(SHIPPED))
+    qtbot.addWidget(dlg)
+    dlg.show()
+    dlg.name.setText("typed")
+    dlg.chip_w.lineEdit().selectAll()
+    QTest.keyClicks(dlg.chip_w.lineEdit(), "-5")          # the box holds 635 µm meanwhile
+    dlg.accept()
+    assert dlg.isVisible() and dlg.recipe is None
+    assert "Chip width" in dlg.problem.text() and "is not a number this field takes" in dlg.problem.text()
+    dlg.chip_w.setValue(600.0)
+    dlg.accept()
+    assert not dlg.isVisible() and dlg.recipe.chip_width_um == 600.0

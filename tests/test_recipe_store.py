@@ -30,10 +30,14 @@ def test_a_custom_recipe_is_created_used_exported_and_imported(tmp_path):
 
 
 @pytest.mark.parametrize("kw,needle", [
-    (dict(chip_width_um=-5), "chip_width_um > 0"),
+    (dict(chip_width_um=-5), "chip width above 0 and at most 50000 µm"),
+    (dict(table_accuracy_um=float("nan")), "table accuracy 0 or more"),
+    (dict(systematic_error_um=-1.0), "systematic error above 0"),
+    (dict(exposure_ms=-5.0), "exposure above 0 and at most 10000 ms"),
+    (dict(chip_width_um=99_000.0), "chip width above 0 and at most 50000 µm"),
     (dict(pitch_x_um=600.0), "pitch larger than the chip"),
-    (dict(name="bad/name"), "a name of letters"),
-    (dict(nominal_scale_um_per_px=0), "nominal_scale_um_per_px > 0"),
+    (dict(name="bad/name"), "a name: letters, digits"),
+    (dict(nominal_scale_um_per_px=0), "lens scale above 0 and at most 1000 µm/px"),
 ])
 def test_impossible_sizes_are_refused_with_what_is_wrong(kw, needle):
     base = dict(name="x", chip_width_um=635.0, chip_height_um=550.0, pitch_x_um=760.0, pitch_y_um=680.0)

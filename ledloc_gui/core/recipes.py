@@ -22,6 +22,21 @@ DEFAULT_SYSTEMATIC_ERROR_UM = 6.0   # the paper's figure, used until the station
 MAX_TOLERANCE_UM = 1000.0           # a positioning tolerance beyond this is a typing slip (mm for µm)
 
 
+# what a recipe's numbers may be: (lowest, highest, required); beyond them a number is a typing
+# slip (mm for µm), and NaN or a negative figure would spoil the budget or the camera silently
+_RANGES = {"chip_width_um": (0, 50_000, True), "chip_height_um": (0, 50_000, True),
+           "pitch_x_um": (0, 50_000, True), "pitch_y_um": (0, 50_000, True),
+           "nominal_scale_um_per_px": (0, 1000, True), "systematic_error_um": (0, 1000, False),
+           "table_accuracy_um": (0, 1000, True), "positioning_tolerance_um": (0, MAX_TOLERANCE_UM, True),
+           "exposure_ms": (0, 10_000, False), "gain": (0, 1000, False)}
+_ZERO_ALLOWED = {"table_accuracy_um", "gain"}      # an ideal table; no amplification
+_LABELS = {"chip_width_um": "chip width", "chip_height_um": "chip height", "pitch_x_um": "pitch in x",
+           "pitch_y_um": "pitch in y", "nominal_scale_um_per_px": "lens scale",
+           "systematic_error_um": "systematic error", "table_accuracy_um": "table accuracy",
+           "positioning_tolerance_um": "positioning tolerance", "exposure_ms": "exposure", "gain": "gain"}
+_UNITS = {"nominal_scale_um_per_px": "µm/px", "exposure_ms": "ms", "gain": "×"}
+
+
 @dataclass(frozen=True)
 class Recipe:
     name: str
@@ -39,14 +54,16 @@ class Recipe:
     def __post_init__(self):
         problems = []
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9 _.+-]{0,63}", self.name or ""):
-            problems.append("a name of letters, digits, spaces, '.', '_', '+' or '-' (at most 64)")
-        for k in ("chip_width_um", "chip_height_um", "pitch_x_um", "pitch_y_um", "nominal_scale_um_per_px"):
+            problems.append("a name: letters, digits, spaces, '.', '_', '+' or '-', at most 64, "
+                            "starting with a letter or digit")
+        for k, (lo, hi, required) in _RANGES.items():
             v = getattr(self, k)
-            if not (isinstance(v, (int, float)) and v > 0 and v == v and v < 1e6):
-                problems.append(f"{k} > 0")
-        t = self.positioning_tolerance_um
-        if not (isinstance(t, (int, float)) and 0 < t <= MAX_TOLERANCE_UM):
-            problems.append(f"a positioning tolerance above 0 and at most {MAX_TOLERANCE_UM:g} µm")
+            if v is None and not required:
+                continue
+            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and v == v and
+                    (v > lo if k not in _ZERO_ALLOWED else v >= lo) and v <= hi):
+                low = f"{lo:g} or more" if k in _ZERO_ALLOWED else f"above {lo:g}"
+                problems.append(f"a {_LABELS[k]} {low} and at most {hi:g} {_UNITS.get(k, 'µm')} (not {v!r})")
         if not problems and (self.pitch_x_um <= self.chip_width_um or self.pitch_y_um <= self.chip_height_um):
             problems.append("a pitch larger than the chip (chips cannot overlap)")
         if problems:

@@ -8,7 +8,7 @@ from PySide6 import QtWidgets
 from ..core.recipes import Recipe
 
 
-def _spin(value: float, suffix: str, decimals: int = 1, top: float = 100_000.0) -> QtWidgets.QDoubleSpinBox:
+def _spin(value: float, suffix: str, decimals: int = 1, top: float = 50_000.0) -> QtWidgets.QDoubleSpinBox:
     s = QtWidgets.QDoubleSpinBox()
     s.setRange(0.0, top)        # impossible values are allowed here and explained on OK
     s.setDecimals(decimals)
@@ -44,11 +44,12 @@ class RecipeDialog(QtWidgets.QDialog):
         self.exposure.setSpecialValueText("camera's own")
         self.gain = _spin(base.gain or 0.0, " ×", 2, 16.0)
         self.gain.setSpecialValueText("camera's own")
-        for label, w in (("Name", self.name), ("Chip width", self.chip_w), ("Chip height", self.chip_h),
-                         ("Pitch X (chip to chip)", self.pitch_x), ("Pitch Y", self.pitch_y),
-                         ("Lens scale (nominal)", self.scale), ("Table accuracy (data sheet)", self.accuracy),
-                         ("Positioning tolerance", self.tolerance),
-                         ("Exposure", self.exposure), ("Gain", self.gain)):
+        self.fields = (("Name", self.name), ("Chip width", self.chip_w), ("Chip height", self.chip_h),
+                       ("Pitch X (chip to chip)", self.pitch_x), ("Pitch Y", self.pitch_y),
+                       ("Lens scale (nominal)", self.scale), ("Table accuracy (data sheet)", self.accuracy),
+                       ("Positioning tolerance", self.tolerance),
+                       ("Exposure", self.exposure), ("Gain", self.gain))
+        for label, w in self.fields:
             form.addRow(label, w)
         self.problem = QtWidgets.QLabel("")
         self.problem.setWordWrap(True)
@@ -61,6 +62,14 @@ class RecipeDialog(QtWidgets.QDialog):
         form.addRow(buttons)
 
     def accept(self) -> None:
+        for label, w in self.fields:
+            # a half-typed number ("-", "-5" where no minus is allowed) leaves the box holding its
+            # old value: saving that would silently replace what was typed
+            if isinstance(w, QtWidgets.QDoubleSpinBox) and not w.hasAcceptableInput():
+                self._tell(f"{label}: {w.cleanText()!r} is not a number this field takes; type one from "
+                           f"{w.minimum():g} to {w.maximum():g}{w.suffix()}. Nothing was saved.")
+                w.setFocus()
+                return
         name = self.name.text().strip()
         if name in self.taken:
             self._tell(f"A recipe named {name!r} exists already: choose another name.")
