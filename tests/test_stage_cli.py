@@ -89,6 +89,8 @@ def test_actions(capsys, url, station):
     ("stage", "jog", "1", "2", "--speed", "-5"),
     ("stage", "--baud", "fast", "status"),
     ("stage", "--baud", "0", "status"),
+    ("stage", "--baud", "99999999999", "status"),
+    ("stage", "move", "0", "0", "--speed", "1e-9"),   # would round to a feed of nothing
     ("stage",),
     ("stage", "fly"),
     ("stage", "--port", "", "status"),          # an unset $PORT: not the simulator instead

@@ -44,11 +44,24 @@ def test_position_prints_the_error_map(capsys):
     (["--camera", "folder", "position"], "needs both --camera NAME and --port URL"),
     (["--port", "", "position"], "--port is empty"),
     (["--sim", "--port", "/dev/ttyLEDLOC-NONE", "position"], "contradict"),
+    # counts that cannot work are refused before the table moves
+    (["calibrate", "--chips", "2"], "at least 3 chips"),
+    (["calibrate", "--method", "track", "--chips", "9"], "--chips is for the chips method"),
+    (["repeatability", "--frames", "1"], "at least 2 still frames"),
+    (["budget", "--returns", "1"], "at least 2 out-and-back moves"),
 ])
 def test_bad_input_gets_one_clear_line(capsys, args, needle):
     rc = main(["station", *args])
     err = capsys.readouterr().err
     assert rc == 2 and needle in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("baud,needle", [("99999999999", "too large"), ("0", "too small")])
+def test_a_baud_rate_no_port_takes_is_refused_by_the_parser(capsys, baud, needle):
+    with pytest.raises(SystemExit) as e:
+        main(["station", "--baud", baud, "position"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and needle in err and "Traceback" not in err
 
 
 def test_a_profile_for_another_lens_is_refused(capsys, tmp_path, monkeypatch):

@@ -23,19 +23,29 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
     return d
 
 
-def _whole(text: str, least: int) -> int:
+MAX_COUNT = 1_000_000_000     # beyond any count of frames, chips or runs: a typing slip
+
+
+def _whole(text: str, least: int, most: int = MAX_COUNT) -> int:
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
     if v < least:
         raise argparse.ArgumentTypeError(f"{text} is too small; give {least} or more")
+    if v > most:
+        raise argparse.ArgumentTypeError(f"{text} is too large; give at most {most}")
     return v
 
 
 def positive_int(text: str) -> int:
     """A count: 1 or more (0 frames, chips or repeats would quietly mean something else)."""
     return _whole(text, 1)
+
+
+def baud_rate(text: str) -> int:
+    """A serial baud rate: what serial ports take (GRBL boards run 115200)."""
+    return _whole(text, 1, 4_000_000)
 
 
 def seed_int(text: str) -> int:

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from ._io import check_port
+from ._io import baud_rate, check_port
 
 _HELP = ("Drive the X-Y table through its GRBL 1.1 controller. Without --port an in-process "
          "simulated controller is used; each invocation is a fresh process, so the simulated "
@@ -24,20 +24,13 @@ def _um(text: str) -> float:
     return v
 
 
-def _baud(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"baud rate {text} must be positive")
-    return v
+MIN_SPEED_UM_S = 1.0     # GRBL's feed has 3 decimals in mm/min: below this it rounds to nothing
 
 
 def _speed(text: str) -> float:
     v = _um(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"speed {text} must be positive (µm/s)")
+    if not v >= MIN_SPEED_UM_S:
+        raise argparse.ArgumentTypeError(f"speed {text} is too slow: give at least {MIN_SPEED_UM_S:g} µm/s")
     return v
 
 
@@ -46,7 +39,7 @@ def register(sub) -> None:
                        description=_HELP)
     p.add_argument("--port", metavar="URL_OR_DEVICE",
                    help="serial device (/dev/ttyUSB0, COM3, a pty) or pyserial URL; default: simulated controller")
-    p.add_argument("--baud", type=_baud, default=115200, help="baud rate (default 115200)")
+    p.add_argument("--baud", type=baud_rate, default=115200, help="baud rate (default 115200)")
     p.add_argument("--json", action="store_true", help="print the final status as JSON")
     acts = p.add_subparsers(dest="action", metavar="ACTION", required=True, parser_class=type(p))
 

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from . import UserError
-from ._io import check_port, positive_float, positive_int, seed_int
+from ._io import baud_rate, check_port, positive_float, positive_int, seed_int
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget")
 
@@ -35,7 +35,7 @@ def register(sub) -> None:
     g.add_argument("--camera", metavar="NAME", help="camera plugin (see ledloc cameras)")
     p.add_argument("--camera-options", default="", metavar="K=V,...", help="options of the camera plugin")
     p.add_argument("--port", metavar="URL", help="serial port of the motion controller (GRBL)")
-    p.add_argument("--baud", type=int, default=115200)
+    p.add_argument("--baud", type=baud_rate, default=115200, help="baud rate (default 115200)")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="simulated station preset")
     p.add_argument("--seed", type=seed_int, default=0, help="simulated station seed")
     p.add_argument("--wafer-swap", action="store_true",
@@ -70,6 +70,17 @@ def _open(args):
     # folders written)
     if args.action == "position" and args.chips and math.isqrt(args.chips) ** 2 != args.chips:
         raise UserError(f"--chips {args.chips}: the S-order run takes a square number of chips (k x k, e.g. 25)")
+    if args.action == "calibrate" and args.chips is not None:
+        if args.method == "track":
+            raise UserError("--chips is for the chips method: the track method steps one chip over a "
+                            "5 x 5 grid of table moves")
+        if args.chips < 3:
+            raise UserError(f"--chips {args.chips}: calibration needs at least 3 chips (alpha, scale and "
+                            "the offset from their correspondences)")
+    if args.action in ("repeatability", "budget") and args.frames < 2:
+        raise UserError(f"--frames {args.frames}: a spread needs at least 2 still frames")
+    if args.action == "budget" and args.returns < 2:
+        raise UserError(f"--returns {args.returns}: a spread needs at least 2 out-and-back moves")
     if args.tolerance_um is not None and args.tolerance_um > MAX_TOLERANCE_UM:
         raise UserError(f"--tolerance-um {args.tolerance_um:g}: at most {MAX_TOLERANCE_UM:g} µm")
     if args.sim and args.port:
