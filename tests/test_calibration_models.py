@@ -338,3 +338,30 @@ def test_camera_axes_are_the_rotation_written_out():
         np.testing.assert_allclose(A, Rt[:2, :2], atol=1e-15)
         np.testing.assert_allclose(m3, Rt[2, :2], atol=1e-15)
         np.testing.assert_allclose(Rt @ Rt.T, np.eye(3), atol=1e-15)
+
+
+def test_a_large_table_costs_work_in_proportion_not_its_square(monkeypatch):
+    import importlib
+    import tracemalloc
+
+    fit_module = importlib.import_module("ledloc_gui.core.calibration.fit")     # the package's fit is the function
+
+    rng = np.random.default_rng(3)
+    uv = rng.uniform(-600, 600, (5000, 2))
+    w = 10.0 * uv @ rot2(np.deg2rad(0.8)).T + rng.normal(0, 0.3, uv.shape)
+    model = make_model("homography")
+    calls = []
+    real = type(model).estimate
+
+    def counted(self, *a, **k):
+        calls.append(1)
+        return real(self, *a, **k)
+
+    monkeypatch.setattr(type(model), "estimate", counted)
+    tracemalloc.start()
+    res = fit(uv, w, "homography")
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 100e6, f"{peak / 1e6:.0f} MB: a 2N x 2N matrix is 800 MB here"
+    assert len(calls) <= fit_module.LOO_MAX_HELD_OUT + 5, "leave-one-out holds out a sample, not every point"
+    assert res.loo_rms_um == pytest.approx(res.residual_rms_um, rel=0.2)     # 100 held out: within ~10 %

@@ -166,12 +166,18 @@ def _outliers(model, uv, w, th, dof) -> list[int]:
     return sorted(int(i) for i in cand if r_all[i] > CONFIRM_SIGMAS * max(sig_in, 1e-12))
 
 
+LOO_MAX_HELD_OUT = 100    # beyond this many points, leave-one-out holds out this many, spread evenly
+
+
 def _loo(model, uv, w, th) -> float | None:
+    """Leave-one-out RMS: each point predicted by the fit of all the others. A large table holds
+    out LOO_MAX_HELD_OUT points spread over it (n refits of n points would cost n² work)."""
     n = len(uv)
     if n - 1 < model.min_points:
         return None
     sq = []
-    for i in range(n):
+    held = range(n) if n <= LOO_MAX_HELD_OUT else np.linspace(0, n - 1, LOO_MAX_HELD_OUT).round().astype(int)
+    for i in held:
         m = np.arange(n) != i
         try:
             ti = model.estimate(uv[m], w[m], th)

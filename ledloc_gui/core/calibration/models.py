@@ -279,7 +279,7 @@ class Homography(Model):
         z = np.zeros((len(a), 3))
         rows_x = np.c_[a, z, -b[:, 0:1] * a]
         rows_y = np.c_[z, a, -b[:, 1:2] * a]
-        _, _, Vt = np.linalg.svd(np.r_[rows_x, rows_y])
+        _, _, Vt = np.linalg.svd(np.r_[rows_x, rows_y], full_matrices=False)   # U of 2N x 2N is not needed
         Hn = Vt[-1].reshape(3, 3)
         H = np.linalg.inv(Tw) @ Hn @ Tu
         if abs(H[2, 2]) < 1e-300:
