@@ -115,6 +115,8 @@ def test_bad_arguments(capsys, tmp_path, pairs):
     assert "invalid choice" in one_line_error(capsys, pairs, "--model", "spline")
     assert "--scale-um-per-px" in one_line_error(capsys, pairs, "--model", "paper")
     assert "cannot read" in one_line_error(capsys, str(tmp_path / "missing.csv"))
+    assert "a device or a pipe" in one_line_error(capsys, "/dev/zero")
+    assert "the path is empty" in one_line_error(capsys, pairs, "--save-profile", "")
     assert "positive" in one_line_error(capsys, pairs, "--scale-um-per-px", "-6")
     q = tmp_path / "q.csv"
     q.write_text("x,y\n1,2\n")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 
 import cv2
 import numpy as np
@@ -101,6 +102,18 @@ def test_unreadable_files_are_one_line_and_a_nonzero_exit(tmp_path, capsys, cont
 def test_a_folder_is_not_an_image(tmp_path, capsys):
     code, _, err = run(capsys, tmp_path)
     assert code == 2 and "folder" in err
+
+
+@pytest.mark.skipif(not hasattr(os, "mkfifo"), reason="POSIX pipes")
+def test_a_pipe_or_a_device_is_refused_not_read_forever(tmp_path, capsys):
+    fifo = tmp_path / "frame.png"
+    os.mkfifo(fifo)
+    code, _, err = run(capsys, fifo)
+    assert code == 2 and "a device or a pipe" in err
+    link = tmp_path / "zero.png"
+    link.symlink_to("/dev/zero")
+    code, _, err = run(capsys, link)
+    assert code == 2 and "a device or a pipe" in err
 
 
 @pytest.mark.parametrize("size, words", [("60", "not a chip size"), ("axb", "not a chip size"),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import stat
 from pathlib import Path
 
 from . import UserError
@@ -24,6 +25,29 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
 
 
 MAX_COUNT = 1_000_000_000     # beyond any count of frames, chips or runs: a typing slip
+
+
+def output_path(text: str) -> str:
+    """A file or folder to write: an empty one (an unset shell variable) would quietly mean the
+    current folder, or nothing at all."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("the path is empty: give a file or folder name")
+    return text
+
+
+def check_input_file(path: str, what: str) -> None:
+    """A file to read must be a regular file: a pipe or a device (/dev/zero) would be read
+    forever, a folder not at all."""
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise UserError(f"cannot read {what} {path!r}: no such file") from None
+    except OSError as exc:
+        raise UserError(f"cannot read {what} {path!r}: {exc.strerror or exc}") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise UserError(f"cannot read {what} {path!r}: it is a folder, not a file")
+    if not stat.S_ISREG(st.st_mode):
+        raise UserError(f"cannot read {what} {path!r}: it is a device or a pipe, not a file")
 
 
 def _whole(text: str, least: int, most: int = MAX_COUNT) -> int:

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.model_names import MODEL_NAMES
 from . import UserError
-from ._io import positive_float
+from ._io import check_input_file, output_path, positive_float
 
 PAIR_COLUMNS = ("u_px", "v_px", "x_um", "y_um")
 QUERY_COLUMNS = ("u_px", "v_px")
@@ -23,6 +23,7 @@ QUERY_COLUMNS = ("u_px", "v_px")
 
 def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
     """Rows of the named columns as floats; lines starting with # are comments."""
+    check_input_file(path, what)
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
             # kept with their numbers in the file, for the messages
@@ -86,7 +87,7 @@ def register(subparsers) -> None:
                    help="sensor size in px, for the field edge and the distortion radius")
     p.add_argument("--radial", action="store_true", help="physical: fit radial distortion k1")
     p.add_argument("--predict", metavar="QUERY.csv", help="header u_px,v_px: print the table moves")
-    p.add_argument("--save-profile", metavar="PROFILE.json", help="write the calibration profile")
+    p.add_argument("--save-profile", type=output_path, metavar="PROFILE.json", help="write the calibration profile")
     p.add_argument("--json", action="store_true", help="machine-readable output")
     p.set_defaults(func=run)
 

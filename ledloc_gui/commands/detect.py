@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import re
 import sys
 import time
@@ -12,7 +11,7 @@ import time
 import numpy as np
 
 from . import UserError
-from ._io import positive_float, positive_int
+from ._io import check_input_file, positive_float, positive_int
 
 
 def chip_size(text: str) -> tuple[float, float]:
@@ -48,10 +47,7 @@ def register(sub) -> None:
 def load_image(path: str) -> np.ndarray:
     import cv2
 
-    if not os.path.exists(path):
-        raise UserError(f"cannot read {path!r}: no such file")
-    if os.path.isdir(path):
-        raise UserError(f"cannot read {path!r}: it is a folder, not an image")
+    check_input_file(path, "the image")
     try:
         with open(path, "rb") as f:
             data = f.read()

@@ -8,7 +8,7 @@ import sys
 import time
 
 from . import UserError
-from ._io import positive_int
+from ._io import output_path, positive_int
 
 
 def register(sub) -> None:
@@ -21,7 +21,7 @@ def register(sub) -> None:
     p.add_argument("--kind", choices=RUN_KINDS, help="only runs of this kind")
     p.add_argument("--recipe", help="only runs of this recipe")
     p.add_argument("--limit", type=positive_int, default=20, help="how many runs (default 20)")
-    p.add_argument("--csv", metavar="FILE", help="write the per-chip rows of the listed runs to FILE ('-': stdout)")
+    p.add_argument("--csv", type=output_path, metavar="FILE", help="write the per-chip rows of the listed runs to FILE ('-': stdout)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from . import UserError
 from ..core.files import write_atomic, write_json_atomic
-from ._io import ensure_writable_dir, positive_int, seed_int
+from ._io import ensure_writable_dir, output_path, positive_int, seed_int
 
 
 def register(sub) -> None:
@@ -30,7 +30,7 @@ def register(sub) -> None:
     p.add_argument("--chip", choices=sorted(CHIP_TYPES), help="chip type on the wafer (default: the preset's)")
     p.add_argument("--mode", choices=("accurate", "fast"), default="accurate",
                    help="render mode; accurate (default) is for measurements, fast for live view")
-    p.add_argument("--out", required=True, metavar="DIR", help="folder for the frames (created if missing)")
+    p.add_argument("--out", required=True, type=output_path, metavar="DIR", help="folder for the frames (created if missing)")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of one line per frame")
     p.set_defaults(func=run)
 
