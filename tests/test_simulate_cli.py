@@ -72,3 +72,13 @@ def test_unwritable_output_folder_gets_one_clear_line(tmp_path):
     assert r.returncode == 2
     assert "cannot create the output folder" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
+
+
+def test_a_raster_beyond_the_travel_is_refused_before_any_frame_is_written(tmp_path, capsys):
+    from ledloc_gui.cli import main
+
+    out = tmp_path / "frames"
+    assert main(["simulate", "--frames", "1700", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "reaches beyond the table's travel" in err and "at most" in err and "frame 0" not in err
+    assert not any(out.iterdir())

@@ -67,6 +67,11 @@ def positive_int(text: str) -> int:
     return _whole(text, 1)
 
 
+def count_up_to(most: int):
+    """An argparse type: a count from 1 to most."""
+    return lambda text: _whole(text, 1, most)
+
+
 def baud_rate(text: str) -> int:
     """A serial baud rate: what serial ports take (GRBL boards run 115200)."""
     return _whole(text, 1, 4_000_000)

@@ -11,7 +11,7 @@ import numpy as np
 
 from . import UserError
 from ..core.files import write_atomic, write_json_atomic
-from ._io import ensure_writable_dir, output_path, positive_int, seed_int
+from ._io import count_up_to, ensure_writable_dir, output_path, seed_int
 
 
 def register(sub) -> None:
@@ -26,13 +26,16 @@ def register(sub) -> None:
                     "parameters and the table position.")
     p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="station preset (default: default)")
     p.add_argument("--seed", type=seed_int, default=0, help="random seed; the same seed gives the same frames")
-    p.add_argument("--frames", type=positive_int, default=1, metavar="N", help="number of frames (default 1)")
+    p.add_argument("--frames", type=count_up_to(MAX_FRAMES), default=1, metavar="N", help="number of frames (default 1)")
     p.add_argument("--chip", choices=sorted(CHIP_TYPES), help="chip type on the wafer (default: the preset's)")
     p.add_argument("--mode", choices=("accurate", "fast"), default="accurate",
                    help="render mode; accurate (default) is for measurements, fast for live view")
     p.add_argument("--out", required=True, type=output_path, metavar="DIR", help="folder for the frames (created if missing)")
     p.add_argument("--json", action="store_true", help="print a JSON summary instead of one line per frame")
     p.set_defaults(func=run)
+
+
+MAX_FRAMES = 10_000     # a raster of more leaves any table's travel long before
 
 
 def raster_positions(centre: np.ndarray, step: np.ndarray, n: int) -> list[np.ndarray]:
@@ -49,6 +52,31 @@ def raster_positions(centre: np.ndarray, step: np.ndarray, n: int) -> list[np.nd
     return out
 
 
+def _fits(st, positions) -> bool:
+    try:
+        for q in (positions[0], positions[-1]) if len(positions) > 1 else positions:
+            st.table.check_travel(*q)
+        xs, ys = zip(*positions)
+        for q in ((min(xs), min(ys)), (max(xs), max(ys))):
+            st.table.check_travel(*q)
+    except Exception:
+        return False
+    return True
+
+
+def _fitting_raster(st, centre, step, n: int) -> list[np.ndarray]:
+    """The raster of n frames, refused before any frame is written when it leaves the table's
+    travel (the message says how many frames fit)."""
+    positions = raster_positions(centre, step, n)
+    if _fits(st, positions):
+        return positions
+    lo, hi = 1, n            # the raster grows with n: find the most that fit
+    while lo < hi:
+        mid = (lo + hi + 1) // 2
+        lo, hi = (mid, hi) if _fits(st, raster_positions(centre, step, mid)) else (lo, mid - 1)
+    raise UserError(f"--frames {n}: a raster of {n} frames reaches beyond the table's travel; at most {lo} fit")
+
+
 def run(args) -> int:
     from ..hardware.sim.clock import VirtualClock
     from ..hardware.sim.presets import preset, with_chip
@@ -61,8 +89,10 @@ def run(args) -> int:
     st = SimStation(cfg, seed=args.seed, clock=VirtualClock(), preset_name=args.preset)
     p = st.camera
     step = np.array([p.width, p.height]) * p.scale_um_per_px * 0.6
+    centre = np.asarray(cfg.wafer.centre_um, float)
+    positions = _fitting_raster(st, centre, step, args.frames)
     written = []
-    for i, pos in enumerate(raster_positions(np.asarray(cfg.wafer.centre_um, float), step, args.frames)):
+    for i, pos in enumerate(positions):
         try:
             st.table.move_to(*pos)
         except Exception as exc:
