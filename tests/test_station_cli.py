@@ -44,6 +44,10 @@ def test_position_prints_the_error_map(capsys):
     (["--camera", "folder", "position"], "needs both --camera NAME and --port URL"),
     (["--port", "", "position"], "--port is empty"),
     (["--sim", "--port", "/dev/ttyLEDLOC-NONE", "position"], "contradict"),
+    (["--camera", "folder", "--camera-options", "bogus=1", "--port", "/dev/ttyLEDLOC-NONE", "position"],
+     "the folder camera has no option 'bogus'"),
+    (["--camera", "folder", "--camera-options", "rate=fast", "--port", "/dev/ttyLEDLOC-NONE", "position"],
+     "rate='fast' is not a valid"),
     # counts that cannot work are refused before the table moves
     (["calibrate", "--chips", "2"], "at least 3 chips"),
     (["calibrate", "--method", "track", "--chips", "9"], "--chips is for the chips method"),
