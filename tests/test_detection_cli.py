@@ -184,3 +184,16 @@ def test_a_reader_that_goes_away_is_no_traceback(capsys, monkeypatch, tmp_path):
     monkeypatch.setattr(detect, "run", gone)
     assert cli.main(["detect", str(tmp_path / "x.png")]) == 1
     assert "Traceback" not in capsys.readouterr().err
+
+
+def test_a_damaged_png_is_one_line_even_at_the_file_descriptor(tmp_path, capfd):
+    from ledloc_gui.cli import main
+
+    ok, png = cv2.imencode(".png", (np.arange(64 * 64) % 251).astype(np.uint8).reshape(64, 64))
+    data = bytearray(png.tobytes())
+    data[60:80] = b"\xff" * 20                     # spoils the compressed rows: libpng complains
+    p = tmp_path / "damaged.png"
+    p.write_bytes(bytes(data))
+    assert main(["detect", str(p)]) == 2
+    err = capfd.readouterr().err
+    assert err.count("\n") == 1 and "damaged.png" in err and "libpng" not in err, err

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import re
 import sys
 import time
@@ -44,6 +46,26 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+@contextlib.contextmanager
+def _decoders_quiet():
+    """libpng and libtiff print their own complaints about a damaged file straight to the
+    process's stderr; the command says it in one line of its own, so theirs go nowhere."""
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        null = os.open(os.devnull, os.O_WRONLY)
+    except (OSError, ValueError):         # no real stderr (embedded, captured): nothing to quiet
+        yield
+        return
+    try:
+        os.dup2(null, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(null)
+
+
 def load_image(path: str) -> np.ndarray:
     import cv2
 
@@ -53,7 +75,8 @@ def load_image(path: str) -> np.ndarray:
             data = f.read()
     except OSError as exc:
         raise UserError(f"cannot read {path!r}: {exc.strerror or exc}") from None
-    img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
+    with _decoders_quiet():
+        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
     if img is None or img.size == 0:
         raise UserError(f"cannot read {path!r}: empty, corrupt or not an image file")
     return img
