@@ -41,7 +41,10 @@ def test_s_order_run_shows_the_papers_error_pattern_before_calibration(tmp_path)
     assert e[uv[:, 1] < -150, 0].mean() < 0 < e[uv[:, 1] > 150, 0].mean()
     assert e[uv[:, 0] < -150, 1].mean() > 0 > e[uv[:, 0] > 150, 1].mean()
     assert all(r.success for r in run.results)
-    assert st.drift_status().recalibrate
+    d = st.drift_status()
+    # no calibration to drift: the station says how far the nominal scale is off, and to calibrate
+    assert d.recalibrate and "Not calibrated" in d.message and "drifted" not in d.message
+    assert abs(d.alpha_drift_deg - 2.78) < 0.05 and "Calibrate the station" in d.message
 
 
 def test_wafer_swap_is_noticed_by_the_drift_watch_and_the_flow_recovers(tmp_path):

@@ -337,8 +337,9 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             self.calibration_label.setText("NOT calibrated (nominal scale)")
             self.calibration_label.setStyleSheet("color: #ef6c00; font-weight: bold;")
         d = st.drift_status()
-        self.drift_label.setText("calibration drifted" if d.recalibrate else "")
-        self.drift_label.setStyleSheet("color: #c62828; font-weight: bold;" if d.recalibrate else "")
+        drifted = d.recalibrate and st.calibrated          # uncalibrated: the label above says it
+        self.drift_label.setText("calibration drifted" if drifted else "")
+        self.drift_label.setStyleSheet("color: #c62828; font-weight: bold;" if drifted else "")
         self.calibration.show_drift(d.recalibrate)
         if d.recalibrate:
             self.report(d.message + " Press RECALIBRATE… in the status bar to open the wizard.")
