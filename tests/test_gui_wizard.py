@@ -87,13 +87,19 @@ def test_wizard_full_pass_after_a_wafer_swap(qtbot, tmp_path, preset, limit_um):
         walk_to(wiz, qtbot, "save")
         s = wiz.session
         assert s.passed and s.verification.max_error_um < limit_um
-        assert s.verification.max_error_um <= s.budget_um
+        assert s.verification.max_axis_error_um <= s.budget_um       # the budget bounds each axis
         assert len(s.verification.errors_um) == 25
         # the solved rotation is the camera's, and the before/after plots show the difference
         truth = sim(win).truth_params()["alpha_deg"]
         assert s.solution.final.params["alpha_deg"] == pytest.approx(truth, abs=0.02)
         assert "PASS" in wiz.verify_page.verdict.text()
         assert np.hypot(*s.before_errors_um(s.verification).T).max() > 10 * s.verification.max_error_um
+        # a report folder that cannot be made: the profile is saved all the same, and the window says so
+        (tmp_path / "a-file").write_text("")
+        wiz.save_page.folder.setText(str(tmp_path / "a-file" / "reports"))
+        wiz.button(Btn.FinishButton).click()
+        assert wiz.isVisible() and "The profile is saved, but the report" in wiz.save_page.problem.text()
+        assert win.station.calibrated and "NOT calibrated" not in win.calibration_label.text()
         wiz.save_page.folder.setText(str(tmp_path / "reports"))
         wiz.button(Btn.FinishButton).click()
         qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)

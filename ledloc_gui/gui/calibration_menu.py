@@ -88,8 +88,8 @@ class CalibrationActions(QtCore.QObject):
         self.compare_action.setEnabled(session.flow is not None)
         v = session.verification
         self.w.report(f"Calibration wizard: profile {session.saved_path.name} saved and active "
-                      f"({session.solution.final.model}, verified max {v.max_error_um:.2f} µm, budget "
-                      f"{session.budget_um:.2f} µm).")
+                      f"({session.solution.final.model}, verified within ±{v.max_axis_error_um:.2f} µm on each axis, "
+                      f"budget ±{session.budget_um:.2f} µm).")
         self.w.update_station_status()
 
     def compare_last(self):

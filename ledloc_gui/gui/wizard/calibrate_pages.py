@@ -253,6 +253,7 @@ class SavePage(QtWidgets.QWizardPage):
             return False
         for m in s.station.take_problems():      # saved, but its run could not be recorded
             self.wiz.host.report(m)
+        self.wiz.host.update_station_status()    # active from now, whatever becomes of the report
         if self.write_report.isChecked():
             try:
                 self.report_paths = s.write_report(self.folder.text(), self.wiz.verify_page.plots_png())

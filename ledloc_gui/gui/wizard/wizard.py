@@ -75,6 +75,10 @@ class CalibrationWizard(QtWidgets.QWizard):
         if self.session.saved_path is None:
             self.host.report("Calibration wizard cancelled: the table was stopped and the previous calibration "
                              "profile is still the active one.")
+        else:
+            # Finish saved the profile, then the report could not be written: the profile stands
+            self.host.calibration.recalibrated(self.session)
+            self.host.report("The calibration report was not written; the new profile is saved and active.")
         super().reject()
 
     def _finished(self) -> None:
