@@ -431,3 +431,13 @@ def test_the_recipe_dialog_refuses_a_half_typed_number_rather_than_keep_the_old_
     dlg.chip_w.setValue(600.0)
     dlg.accept()
     assert not dlg.isVisible() and dlg.recipe.chip_width_um == 600.0
+
+
+@pytest.mark.parametrize("start", ["recipe", "verify"])
+def test_the_wizard_fits_a_laptop_screen(window, qtbot, start):
+    wiz = open_wizard(window, qtbot, start=start)
+    assert PAGES[wiz.currentId()] == start
+    wiz.resize(1100, 680)                 # what a 1280 x 720 screen leaves below its panel
+    qtbot.wait(50)
+    assert wiz.height() <= 680, "every page, the Verify page's plots too, fits in 680 px"
+    wiz.button(Btn.CancelButton).click()

@@ -145,7 +145,7 @@ class ErrorComparison(QtWidgets.QWidget):
         side.addStretch(1)
         if grid:
             for k, w in enumerate((self.before, self.after, self.hist)):
-                w.setMinimumSize(240, 200)
+                w.setMinimumSize(240, 170)
                 lay.addWidget(w, k // 2, k % 2)
             lay.addLayout(side, 1, 1)
             for k in range(2):

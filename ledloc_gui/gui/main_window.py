@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from PySide6 import QtCore, QtGui, QtWidgets
+from PySide6 import QtCore, QtWidgets
 
 from .. import __version__
 from ..core.settings import Settings
@@ -21,6 +21,7 @@ from .live_view import LiveView
 from .menus import build_menus
 from .inspection import InspectionPanel
 from .overlay import ChipOverlay
+from .screen import fit_to_screen
 from .station_actions import StationActions
 from .stage_adapter import StageAdapter
 from .stage_panel import StagePanel
@@ -223,12 +224,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
     def default_size() -> tuple[int, int]:
         """1400 x 1040 px, what every panel needs to show whole, or the screen's room if less
         (the panels scroll then)."""
-        w, h = 1400, 1040
-        screen = QtGui.QGuiApplication.primaryScreen()
-        if screen is not None and QtGui.QGuiApplication.platformName() != "offscreen":
-            room = screen.availableGeometry()
-            w, h = min(w, room.width()), min(h, room.height())
-        return w, h
+        return fit_to_screen(1400, 1040)
 
     @staticmethod
     def scrolled(widget: QtWidgets.QWidget) -> QtWidgets.QScrollArea:

@@ -131,7 +131,7 @@ class VerifyPage(WorkPage):
         self.map = ChipMap()
         self.map.setMinimumWidth(260)
         self.plots = ErrorComparison(grid=True)
-        self.plots.setMinimumHeight(420)
+        self.plots.setMinimumHeight(360)       # two rows of plots; the wizard fits a 720 px screen
         self.verdict = QtWidgets.QLabel("")
         self.verdict.setWordWrap(True)
         self.verdict.setMinimumHeight(3 * self.verdict.fontMetrics().lineSpacing())   # no re-layout when it fills

@@ -10,6 +10,7 @@ from __future__ import annotations
 from PySide6 import QtWidgets
 
 from ...core.station.recalibration import Recalibration
+from ..screen import fit_to_screen
 from .calibrate_pages import CollectPage, SavePage, SolvePage, VerifyPage
 from .measure_pages import ImagePage, TablePage
 from .setup_pages import FocusPage, RecipePage
@@ -26,7 +27,7 @@ class CalibrationWizard(QtWidgets.QWizard):
         self.setWindowTitle("Calibration wizard")
         self.setWizardStyle(QtWidgets.QWizard.WizardStyle.ClassicStyle)
         self.setOption(QtWidgets.QWizard.WizardOption.NoBackButtonOnStartPage, True)
-        self.resize(1100, 820)
+        self.resize(*fit_to_screen(1100, 820))     # its buttons must stay on a laptop's screen
         self.recipe_page = RecipePage(self)
         self.focus_page = FocusPage(self)
         self.image_page = ImagePage(self)
