@@ -289,7 +289,7 @@ def test_wizard_damaged_recipe_file_is_reported_and_left_alone(window, qtbot, tm
                                "recipe": {"name": "x", "chip_width_um": -5, "chip_height_um": 1,
                                           "pitch_x_um": 2, "pitch_y_um": 2}}))
     assert not wiz.recipe_page.import_recipe(str(bad))
-    assert "Not imported" in wiz.recipe_page.problem.text() and "chip_width_um > 0" in wiz.recipe_page.problem.text()
+    assert "Not imported" in wiz.recipe_page.problem.text() and "chip width above 0" in wiz.recipe_page.problem.text()
     wiz.button(Btn.CancelButton).click()
 
 
