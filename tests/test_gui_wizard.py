@@ -253,9 +253,11 @@ def test_wizard_recipe_created_used_exported_and_imported(window, qtbot, tmp_pat
     wiz.button(Btn.BackButton).click()
     page.combo.setCurrentText("25mil-b")
     page.delete_recipe()
-    assert "25mil-b" not in RecipeStore().names()
+    assert "25mil-b" not in RecipeStore().names() and page.problem.text() == "Deleted the recipe 25mil-b."
     assert page.import_recipe(str(out)) and page.chosen == "25mil-b"
     assert not page.import_recipe(str(out)) and "exists already" in page.problem.text()
+    assert page.clash == "25mil-b", "Import… offers to replace it"
+    assert page.import_recipe(str(out), replace=True) and page.problem.text() == "", "no stale message"
     wiz.button(Btn.CancelButton).click()
 
 

@@ -108,6 +108,11 @@ def test_focus_reading_sees_blur_and_saturation(tmp_path):
     empty = focus_reading(det.select(np.zeros(len(det), bool)), frame.image, 10.0)
     assert empty.chips == 0 and any("No whole chip" in a for a in empty.advice)
     assert "nan" not in " ".join(empty.lines())
+    # a recipe of another chip size: no focus or light mends it, and the reading says so
+    w, h = st.ctx.chip_size_px
+    wrong = detect(frame.image, (1.2 * w, 1.2 * h))
+    r = focus_reading(wrong, frame.image, 10.0)
+    assert not r.good and any("do not match the recipe" in a and "choose the recipe" in a for a in r.advice)
 
 
 def test_still_frames_without_chips_are_no_repeatability(tmp_path):

@@ -33,6 +33,14 @@ def recipe_from_document(doc, where: str) -> Recipe:
         raise ValueError(f"{where}: {exc}") from None
 
 
+class RecipeExists(ValueError):
+    """A recipe of that name is there already (import with replace to overwrite it)."""
+
+    def __init__(self, name: str):
+        super().__init__(f"a recipe named {name!r} exists already")
+        self.name = name
+
+
 class RecipeStore:
     def __init__(self, root: Path | None = None):
         self.dir = root or data_dir() / "recipes"
@@ -102,6 +110,6 @@ class RecipeStore:
         """Read a recipe file and save it; an existing recipe of that name is kept unless replace."""
         r = self._read(Path(path))
         if not replace and r.name in self.all():
-            raise ValueError(f"a recipe named {r.name!r} exists already; import it with replace to overwrite it")
+            raise RecipeExists(r.name)
         self.save(r)
         return r

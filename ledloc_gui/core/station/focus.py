@@ -61,6 +61,12 @@ def focus_reading(det: DetectionResult, image: np.ndarray, scale_um_per_px: floa
     if too_bright:
         advice.append(f"Less light or exposure: {100 * saturated:.1f} % of the pixels are saturated, "
                       "which flattens the chip tops and biases their edges.")
+    # chips of another size than the recipe's are misshapen to the detector and never used:
+    # no focus or light mends that, the recipe does
+    for warning in det.warnings:
+        if "chip size" in warning:
+            advice.append(f"The chips do not match the recipe: {warning}. Go Back and choose the recipe of "
+                          "this wafer, or correct its chip size.")
     if not len(ok):
         advice.append("No whole chip is in view: move the table over the wafer, or check the lighting.")
         return FocusReading(0, blur, contrast, noise, saturated, float("nan"), None, advice)

@@ -6,8 +6,8 @@ import json
 
 from PySide6 import QtCore, QtWidgets
 
-from ...core.recipe_store import RecipeStore
-from ...core.recipes import ProfileStore
+from ...core.recipe_store import RecipeExists, RecipeStore
+from ...core.recipes import SHIPPED, ProfileStore
 from ...core.station.focus import focus_reading
 from ..camera_panel import CameraPanel
 from ..live_view import LiveView
@@ -19,6 +19,7 @@ class RecipePage(QtWidgets.QWizardPage):
         super().__init__()
         self.wiz = wizard
         self.store = RecipeStore()
+        self.clash: str | None = None     # the name an import found taken (Import… then offers to replace it)
         self.setTitle("1. Chip type")
         lay = QtWidgets.QVBoxLayout(self)
         intro = QtWidgets.QLabel("Choose the recipe of the wafer now on the table. It gives the chip size the "
@@ -31,7 +32,7 @@ class RecipePage(QtWidgets.QWizardPage):
         self.combo.currentTextChanged.connect(self._show)
         row.addWidget(self.combo, 1)
         for text, fn in (("New…", self.new_recipe), ("Edit…", self.edit_recipe), ("Import…", self._import_dialog),
-                         ("Export…", self._export_dialog), ("Delete", self.delete_recipe)):
+                         ("Export…", self._export_dialog), ("Delete", self._delete_asked)):
             b = QtWidgets.QPushButton(text)
             b.clicked.connect(fn)
             row.addWidget(b)
@@ -56,8 +57,8 @@ class RecipePage(QtWidgets.QWizardPage):
         if select in names:
             self.combo.setCurrentText(select)
         self._show(self.combo.currentText())
-        if self.store.problems:
-            self.problem.setText("\n".join(self.store.problems))
+        # what is wrong now, and nothing older (a failed import stays told until the next change)
+        self.problem.setText("\n".join(self.store.problems))
 
     @property
     def chosen(self) -> str:
@@ -145,12 +146,22 @@ class RecipePage(QtWidgets.QWizardPage):
 
     def _import_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Import recipe", "", "Recipes (*.json)")
-        if path:
-            self.import_recipe(path)
+        if path and not self.import_recipe(path) and self.clash is not None:
+            ask = QtWidgets.QMessageBox.question(
+                self, "Replace recipe", f"A recipe named {self.clash!r} exists already. Replace it with the one "
+                                        f"in {path}? Its calibration profiles stay.")
+            if ask == QtWidgets.QMessageBox.StandardButton.Yes:
+                self.import_recipe(path, replace=True)
 
-    def import_recipe(self, path: str) -> bool:
+    def import_recipe(self, path: str, replace: bool = False) -> bool:
+        """Import a recipe file; False (and clash: the name) when a recipe of its name exists."""
+        self.clash = None
         try:
-            r = self.store.import_file(path)
+            r = self.store.import_file(path, replace=replace)
+        except RecipeExists as exc:
+            self.clash = exc.name
+            self.problem.setText(f"Not imported: a recipe named {exc.name!r} exists already.")
+            return False
         except (ValueError, OSError) as exc:
             self.problem.setText(f"Not imported: {exc}")
             return False
@@ -173,6 +184,13 @@ class RecipePage(QtWidgets.QWizardPage):
         self.problem.setText(f"Exported {self.chosen} to {path}.")
         return True
 
+    def _delete_asked(self) -> None:
+        shipped = self.chosen in SHIPPED
+        what = (f"Delete your changes to {self.chosen}? The shipped {self.chosen} comes back." if shipped else
+                f"Delete the recipe {self.chosen}? Its calibration profiles stay on disk.")
+        if QtWidgets.QMessageBox.question(self, "Delete recipe", what) == QtWidgets.QMessageBox.StandardButton.Yes:
+            self.delete_recipe()
+
     def delete_recipe(self) -> None:
         host = self.wiz.host
         in_use = {host.settings.data["hardware"].get("recipe") or None,
@@ -181,12 +199,16 @@ class RecipePage(QtWidgets.QWizardPage):
             self.problem.setText(f"{self.chosen} is the recipe in use; choose another and move on with it "
                                  f"before deleting this one.")
             return
+        name = self.chosen
         try:
-            self.store.delete(self.chosen)
+            self.store.delete(name)
         except (ValueError, KeyError, OSError) as exc:
             self.problem.setText(str(exc))
             return
-        self.reload()
+        self.reload(name if name in SHIPPED else None)
+        if not self.problem.text():
+            self.problem.setText(f"Deleted your changes to {name}: the shipped one is back." if name in SHIPPED
+                                 else f"Deleted the recipe {name}.")
 
     def validatePage(self) -> bool:
         """Moving on with another recipe rebuilds the station for it (its profiles, its budget)."""
