@@ -365,3 +365,15 @@ def test_a_large_table_costs_work_in_proportion_not_its_square(monkeypatch):
     assert peak < 100e6, f"{peak / 1e6:.0f} MB: a 2N x 2N matrix is 800 MB here"
     assert len(calls) <= fit_module.LOO_MAX_HELD_OUT + 5, "leave-one-out holds out a sample, not every point"
     assert res.loo_rms_um == pytest.approx(res.residual_rms_um, rel=0.2)     # 100 held out: within ~10 %
+
+
+@pytest.mark.parametrize("model", ["similarity", "affine", "physical"])
+def test_one_row_off_by_a_metre_among_exact_pairs_is_found_not_followed(model):
+    rng = np.random.default_rng(7)
+    uv = rng.uniform(-500, 500, (12, 2))
+    w = 6.0 * uv @ rot2(np.deg2rad(2.78)).T
+    w[3, 0] += 1e6                                  # a row typed in the wrong unit
+    res = fit(uv, w, model)
+    assert res.outliers == [3]
+    assert res.params["alpha_deg"] == pytest.approx(2.78, abs=1e-6)
+    assert res.params["scale_um_per_px"] == pytest.approx(6.0, rel=1e-9) and not res.params["mirrored"]

@@ -141,16 +141,44 @@ def _readable_stderr(model, th, cov) -> dict:
     return {k: float(np.sqrt(max(v, 0.0))) for k, v in zip(keys, var)}
 
 
+SUBSET_TRIALS = 60      # minimal subsets tried for a start a gross outlier cannot drag
+SUBSET_GAIN = 0.25      # ... taken only when its median residual is this much below the plain fit's
+
+
+def _subset_start(model, uv, w, th) -> np.ndarray:
+    """A start for the robust fit: the plain fit th, or the fit of a few points whose median
+    residual over all points is far smaller. One gross outlier (a row typed in mm) drags a
+    plain fit off everywhere, and a robust loss started there stays caught in it; a fit of
+    points that miss it is not dragged at all. On ordinary data th stands."""
+    n, k = len(uv), model.min_points + 1            # one spare point steadies the linear start
+    if n <= k:
+        return th
+    med = float(np.median(np.linalg.norm(w - model.predict(th, uv), axis=1)))
+    best, best_med = th, SUBSET_GAIN * med
+    rng = np.random.default_rng(0)                  # the same table gives the same fit
+    for _ in range(SUBSET_TRIALS):
+        idx = rng.choice(n, k, replace=False)
+        try:
+            t = model.initial(uv[idx], w[idx])
+            m = float(np.median(np.linalg.norm(w - model.predict(t, uv), axis=1)))
+        except (np.linalg.LinAlgError, CalibrationError, ValueError, FloatingPointError):
+            continue
+        if np.isfinite(m) and m < best_med:
+            best, best_med = t, m
+    return best
+
+
 def _outliers(model, uv, w, th, dof) -> list[int]:
     """Points a robust (soft L1) fit leaves far out, confirmed against a plain fit of the
     rest (the median-based scale alone is too noisy with few points)."""
     n = len(uv)
     if not model.robust_ok or dof < 4:
         return []
+    th = _subset_start(model, uv, w, th)
     r = np.linalg.norm(w - model.predict(th, uv), axis=1)
     sig = np.median(r) / RAYLEIGH_MEDIAN * np.sqrt(2 * n / dof)
-    if sig <= 1e-12 * (1 + np.max(np.abs(w))):      # exact data: nothing to find
-        return []
+    # exact data: no spread to scale by, but a point far off is still far off
+    sig = max(sig, 1e-9 * (1 + np.max(np.abs(w))))
     th_r = model.estimate(uv, w, th, loss="soft_l1", f_scale=1.5 * sig)
     r = np.linalg.norm(w - model.predict(th_r, uv), axis=1)
     sig = np.median(r) / RAYLEIGH_MEDIAN * np.sqrt(2 * n / dof)

@@ -100,8 +100,13 @@ def affine_start(uv: np.ndarray, w: np.ndarray, mirrored: bool):
 
 
 def _mirrored(uv: np.ndarray, w: np.ndarray) -> bool:
-    """Mirrored axes show as a negative determinant of the cross-covariance."""
-    C = (w - w.mean(0)).T @ (uv - uv.mean(0))
+    """Mirrored axes show as a negative determinant of the cross-covariance. Taken of the
+    directions from the median point, each of length one, so that no point counts for more
+    than one: a single row off by a metre would flip the sign of the plain covariance."""
+    du, dw = uv - np.median(uv, 0), w - np.median(w, 0)
+    nu, nw = np.linalg.norm(du, axis=1), np.linalg.norm(dw, axis=1)
+    ok = (nu > 0) & (nw > 0)
+    C = (dw[ok] / nw[ok, None]).T @ (du[ok] / nu[ok, None])
     return bool(np.linalg.det(C) < 0)
 
 
