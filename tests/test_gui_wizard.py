@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from PySide6 import QtWidgets
+from PySide6 import QtGui, QtWidgets
 
 from ledloc_gui.core.recipe_store import RecipeStore
 from ledloc_gui.core.settings import Settings, data_dir
@@ -443,3 +443,19 @@ def test_the_wizard_fits_a_laptop_screen(window, qtbot, start):
     qtbot.wait(50)
     assert wiz.height() <= 680, "every page, the Verify page's plots too, fits in 680 px"
     wiz.button(Btn.CancelButton).click()
+
+
+def test_a_simulated_wafer_swap_from_the_menu_puts_the_calibration_off(window, qtbot):
+    calibrate_headless(window, qtbot)
+    before = window.station.profiles.dir
+    swap = next(a for a in window.menuBar().findChildren(QtGui.QAction) if a.text() == "Simulate a &wafer swap")
+    qtbot.waitUntil(lambda: not window.actions_.busy, timeout=5000)
+    swap.trigger()
+    assert sim(window).swaps == 1 and "Simulated wafer swap 1" in window.log.toPlainText()
+    # the swapped station keeps profiles of its own, starting from the one before the swap
+    assert window.station.profiles.dir != before and window.station.calibrated
+    # the camera turned by a degree or more: chips at the field's edge land tens of px off, and
+    # the run stops there rather than centre a neighbour, pointing at the calibration
+    assert window.actions_.s_order_run(3)
+    qtbot.waitUntil(lambda: not window.actions_.busy, timeout=60000)
+    assert window.actions_.runs == [] and "check the calibration" in window.log.toPlainText()

@@ -36,6 +36,11 @@ def build_menus(win) -> None:
     srun = st_menu.addAction("&S-order positioning run (25 chips)")
     srun.setShortcut(QtGui.QKeySequence("Ctrl+R"))
     srun.triggered.connect(lambda: win.actions_.s_order_run(5))
+    if win.devices.station is not None:          # the simulated station: what a real one lives through
+        swap = st_menu.addAction("Simulate a &wafer swap")
+        swap.setToolTip("A new wafer and a re-zoomed lens, as after a real swap: try the drift watch and "
+                        "the recalibration")
+        swap.triggered.connect(win.actions_.simulate_wafer_swap)
     st_menu.addSeparator()
     hw = st_menu.addAction("Hardware &settings…")
     hw.triggered.connect(win.open_hardware_dialog)

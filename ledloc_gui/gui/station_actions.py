@@ -121,6 +121,25 @@ class StationActions(QtCore.QObject):
         return self._start(f"S-order positioning ({k} x {k} chips)",
                            lambda progress, cancel: st.position_run(k, progress, cancel), self._ran)
 
+    def simulate_wafer_swap(self) -> bool:
+        """Simulated station only: a new wafer and a re-zoomed lens, as after a real swap, so that
+        the drift watch and the recalibration can be tried. The swapped station keeps profiles of
+        its own, starting from the one before the swap (as `ledloc station --wafer-swap` does)."""
+        w = self.w
+        sim = w.devices.station
+        if sim is None or w.station is None:
+            w.report("A wafer swap can be simulated on the simulated station only.")
+            return False
+        if self.busy or (w.calibration.wizard is not None and w.calibration.wizard.isVisible()):
+            w.report("Finish or stop what is running (and close the calibration wizard) before swapping the wafer.")
+            return False
+        sim.wafer_swap()
+        w.calibration.use_recipe(w.station.recipe.name)
+        w.report(f"Simulated wafer swap {sim.swaps}: a new wafer is on the table and the lens was re-zoomed, so "
+                 "the camera turned and its scale changed a little. The profile from before the swap is still "
+                 "in use: an S-order run (Ctrl+R) shows how far it is now off.")
+        return True
+
     def _ran(self, run) -> None:
         self.runs.append(run)
         before = self.runs[-2] if len(self.runs) > 1 else run

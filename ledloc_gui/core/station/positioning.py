@@ -272,7 +272,8 @@ class Positioner:
         pitch = min(ctx.pitch_px) if ctx.pitch_px else 1.25 * max(ctx.chip_size_px)
         if np.hypot(*off) > ctx.settings.max_offset_pitch * pitch:
             raise ChipLost(f"The nearest chip is {np.hypot(*off):.0f} px from the localization point, too far "
-                           "to be sure it is the chip that was meant; check the calibration.")
+                           "to be sure it is the chip that was meant; check the calibration (after a wafer "
+                           "swap or a change of zoom, recalibrate).")
         return off
 
     def mean_offset(self, frames: int = 1, timings: Timings | None = None) -> np.ndarray:
