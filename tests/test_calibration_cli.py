@@ -103,6 +103,10 @@ def one_line_error(capsys, *argv):
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6,0\n", "needs at least 3 points; got 2"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,1,6,6\n2,2,12,12\n", "collinear"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6,0\n0,1,0,6\n1,0,6,0\n", "repeated"),
+    ("u_px,v_px,x_um,u_px,y_um\n0,0,0,0,0\n1,0,6,1,0\n0,1,0,0,6\n", "column u_px more than once"),
+    ("u_px,v_px,x_um,y_um\n0,0,0,0\n\"1,0,6,0\n0,1,0,6\n5,5,30,30\n", "line 3: a quote"),
+    ("u_px,v_px,x_um,y_um\n0,0,0,0\n1e301,0,6,0\n0,1,0,6\n", "beyond any camera or table"),
+    ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6e-300,0\n0,1,0,6e-300\n1,1,6e-300,6e-300\n", "table moves span only"),
 ])
 def test_bad_pairs_file(capsys, tmp_path, content, msg):
     p = tmp_path / "bad.csv"

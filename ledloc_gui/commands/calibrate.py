@@ -21,6 +21,9 @@ PAIR_COLUMNS = ("u_px", "v_px", "x_um", "y_um")
 QUERY_COLUMNS = ("u_px", "v_px")
 
 
+MAX_VALUE = 1e9      # px or µm: a kilometre of table, a gigapixel field; beyond is a slip
+
+
 def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
     """Rows of the named columns as floats; lines starting with # are comments."""
     check_input_file(path, what)
@@ -41,11 +44,16 @@ def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
     if missing:
         raise UserError(f"{what} {path!r} lacks the column(s) {', '.join(missing)} "
                         f"(found: {','.join(header) or 'nothing'}; expected the header {','.join(columns)})")
+    twice = [c for c in columns if header.count(c) > 1]
+    if twice:
+        raise UserError(f"{what} {path!r} has the column {twice[0]} more than once; keep one")
     idx = [header.index(c) for c in columns]
     rows = []
     for n, rec in zip(numbers[1:], reader):
         if not any(x.strip() for x in rec):
             continue
+        if any("\n" in x for x in rec):        # the reader ran on past the line's end
+            raise UserError(f"{what} {path!r} line {n}: a quote (\") is opened and never closed")
         vals = []
         for c, i in zip(columns, idx):
             text = rec[i].strip() if i < len(rec) else ""
@@ -55,6 +63,9 @@ def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
                 raise UserError(f"{what} {path!r} line {n}: {c} is {text!r}, not a number") from None
             if not math.isfinite(v):
                 raise UserError(f"{what} {path!r} line {n}: {c} is {text!r}, not a finite number")
+            if abs(v) > MAX_VALUE:
+                raise UserError(f"{what} {path!r} line {n}: {c} is {text}, beyond any camera or table "
+                                f"(at most {MAX_VALUE:g} px or µm)")
             vals.append(v)
         rows.append(vals)
     if not rows:

@@ -59,7 +59,11 @@ def check_pairs(uv, w, min_points: int = 3) -> tuple[np.ndarray, np.ndarray]:
     if (counts > 1).any():
         i = int(first[np.argmax(counts > 1)])
         raise CalibrationError(f"point {i + 1} is repeated: each chip's pixel offset must appear once")
-    for arr, what in ((uv, "pixel offsets"), (w, "table moves")):
+    for arr, what, unit in ((uv, "pixel offsets", "px"), (w, "table moves", "µm")):
+        span = float(np.max(np.ptp(arr, 0))) if len(arr) else 0.0
+        if 0 < span < 1e-3:
+            # a thousandth of a px or µm across the whole field: the wrong unit, or no data
+            raise CalibrationError(f"the {what} span only {span:.3g} {unit}: give them in {unit}")
         if len(arr) >= 2:
             sv = np.linalg.svd(arr - arr.mean(0), compute_uv=False)
             if sv[-1] <= 1e-9 * max(sv[0], 1e-300):
