@@ -197,3 +197,14 @@ def test_a_damaged_png_is_one_line_even_at_the_file_descriptor(tmp_path, capfd):
     assert main(["detect", str(p)]) == 2
     err = capfd.readouterr().err
     assert err.count("\n") == 1 and "damaged.png" in err and "libpng" not in err, err
+
+
+def test_among_several_images_a_bad_one_is_told_and_the_others_measured(frame_files, tmp_path, capsys):
+    paths, _ = frame_files
+    bad = tmp_path / "bad.png"
+    bad.write_bytes(b"not a png")
+    code, out, err = run(capsys, paths["grey"], str(bad), paths["deep"], "--json")
+    assert code == 2
+    docs = json.loads(out)
+    assert [d["image"] for d in docs] == [str(paths["grey"]), str(paths["deep"])]
+    assert err.count("\n") == 1 and "bad.png" in err

@@ -97,17 +97,27 @@ def _f(v):
 def run(args) -> int:
     from ..core.detection import ImageError, detect, repeatability
 
-    out, results = [], []
+    out, results, failed = [], [], 0
+    # several images: one that cannot be read is told and the others are measured all the same;
+    # frames for --repeatability are one still scene, where a missing one spoils the whole
+    each_alone = len(args.images) > 1 and not args.repeatability
     for path in args.images:
-        img = load_image(path)
-        times = []
         try:
-            for _ in range(max(args.repeat, 1)):
-                t0 = time.perf_counter()
-                res = detect(img, args.chip_size_px)
-                times.append(time.perf_counter() - t0)
-        except (ImageError, ValueError) as exc:
-            raise UserError(f"{path}: {exc}") from None
+            img = load_image(path)
+            times = []
+            try:
+                for _ in range(max(args.repeat, 1)):
+                    t0 = time.perf_counter()
+                    res = detect(img, args.chip_size_px)
+                    times.append(time.perf_counter() - t0)
+            except (ImageError, ValueError) as exc:
+                raise UserError(f"{path}: {exc}") from None
+        except UserError as exc:
+            if not each_alone:
+                raise
+            print(f"ledloc detect: {exc}", file=sys.stderr)
+            failed += 1
+            continue
         results.append(res)
         out.append(_result_dict(path, img, res, float(np.median(times))))
         for w in res.warnings:
@@ -121,11 +131,11 @@ def run(args) -> int:
                "chips": [{"x": round(float(x), 4), "y": round(float(y), 4), "std_x_px": round(float(sx), 5),
                           "std_y_px": round(float(sy), 5)} for x, y, sx, sy in zip(r.x, r.y, r.std_x, r.std_y)]}
     if args.json:
-        doc = out[0] if len(out) == 1 else out
+        doc = out[0] if len(args.images) == 1 else out      # the shape follows what was asked
         if rep is not None:
             doc = {"images": out, "repeatability": rep}
         print(json.dumps(doc, indent=1))
-        return 0
+        return 2 if failed else 0
     for d in out:
         chips = d["chips"]
         n_part = sum(c["partial"] for c in chips)
@@ -146,4 +156,4 @@ def run(args) -> int:
         if "std_x_um" in s:
             line += f" (σx {s['std_x_um']:.3f} µm, σy {s['std_y_um']:.3f} µm)"
         print(line)
-    return 0
+    return 2 if failed else 0
