@@ -37,6 +37,18 @@ def test_status_bar_follows_the_table(window, qtbot):
     assert "Y 149.000 mm" in window.position_label.text()
 
 
+def test_on_a_narrow_screen_the_long_status_labels_shorten_first(window, qtbot):
+    window.resize(1280, 720)
+    long = "calibrated: physical, 12 min old, verified within ±1.14 µm" + " and more words" * 5
+    window.calibration_label.setText(long)
+    window.drift_label.setText("calibration drifted")
+    qtbot.wait(100)
+    for lab in (window.position_label, window.drift_label, window.fps_label):
+        assert lab.width() >= lab.sizeHint().width(), f"{lab.text()!r} is cut"
+    assert window.calibration_label.width() < window.calibration_label.sizeHint().width()
+    assert window.calibration_label.toolTip() == long, "the whole text is in the tooltip"
+
+
 def test_closing_stops_the_grabber_thread(window, qtbot):
     qtbot.waitUntil(lambda: window.grabber.running, timeout=2000)
     window.close()

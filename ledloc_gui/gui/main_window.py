@@ -15,6 +15,7 @@ from .keyjog import KeyJogFilter
 from .calibration_menu import CalibrationActions
 from .camera_panel import CameraPanel, restore_settings
 from .chip_view import ChipViewMixin
+from .elided_label import ElidedLabel
 from .error_plots import ErrorComparison
 from .hardware_dialog import HardwareDialog
 from .live_view import LiveView
@@ -248,16 +249,17 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
 
     def _build_status_bar(self) -> None:
         sb = self.statusBar()
-        self.connection_label = QtWidgets.QLabel("")
+        # the two long ones shorten first on a narrow screen, whole in their tooltips
+        self.connection_label = ElidedLabel("")
         self.position_label = QtWidgets.QLabel("X — mm  Y — mm")
         self.fps_label = QtWidgets.QLabel("camera — fps")
         self.detect_label = QtWidgets.QLabel("detection —")
-        self.calibration_label = QtWidgets.QLabel("")
+        self.calibration_label = ElidedLabel("")
         self.drift_label = QtWidgets.QLabel("")
         for lab in (self.connection_label, self.position_label, self.fps_label, self.detect_label,
                     self.calibration_label, self.drift_label):
             lab.setContentsMargins(6, 0, 6, 0)
-            sb.addPermanentWidget(lab)
+            sb.addPermanentWidget(lab, 1 if isinstance(lab, ElidedLabel) else 0)
 
     def _describe_devices(self) -> str:
         d = self.devices
@@ -326,7 +328,9 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
                 fit = _json.loads(f.read_text()).get("verification", {}) if f is not None else {}
             except (OSError, ValueError):
                 pass
-            resid = f", verified max {fit['max_error_um']:.2f} µm" if fit.get("max_error_um") is not None else ""
+            axis = fit.get("max_axis_error_um")
+            resid = f", verified within ±{axis:.2f} µm" if axis is not None else (
+                f", verified max {fit['max_error_um']:.2f} µm" if fit.get("max_error_um") is not None else "")
             self.calibration_label.setText(f"calibrated: {st.profile.name}{age}{resid}")
             self.calibration_label.setStyleSheet("")
         else:
