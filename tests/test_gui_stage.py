@@ -168,6 +168,7 @@ def test_settings_survive_a_restart(qtbot):
     win.camera_panel.exposure.setValue(7.25)
     win.camera_panel.gain.setValue(2.5)
     win.log_dock.hide()
+    win.overlay_action.setChecked(False)
     win.close()
     again = make_window(qtbot)
     try:
@@ -176,6 +177,7 @@ def test_settings_survive_a_restart(qtbot):
         assert again.stage_panel.step_um == 5000
         assert again.stage_panel.jog_speed_um_s == pytest.approx(42_000)
         assert again.log_dock.isHidden() and not again.stage_dock.isHidden()
+        assert not again.overlay_action.isChecked() and not again.overlay.curves["ok"].isVisible()
         assert again.settings.data["ui"]["geometry"]
     finally:
         again.shutdown()

@@ -37,6 +37,7 @@ DEFAULTS: dict[str, Any] = {
         "jog_speed_um_s": 10_000.0,
         "move_speed_um_s": 100_000.0,
         "report_folder": "",
+        "overlay": True,            # the chip overlay (and the live detection behind it) shown
     },
 }
 

@@ -275,6 +275,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
                 fn(QtCore.QByteArray.fromBase64(ui[key].encode("ascii")))
         self.stage_panel.set_step_um(ui["jog_step_um"])
         self.stage_panel.speed_spin.setValue(ui["jog_speed_um_s"] / 1000.0)
+        self.overlay_action.setChecked(bool(ui.get("overlay", True)))
 
     def _camera_key(self, devices) -> str | None:
         """Which camera the saved exposure and gain belong to: the plugin (the simulator when it
@@ -292,6 +293,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         ui["window_state"] = bytes(self.saveState().toBase64()).decode("ascii")
         ui["jog_step_um"] = self.stage_panel.step_um
         ui["jog_speed_um_s"] = self.stage_panel.jog_speed_um_s
+        ui["overlay"] = self.overlay_action.isChecked()
         try:
             self.settings.save()
         except OSError as exc:
@@ -308,7 +310,10 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         lab = self.progress_label
         lab.setText(lab.fontMetrics().elidedText(step, QtCore.Qt.TextElideMode.ElideRight, lab.width())
                     if running else "")
-        self.progress_bar.setValue(int(100 * fraction) if running else 0)
+        if running:
+            self.progress_bar.setValue(int(100 * fraction))
+        else:
+            self.progress_bar.reset()          # empty, as before the first job (not a "0%")
 
     def update_station_status(self) -> None:
         st = self.station
