@@ -112,6 +112,7 @@ def test_move_past_travel(capsys, url, station):
 def test_unknown_port(capsys):
     rc, _, err = run(capsys, "stage", "--port", "/dev/no-such-port", "status")
     assert rc == 1 and "Cannot open the serial port" in err
+    assert "there is no such device." in err and "Errno" not in err
     one_clean_line(err)
 
 

@@ -11,6 +11,7 @@ tests takes no real time); waits on replies are real time and short.
 
 from __future__ import annotations
 
+import errno
 import math
 import threading
 
@@ -34,6 +35,18 @@ def _register_url_handlers() -> None:
     if pkg not in serial.protocol_handler_packages:
         serial.protocol_handler_packages.append(pkg)
 
+
+
+_OPEN_ERRORS = {errno.ENOENT: "there is no such device", errno.EACCES: "permission denied (on Linux the user "
+                "must be in the dialout group)", errno.EBUSY: "it is busy: another program holds it"}
+
+
+def _why_not_open(exc: BaseException) -> str:
+    """pyserial's own text repeats the port and the errno twice; the cause, once, in words."""
+    code = getattr(exc, "errno", None)
+    if code in _OPEN_ERRORS:
+        return _OPEN_ERRORS[code]
+    return str(getattr(exc, "strerror", None) or exc).rstrip(".")
 
 class GrblStage(JoggingMixin, Stage):
     def __init__(self, port: str | None = None, baud: int = 115200, *, clock: Clock | None = None,
@@ -81,7 +94,7 @@ class GrblStage(JoggingMixin, Stage):
         try:
             ser = serial.serial_for_url(self.port, baudrate=self.baud, timeout=0.05, write_timeout=2.0)
         except (serial.SerialException, ValueError, OSError) as exc:
-            raise DeviceNotFound(f"Cannot open the serial port {self.port!r}: {exc}",
+            raise DeviceNotFound(f"Cannot open the serial port {self.port!r}: {_why_not_open(exc)}.",
                                  hint="Check the port name (e.g. /dev/ttyUSB0, COM3) and that no other program holds it.") from None
         self.clock = self._clock_opt or getattr(ser, "clock", None) or RealClock()
         link = self.link = GrblLink(ser, reply_timeout_s=self.reply_timeout_s, name=self.port)
