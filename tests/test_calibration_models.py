@@ -276,6 +276,15 @@ def test_profile_of_a_fit_keeps_its_report_and_rejects_other_versions(tmp_path):
     path.write_text("{not json")
     with pytest.raises(CalibrationError, match="not valid JSON"):
         load_profile(path)
+    d["version"] = 1
+    d["theta"][0] = None                            # JSON's NaN, as a damaged file may hold
+    path.write_text(json.dumps(d))
+    with pytest.raises(CalibrationError, match=r"p\.json: .*a parameter is not a finite number"):
+        load_profile(path)
+    d["theta"] = d["theta"][1:]
+    path.write_text(json.dumps(d))
+    with pytest.raises(CalibrationError, match="parameters where the affine model has"):
+        load_profile(path)
 
 
 def test_make_model_settings_round_trip():

@@ -67,8 +67,11 @@ def map_from_profile(d: dict) -> CalibrationMap:
         theta = np.array(d["theta"], float)
     except (KeyError, TypeError, ValueError) as exc:
         raise CalibrationError(f"calibration profile is incomplete or damaged: {exc}") from None
-    if theta.shape != (model.n_params,) or not np.isfinite(theta).all():
-        raise CalibrationError("calibration profile is damaged: wrong number of parameters")
+    if theta.shape != (model.n_params,):
+        raise CalibrationError(f"calibration profile is damaged: {theta.size} parameters where the "
+                               f"{model.name} model has {model.n_params}")
+    if not np.isfinite(theta).all():
+        raise CalibrationError("calibration profile is damaged: a parameter is not a finite number")
     return CalibrationMap(model, theta)
 
 
@@ -80,4 +83,7 @@ def load_profile(path: str | os.PathLike) -> CalibrationMap:
         raise CalibrationError(f"cannot read the calibration profile {str(path)!r}: {exc.strerror or exc}") from None
     except json.JSONDecodeError as exc:
         raise CalibrationError(f"calibration profile {str(path)!r} is not valid JSON: {exc}") from None
-    return map_from_profile(d)
+    try:
+        return map_from_profile(d)
+    except CalibrationError as exc:          # which file, for whoever has several
+        raise CalibrationError(f"{path}: {exc}") from None
