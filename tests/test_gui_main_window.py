@@ -42,11 +42,17 @@ def test_on_a_narrow_screen_the_long_status_labels_shorten_first(window, qtbot):
     long = "calibrated: physical, 12 min old, verified within ±1.14 µm" + " and more words" * 5
     window.calibration_label.setText(long)
     window.drift_label.setText("calibration drifted")
-    qtbot.wait(100)
-    for lab in (window.position_label, window.drift_label, window.fps_label):
-        assert lab.width() >= lab.sizeHint().width(), f"{lab.text()!r} is cut"
+    labels = (window.position_label, window.drift_label, window.fps_label)
+    # laid out once the event loop has run (the live labels change meanwhile: wait, do not sleep)
+    qtbot.waitUntil(lambda: all(lab.width() >= lab.sizeHint().width() for lab in labels), timeout=3000)
     assert window.calibration_label.width() < window.calibration_label.sizeHint().width()
     assert window.calibration_label.toolTip() == long, "the whole text is in the tooltip"
+    window.calibration_label.setText("NOT calibrated (nominal scale)")
+    window.drift_label.setText("")
+    qtbot.waitUntil(lambda: all(lab.width() <= lab.sizeHint().width() + 2
+                                for lab in (window.calibration_label, window.drift_label)), timeout=3000)
+    window.report("Select a chip first: click one in the live view, then press Return to centre it.")
+    assert len(window.statusBar().currentMessage()) > 25, "a message still has room beside the labels"
 
 
 def test_closing_stops_the_grabber_thread(window, qtbot):

@@ -259,7 +259,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         for lab in (self.connection_label, self.position_label, self.fps_label, self.detect_label,
                     self.calibration_label, self.drift_label):
             lab.setContentsMargins(6, 0, 6, 0)
-            sb.addPermanentWidget(lab, 1 if isinstance(lab, ElidedLabel) else 0)
+            sb.addPermanentWidget(lab)
 
     def _describe_devices(self) -> str:
         d = self.devices
