@@ -51,7 +51,9 @@ class DriftWatch:
         self._e.append(np.asarray(error_um, float).reshape(2))
         return self.status()
 
-    def status(self) -> DriftStatus:
+    def status(self, calibrated: bool = True) -> DriftStatus:
+        """calibrated False: the moves were made with the nominal scale, so the same figures say
+        how far that is off (there is no calibration to drift)."""
         n = len(self._p)
         if n < MIN_POINTS:
             return DriftStatus(n)
@@ -77,13 +79,16 @@ class DriftWatch:
         # warn when the drift alone spends half the budget at the corner, and is surely real
         drifting = edge_err > 0.5 * self.budget_um and edge_err > 3 * edge_sig
         st = DriftStatus(n, float(np.rad2deg(np.arctan2(b, 1 + a))), float(a), edge_err, edge_sig, drifting)
-        if drifting:
-            st.message = (f"The calibration has drifted: rotation {st.alpha_drift_deg:+.3f}°, scale "
-                          f"{st.scale_drift * 1e6:+.0f} ppm, about {edge_err:.1f} µm at the field corner "
-                          f"(budget {self.budget_um:.1f} µm). Recalibrate before chips are misplaced.")
+        off = (f"rotation {st.alpha_drift_deg:+.3f}°, scale {st.scale_drift * 1e6:+.0f} ppm, about "
+               f"{edge_err:.1f} µm at the field corner (budget {self.budget_um:.1f} µm)")
+        held = f"{edge_err:.2f} ± {edge_sig:.2f} µm at the field corner over the last {n} chips"
+        if not calibrated:
+            st.message = (f"Not calibrated: the nominal scale is off by {off}. Calibrate the station." if drifting
+                          else f"Not calibrated, but the nominal scale holds: {held}.")
+        elif drifting:
+            st.message = f"The calibration has drifted: {off}. Recalibrate before chips are misplaced."
         else:
-            st.message = (f"Calibration holds: drift at the field corner {edge_err:.2f} ± {edge_sig:.2f} µm "
-                          f"over the last {n} chips (budget {self.budget_um:.1f} µm).")
+            st.message = f"Calibration holds: drift {held} (budget {self.budget_um:.1f} µm)."
         return st
 
 

@@ -245,16 +245,7 @@ class Station:
     def drift_status(self) -> DriftStatus:
         """The drift watch's verdict; on a station never calibrated there is no calibration to
         drift, so the same figures say how far the nominal scale is off."""
-        st = self.drift.status()
-        if not self.calibrated and st.alpha_drift_deg is not None:
-            if st.recalibrate:
-                st.message = (f"Not calibrated: the nominal scale is off by a rotation of {st.alpha_drift_deg:+.3f}° "
-                              f"and a scale of {st.scale_drift * 1e6:+.0f} ppm, about {st.edge_error_um:.1f} µm at "
-                              f"the field corner (budget {self.drift.budget_um:.1f} µm). Calibrate the station.")
-            else:
-                st.message = (f"Not calibrated, but the nominal scale holds: {st.edge_error_um:.2f} ± "
-                              f"{st.edge_error_sigma_um:.2f} µm at the field corner over the last {st.points} chips.")
-        return st
+        return self.drift.status(calibrated=self.calibrated)
 
     def image_repeatability(self, frames: int = 10, progress: ProgressFn = no_progress,
                             cancel: CancelToken | None = None) -> ImageRepeatability:
