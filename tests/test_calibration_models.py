@@ -386,3 +386,20 @@ def test_one_row_off_by_a_metre_among_exact_pairs_is_found_not_followed(model):
     assert res.outliers == [3]
     assert res.params["alpha_deg"] == pytest.approx(2.78, abs=1e-6)
     assert res.params["scale_um_per_px"] == pytest.approx(6.0, rel=1e-9) and not res.params["mirrored"]
+
+
+def test_ordinary_tables_keep_their_fit_small_or_thin_or_exact():
+    rng = np.random.default_rng(11)
+    for _ in range(200):                             # five chips, four nearly in a row, any turn
+        uv = rng.uniform(-500, 500, (5, 2))
+        uv[:4, 1] = rng.normal(0, 20, 4)
+        a = rng.uniform(-180, 180)
+        w = 6.0 * uv @ rot2(np.deg2rad(a)).T + rng.normal(0, 0.3, (5, 2))
+        assert not fit(uv, w, "similarity").params["mirrored"]
+    flagged = 0
+    for _ in range(100):                             # a small clean table: a point is rarely called out
+        uv = rng.uniform(-500, 500, (6, 2))
+        flagged += bool(fit(uv, 6.0 * uv + rng.normal(0, 0.3, (6, 2)), "affine").outliers)
+    assert flagged <= 8
+    uv = rng.uniform(-500, 500, (25, 2))             # exact pairs far from the table's origin
+    assert fit(uv, 6.0 * uv + 1e5, "homography").outliers == []

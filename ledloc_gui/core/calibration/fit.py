@@ -155,20 +155,24 @@ def _subset_start(model, uv, w, th) -> np.ndarray:
     plain fit off everywhere, and a robust loss started there stays caught in it; a fit of
     points that miss it is not dragged at all. On ordinary data th stands."""
     n, k = len(uv), model.min_points + 1            # one spare point steadies the linear start
-    if n <= k:
+    if n <= 2 * k:          # a subset would be half the table: it fits itself, and proves nothing
         return th
-    med = float(np.median(np.linalg.norm(w - model.predict(th, uv), axis=1)))
-    best, best_med = th, SUBSET_GAIN * med
+    r_plain = np.linalg.norm(w - model.predict(th, uv), axis=1)
+    best, best_gain = th, SUBSET_GAIN
     rng = np.random.default_rng(0)                  # the same table gives the same fit
     for _ in range(SUBSET_TRIALS):
         idx = rng.choice(n, k, replace=False)
+        rest = np.ones(n, bool)
+        rest[idx] = False
         try:
             t = model.initial(uv[idx], w[idx])
-            m = float(np.median(np.linalg.norm(w - model.predict(t, uv), axis=1)))
+            r = np.linalg.norm(w[rest] - model.predict(t, uv[rest]), axis=1)
         except (np.linalg.LinAlgError, CalibrationError, ValueError, FloatingPointError):
             continue
-        if np.isfinite(m) and m < best_med:
-            best, best_med = t, m
+        # judged on the points it was not fitted to, against the plain fit on the same points
+        gain = float(np.median(r)) / max(float(np.median(r_plain[rest])), 1e-300)
+        if np.isfinite(gain) and gain < best_gain:
+            best, best_gain = t, gain
     return best
 
 
@@ -180,12 +184,13 @@ def _outliers(model, uv, w, th, dof) -> list[int]:
         return []
     th = _subset_start(model, uv, w, th)
     r = np.linalg.norm(w - model.predict(th, uv), axis=1)
-    sig = np.median(r) / RAYLEIGH_MEDIAN * np.sqrt(2 * n / dof)
-    # exact data: no spread to scale by, but a point far off is still far off
-    sig = max(sig, 1e-9 * (1 + np.max(np.abs(w))))
+    # exact data has no spread to scale by (a point far off is still far off): rounding, a
+    # billionth of the table's extent, is the least spread there is
+    floor = 1e-9 * (1 + np.max(np.abs(w)))
+    sig = max(np.median(r) / RAYLEIGH_MEDIAN * np.sqrt(2 * n / dof), floor)
     th_r = model.estimate(uv, w, th, loss="soft_l1", f_scale=1.5 * sig)
     r = np.linalg.norm(w - model.predict(th_r, uv), axis=1)
-    sig = np.median(r) / RAYLEIGH_MEDIAN * np.sqrt(2 * n / dof)
+    sig = max(np.median(r) / RAYLEIGH_MEDIAN * np.sqrt(2 * n / dof), floor)
     cand = np.flatnonzero(r > OUTLIER_SIGMAS * sig)
     spare = n - model.min_points - 2        # keep redundancy for the confirming fit
     cand = cand[np.argsort(-r[cand])][:max(spare, 0)]
@@ -195,7 +200,7 @@ def _outliers(model, uv, w, th, dof) -> list[int]:
     th_in = model.estimate(uv[keep], w[keep], th_r)
     r_all = np.linalg.norm(w - model.predict(th_in, uv), axis=1)
     sig_in = np.sqrt(np.sum(r_all[keep] ** 2) / (2 * len(keep) - model.n_params))
-    return sorted(int(i) for i in cand if r_all[i] > CONFIRM_SIGMAS * max(sig_in, 1e-12))
+    return sorted(int(i) for i in cand if r_all[i] > CONFIRM_SIGMAS * max(sig_in, floor))
 
 
 LOO_MAX_HELD_OUT = 100    # beyond this many points, leave-one-out holds out this many, spread evenly

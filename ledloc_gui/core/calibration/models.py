@@ -99,14 +99,21 @@ def affine_start(uv: np.ndarray, w: np.ndarray, mirrored: bool):
     return a, s, psi, ky, t
 
 
+FAR_FROM_THE_REST = 10.0   # a point this many times the median distance from the median is no part of the field
+
+
 def _mirrored(uv: np.ndarray, w: np.ndarray) -> bool:
-    """Mirrored axes show as a negative determinant of the cross-covariance. Taken of the
-    directions from the median point, each of length one, so that no point counts for more
-    than one: a single row off by a metre would flip the sign of the plain covariance."""
-    du, dw = uv - np.median(uv, 0), w - np.median(w, 0)
-    nu, nw = np.linalg.norm(du, axis=1), np.linalg.norm(dw, axis=1)
-    ok = (nu > 0) & (nw > 0)
-    C = (dw[ok] / nw[ok, None]).T @ (du[ok] / nu[ok, None])
+    """Mirrored axes show as a negative determinant of the cross-covariance. Points far outside
+    the field the others span (a row typed in mm: a metre off) are left out of it, since one
+    of them alone would set the sign; on an ordinary table none is, and all count."""
+    keep = np.ones(len(uv), bool)
+    for a in (uv, w):
+        d = np.linalg.norm(a - np.median(a, 0), axis=1)
+        keep &= d <= FAR_FROM_THE_REST * max(float(np.median(d)), 1e-300)
+    if keep.sum() < 3:
+        keep[:] = True
+    u, v = uv[keep], w[keep]
+    C = (v - v.mean(0)).T @ (u - u.mean(0))
     return bool(np.linalg.det(C) < 0)
 
 
