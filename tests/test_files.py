@@ -53,7 +53,7 @@ def test_a_pipe_is_written_to_not_replaced(tmp_path):
     fifo = tmp_path / "out"
     os.mkfifo(fifo)
     got = []
-    reader = threading.Thread(target=lambda: got.append(open(fifo, "rb").read()))
+    reader = threading.Thread(target=lambda: got.append(open(fifo, "rb").read()), daemon=True)
     reader.start()
     write_atomic(fifo, b"rows\n")
     reader.join(10)
@@ -63,3 +63,17 @@ def test_a_pipe_is_written_to_not_replaced(tmp_path):
 def test_a_folder_is_refused(tmp_path):
     with pytest.raises(IsADirectoryError, match="is a folder"):
         write_atomic(tmp_path, b"x")
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/stdout"), reason="/dev/stdout")
+def test_standard_output_by_name_is_written_through_wherever_it_points(tmp_path):
+    import subprocess
+
+    out = tmp_path / "out.txt"
+    out.write_bytes(b"kept\n")
+    code = "from ledloc_gui.core.files import write_atomic; write_atomic('/dev/stdout', b'rows\\n')"
+    with open(out, "ab") as f:                       # the shell's >> out.txt
+        subprocess.run([sys.executable, "-c", code], stdout=f, check=True)
+    assert out.read_bytes() == b"kept\nrows\n", "appended, not renamed over"
+    piped = subprocess.run([sys.executable, "-c", code], stdout=subprocess.PIPE, check=True)
+    assert piped.stdout == b"rows\n"

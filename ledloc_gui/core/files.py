@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import stat
@@ -25,21 +26,25 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> None:
     the one of the file it replaces.
 
     A symbolic link is followed: the file it points to is replaced, the link kept. A target
-    that is no regular file (a terminal, a pipe, /dev/stdout, /dev/null) is written to as it
-    is: renaming over it would put a plain file in the device's place."""
-    path = Path(os.path.realpath(path))
+    that is no regular file (a terminal, a pipe, /dev/null), or a descriptor's name
+    (/dev/stdout, /dev/fd/N, whatever it was redirected to), is written to as it is, appending:
+    renaming over it would put a plain file in the device's place, or replace what the shell
+    was appending to. A disk device is refused."""
+    given = Path(path)
     try:
-        st = path.stat()
+        st = os.stat(given)                 # as given: /dev/stdout is whatever descriptor 1 is now
     except OSError:
-        mode = 0o666 & ~_UMASK
-    else:
-        if stat.S_ISDIR(st.st_mode):
-            raise IsADirectoryError(f"{path} is a folder, not a file")
-        if not stat.S_ISREG(st.st_mode):
-            with open(path, "wb") as f:
-                f.write(data)
-            return
-        mode = st.st_mode & 0o7777
+        st = None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(f"{given} is a folder, not a file")
+    if st is not None and stat.S_ISBLK(st.st_mode):
+        raise OSError(errno.EINVAL, f"{given} is a disk device, not a file")
+    if st is not None and (not stat.S_ISREG(st.st_mode) or str(given).startswith(("/dev/", "/proc/"))):
+        with open(given, "ab") as f:
+            f.write(data)
+        return
+    path = Path(os.path.realpath(given))
+    mode = st.st_mode & 0o7777 if st is not None else 0o666 & ~_UMASK
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as f:
