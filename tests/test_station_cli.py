@@ -284,6 +284,8 @@ def test_a_damaged_results_database_is_named_and_the_job_still_runs(capsys):
     assert rc == 1 and len(pos["errors"]) == 4
     assert f"{db} is damaged" in err and "move it aside" in err and "Traceback" not in err
     assert db.read_bytes().startswith(b"\x13garbage"), "the damaged file is left for someone to look at"
+    rc, _, err = run_json(capsys, "--seed", "4", "budget", "--frames", "3", "--returns", "3")
+    assert rc == 1 and err.count(f"{db} is damaged") == 1, "told once, though three runs went unrecorded"
     assert main(["results"]) == 2
     err = capsys.readouterr().err
     assert str(db) in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
@@ -339,3 +341,13 @@ def test_a_damaged_recipe_file_is_told(capsys):
     rc = main(["station", "--recipe", "mychip", "position"])
     err = capsys.readouterr().err
     assert rc == 2 and "unknown recipe 'mychip'" in err and f"{d / 'mychip.json'} is damaged" in err
+
+
+def test_an_empty_results_file_lists_no_runs(capsys):
+    from ledloc_gui.core.settings import data_dir
+
+    db = data_dir() / "results.sqlite"
+    db.parent.mkdir(parents=True, exist_ok=True)
+    db.write_bytes(b"")                            # made, never written
+    assert main(["results"]) == 0
+    assert "no runs match" in capsys.readouterr().out

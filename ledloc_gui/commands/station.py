@@ -95,7 +95,7 @@ def _open(args):
         raise UserError("--wafer-swap is for the simulated station only")
     try:
         cam_opts = parse_options(args.camera_options)
-        if args.camera and cam_opts:
+        if args.camera and cam_opts and _declared_options(args.camera):
             # typed and checked by the plugin's own list of options, before anything is opened
             from ..hardware.cameras import parse_options as camera_options
 
@@ -126,6 +126,17 @@ def _open(args):
     return station, devices
 
 
+def _declared_options(plugin: str) -> tuple:
+    """The options a camera plugin declares (none when it declares none, or is not there: opening
+    it says so then)."""
+    from ..hardware import registry
+
+    try:
+        return tuple(getattr(registry.load_factory("camera", plugin), "OPTIONS", ()))
+    except Exception:
+        return ()
+
+
 def _progress(args):
     if args.json:
         return lambda p: None
@@ -142,6 +153,9 @@ def run(args) -> int:
     except (ChipLost, CalibrationError, ValueError) as exc:
         _print_problems(station.take_problems())
         raise UserError(str(exc)) from None
+    except BaseException:       # a device fault, Ctrl-C: what the job could not keep is still told
+        _print_problems(station.take_problems())
+        raise
     finally:
         devices.close()
     problems = out.get("problems", []) + station.take_problems()

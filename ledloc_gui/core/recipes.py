@@ -165,7 +165,8 @@ class ProfileStore:
     def save_budget(self, budget: dict) -> None:
         """The error budget measured on this station for this recipe (the systematic error)."""
         self.dir.mkdir(parents=True, exist_ok=True)
-        _set_aside_if_damaged(self.budget_path, "systematic_error_um")
+        if self.budget_problem():                   # damaged as load_budget sees it: kept aside
+            _set_aside(self.budget_path)
         write_json_atomic(self.budget_path, {**budget, "saved": time.time()})
 
     def load_budget(self) -> float | None:
@@ -232,7 +233,11 @@ def _set_aside_if_damaged(path: Path, key: str) -> None:
     except (OSError, ValueError, TypeError):
         ok = False
     if not ok:
-        os.replace(path, path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%d-%H%M%S')}"))
+        _set_aside(path)
+
+
+def _set_aside(path: Path) -> None:
+    os.replace(path, path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%d-%H%M%S')}"))
 
 
 def _copied(path: Path) -> bool:

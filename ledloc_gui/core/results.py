@@ -100,6 +100,9 @@ def _f(v):
     return None if v is None else float(v)
 
 
+_CANNOT_OPEN = (getattr(sqlite3, "SQLITE_CANTOPEN", 14), getattr(sqlite3, "SQLITE_READONLY", 8))
+
+
 class ResultsStoreError(ValueError):
     """The results database cannot be opened: says which file, why, and what to do."""
 
@@ -112,6 +115,7 @@ class ResultsStore:
 
     def __init__(self, path: str | Path, readonly: bool = False):
         self.path = Path(path)
+        self._empty = False                  # read-only on a database never written: no runs
         memory = str(path) == ":memory:"
         self._lock = threading.Lock()
         try:
@@ -136,15 +140,26 @@ class ResultsStore:
 
     def _open_readonly(self):
         uri = self.path.resolve().as_uri()
+        self._db = sqlite3.connect(f"{uri}?mode=ro", uri=True, check_same_thread=False, isolation_level=None)
         try:
-            self._db = sqlite3.connect(f"{uri}?mode=ro", uri=True, check_same_thread=False, isolation_level=None)
-            return self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
-        except sqlite3.OperationalError:
+            return self._schema_row()
+        except sqlite3.OperationalError as exc:
+            if (getattr(exc, "sqlite_errorcode", 0) & 0xFF) not in _CANNOT_OPEN:      # primary code
+                raise
             # a write-ahead-log database in a folder that cannot be written: its shared-memory
             # file cannot be made, and nobody can be writing it either, so read it as it lies
+            self._db.close()
             self._db = sqlite3.connect(f"{uri}?immutable=1", uri=True, check_same_thread=False,
                                        isolation_level=None)
-            return self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
+            return self._schema_row()
+
+    def _schema_row(self):
+        """The schema's row; none, and no runs, for a database never written (an empty file)."""
+        tables = {r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if not {"meta", "runs", "chips"} <= tables:
+            self._empty = True
+            return None
+        return self._db.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
 
     def close(self) -> None:
         with self._lock:
@@ -178,6 +193,8 @@ class ResultsStore:
         return rid
 
     def runs(self, kind: str | None = None, recipe: str | None = None, limit: int = 100) -> list[Run]:
+        if self._empty:
+            return []
         q = "SELECT id, started, ended, kind, recipe, model, status, params, summary, note FROM runs"
         where, args = [], []
         if kind:

@@ -135,9 +135,11 @@ class StationActions(QtCore.QObject):
             return False
         sim.wafer_swap()
         w.calibration.use_recipe(w.station.recipe.name)
+        now = ("The profile from before the swap is still in use: an S-order run (Ctrl+R) shows how far it is "
+               "now off." if w.station.calibrated else "The station is not calibrated: the calibration wizard "
+               "(Ctrl+K) makes its first profile.")
         w.report(f"Simulated wafer swap {sim.swaps}: a new wafer is on the table and the lens was re-zoomed, so "
-                 "the camera turned and its scale changed a little. The profile from before the swap is still "
-                 "in use: an S-order run (Ctrl+R) shows how far it is now off.")
+                 f"the camera turned and its scale changed a little. {now}")
         return True
 
     def _ran(self, run) -> None:

@@ -205,8 +205,8 @@ def rectangle(ln: Lines, t_offset, col, theta0, n: int, errors: bool = True):
     var_u, var_v = 0.25 * (var_off[:, 0] + var_off[:, 2]), 0.25 * (var_off[:, 1] + var_off[:, 3])
     # a side without a fit has no bound (inf); 0·inf is such a side on the other axis: inf too
     with np.errstate(invalid="ignore"):
-        out["sigma_x"] = np.nan_to_num(np.sqrt(ux * ux * var_u + uy * uy * var_v), nan=np.inf)
-        out["sigma_y"] = np.nan_to_num(np.sqrt(uy * uy * var_u + ux * ux * var_v), nan=np.inf)
+        out["sigma_x"] = np.nan_to_num(np.sqrt(ux * ux * var_u + uy * uy * var_v), nan=np.inf, posinf=np.inf)
+        out["sigma_y"] = np.nan_to_num(np.sqrt(uy * uy * var_u + ux * ux * var_v), nan=np.inf, posinf=np.inf)
     dev = np.abs(ths4 - theta[:, None])
     # σ-scaled deviation: dev·√wt; a side without a fit (wt 0) counts as no deviation (and a
     # chip with no fitted side at all has nan, which no test flags)

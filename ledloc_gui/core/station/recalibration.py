@@ -237,7 +237,8 @@ class Recalibration:
         st.drift.reset()
         chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in v.results]
         st._record(Run("calibration", st.recipe.name, final.model, params=final.params,
-                       summary={"passed": True, "max_error_um": v.max_error_um, "rms_error_um": v.rms_error_um,
+                       summary={"passed": True, "max_error_um": v.max_error_um,
+                                "max_axis_error_um": v.max_axis_error_um, "rms_error_um": v.rms_error_um,
                                 "decisions": self.solution.decisions, "guided": True},
                        chips=chips, started=self.started, status="ok"))
         return self.saved_path

@@ -154,7 +154,7 @@ class Station:
 
     def take_problems(self) -> list[str]:
         """What the jobs since the last call could not keep, for the caller to show once."""
-        out, self.problems = self.problems, []
+        out, self.problems = list(dict.fromkeys(self.problems)), []     # each once, in order
         return out
 
     # ---- jobs ---------------------------------------------------------------------------------
@@ -193,6 +193,7 @@ class Station:
         chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in ver.results]
         self._record(Run("calibration", self.recipe.name, res.final.model, params=res.final.params,
                          summary={"passed": res.passed, "max_error_um": ver.max_error_um,
+                                  "max_axis_error_um": ver.max_axis_error_um,
                                   "rms_error_um": ver.rms_error_um, "decisions": res.decisions},
                          chips=chips, started=started, status="failed" if res.problems else "ok",
                          note=" ".join(res.problems)))

@@ -83,8 +83,9 @@ class SolvePage(WorkPage):
         rows = [f"<b>Alpha = {sol.step1.params['alpha_deg']:.4f}° ± {sol.step1.stderr.get('alpha_deg') or 0:.4f}°, "
                 f"scale = {sol.step1.params['scale_um_per_px']:.5f} µm/px</b>",
                 _param_table(s.parameter_table(sol.step1)),
-                f"Check on {len(c.errors_um)} other chips: max error {c.max_error_um:.2f} µm, RMS "
-                f"{c.rms_error_um:.2f} µm, against the budget of {s.budget_um:.2f} µm ({s.budget_source})."]
+                f"Check on {len(c.errors_um)} other chips: max error {c.max_axis_error_um:.2f} µm along an axis "
+                f"({c.max_error_um:.2f} µm in length), RMS {c.rms_error_um:.2f} µm, against the budget of "
+                f"±{s.budget_um:.2f} µm on each axis ({s.budget_source})."]
         if sol.needs_full:
             rows.append(f"<b>{sol.decisions[1]}</b> Model chosen: {sol.step2.model}.")
             rows.append(_param_table(s.parameter_table(sol.step2)))
@@ -230,8 +231,8 @@ class SavePage(QtWidgets.QWizardPage):
         if s.passed:
             sol = s.solution
             self.summary.setText(
-                f"The {sol.final.model} calibration passed its verification (max {s.verification.max_error_um:.2f} µm, "
-                f"budget {s.budget_um:.2f} µm). Finish makes it the active profile of the recipe "
+                f"The {sol.final.model} calibration passed its verification (within ±"
+                f"{s.verification.max_axis_error_um:.2f} µm on each axis, budget ±{s.budget_um:.2f} µm). Finish makes it the active profile of the recipe "
                 f"{s.station.recipe.name}" + (" and keeps the error budget measured today." if s.budget else "."))
             self.decisions.setText("How it was decided:\n" + "\n".join(f"• {d}" for d in sol.decisions))
         else:

@@ -91,8 +91,10 @@ class RecipePage(QtWidgets.QWizardPage):
                 try:
                     d = json.loads(p.read_text())
                     v = d.get("verification") or {}
-                    what = f"{d.get('model', '?')}, verified max {v['max_error_um']:.2f} µm" \
-                        if v.get("max_error_um") is not None else d.get("model", "?")
+                    fig = v.get("max_axis_error_um")
+                    what = f"{d.get('model', '?')}, verified within ±{fig:.2f} µm" if fig is not None else (
+                        f"{d.get('model', '?')}, verified max {v['max_error_um']:.2f} µm"
+                        if v.get("max_error_um") is not None else d.get("model", "?"))
                 except (OSError, ValueError):
                     what = "cannot be read"
                 mark = " ← active" if active is not None and p.name == active.name else ""

@@ -106,7 +106,7 @@ def parse_options(plugin: str, pairs: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for pair in pairs:
         key, sep, text = pair.partition("=")
-        key = key.strip()
+        key, text = key.strip(), text.strip()
         if not sep or not key:
             raise ValueError(f"camera option {pair!r} is not NAME=VALUE")
         opt = known.get(key)

@@ -36,7 +36,6 @@ def _register_url_handlers() -> None:
         serial.protocol_handler_packages.append(pkg)
 
 
-
 _OPEN_ERRORS = {errno.ENOENT: "there is no such device", errno.EACCES: "permission denied (on Linux the user "
                 "must be in the dialout group)", errno.EBUSY: "it is busy: another program holds it"}
 
@@ -47,6 +46,7 @@ def _why_not_open(exc: BaseException) -> str:
     if code in _OPEN_ERRORS:
         return _OPEN_ERRORS[code]
     return str(getattr(exc, "strerror", None) or exc).rstrip(".")
+
 
 class GrblStage(JoggingMixin, Stage):
     def __init__(self, port: str | None = None, baud: int = 115200, *, clock: Clock | None = None,
