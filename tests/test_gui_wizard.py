@@ -459,3 +459,16 @@ def test_a_simulated_wafer_swap_from_the_menu_puts_the_calibration_off(window, q
     assert window.actions_.s_order_run(3)
     qtbot.waitUntil(lambda: not window.actions_.busy, timeout=60000)
     assert window.actions_.runs == [] and "check the calibration" in window.log.toPlainText()
+
+
+def test_cancel_after_finish_saved_the_profile_says_the_saved_profile_stands(window, qtbot, tmp_path):
+    # Finish saved a profile, its report failed, then a step was redone (which clears the saved
+    # path the next Finish would use): Cancel must still tell the profile saved is the active one
+    calibrate_headless(window, qtbot)
+    wiz = open_wizard(window, qtbot)
+    wiz.session.saved_any = window.station.profiles.active_file()
+    wiz.button(Btn.CancelButton).click()
+    qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
+    log = window.log.toPlainText()
+    assert f"the profile {wiz.session.saved_any.name} that Finish saved is the active one" in log
+    assert "still the active one" not in log

@@ -66,6 +66,7 @@ class Recalibration:
         self.solution: Solution | None = None
         self.verification: Verification | None = None
         self.saved_path: Path | None = None
+        self.saved_any: Path | None = None      # the last profile this session saved (kept by a redo)
         self.started = time.time()
         self._noise_before = (station.settings.image_sigma_um, station.settings.table_sigma_um)
 
@@ -128,7 +129,7 @@ class Recalibration:
 
     def abandon(self) -> None:
         """Leaving without saving: the station goes back to the noise figures of its saved budget."""
-        if self.saved_path is None:
+        if self.saved_any is None:
             self.station.settings.use_noise(*self._noise_before)
 
     def collect(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> None:
@@ -232,7 +233,8 @@ class Recalibration:
         if self.budget is not None:
             st.profiles.save_budget(self.budget.as_dict())
             st.use_budget(self.budget)
-        self.saved_path = st.profiles.save(final, note="; ".join(self.solution.decisions), verification=v.as_dict())
+        self.saved_path = self.saved_any = st.profiles.save(final, note="; ".join(self.solution.decisions),
+                                                            verification=v.as_dict())
         st.profile = final.map
         st.drift.reset()
         chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in v.results]

@@ -73,13 +73,16 @@ class CalibrationWizard(QtWidgets.QWizard):
             page.job.join(2.0)
         self.focus_page.leave()
         self.session.abandon()
-        if self.session.saved_path is None:
+        saved = self.session.saved_any
+        if saved is None:
             self.host.report("Calibration wizard cancelled: the table was stopped and the previous calibration "
                              "profile is still the active one.")
         else:
-            # Finish saved the profile, then the report could not be written: the profile stands
-            self.host.calibration.recalibrated(self.session)
-            self.host.report("The calibration report was not written; the new profile is saved and active.")
+            # Finish saved the profile, then the report could not be written (and a step may have
+            # been redone since): the saved profile stands
+            self.host.report(f"Calibration wizard closed: the profile {saved.name} that Finish saved is the "
+                             "active one; the calibration report was not written.")
+            self.host.update_station_status()
         super().reject()
 
     def _finished(self) -> None:
