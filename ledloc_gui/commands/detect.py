@@ -94,8 +94,25 @@ def _f(v):
     return None if v is None or not np.isfinite(v) else round(float(v), 4)
 
 
+def _measure(path: str, args):
+    """The image at path, its detection and the median seconds per detection; UserError when the
+    file cannot be read or measured."""
+    from ..core.detection import ImageError, detect
+
+    img = load_image(path)
+    times = []
+    try:
+        for _ in range(max(args.repeat, 1)):
+            t0 = time.perf_counter()
+            res = detect(img, args.chip_size_px)
+            times.append(time.perf_counter() - t0)
+    except (ImageError, ValueError) as exc:
+        raise UserError(f"{path}: {exc}") from None
+    return img, res, float(np.median(times))
+
+
 def run(args) -> int:
-    from ..core.detection import ImageError, detect, repeatability
+    from ..core.detection import repeatability
 
     out, results, failed = [], [], 0
     # several images: one that cannot be read is told and the others are measured all the same;
@@ -103,15 +120,7 @@ def run(args) -> int:
     each_alone = len(args.images) > 1 and not args.repeatability
     for path in args.images:
         try:
-            img = load_image(path)
-            times = []
-            try:
-                for _ in range(max(args.repeat, 1)):
-                    t0 = time.perf_counter()
-                    res = detect(img, args.chip_size_px)
-                    times.append(time.perf_counter() - t0)
-            except (ImageError, ValueError) as exc:
-                raise UserError(f"{path}: {exc}") from None
+            img, res, seconds = _measure(path, args)
         except UserError as exc:
             if not each_alone:
                 raise
@@ -119,7 +128,7 @@ def run(args) -> int:
             failed += 1
             continue
         results.append(res)
-        out.append(_result_dict(path, img, res, float(np.median(times))))
+        out.append(_result_dict(path, img, res, seconds))
         for w in res.warnings:
             print(f"ledloc detect: warning: {path}: {w}", file=sys.stderr)
     rep = None

@@ -53,11 +53,10 @@ def raster_positions(centre: np.ndarray, step: np.ndarray, n: int) -> list[np.nd
 
 
 def _fits(st, positions) -> bool:
+    """Whether every position is inside the table's travel (its bounding box's two corners are)."""
+    p = np.asarray(positions)
     try:
-        for q in (positions[0], positions[-1]) if len(positions) > 1 else positions:
-            st.table.check_travel(*q)
-        xs, ys = zip(*positions)
-        for q in ((min(xs), min(ys)), (max(xs), max(ys))):
+        for q in (p.min(0), p.max(0)):
             st.table.check_travel(*q)
     except Exception:
         return False

@@ -94,12 +94,14 @@ def _open(args):
     if args.wafer_swap and not sim:
         raise UserError("--wafer-swap is for the simulated station only")
     try:
-        cam_opts = parse_options(args.camera_options)
-        if args.camera and cam_opts and _declared_options(args.camera):
+        pairs = [p for p in args.camera_options.split(",") if p.strip()]
+        if args.camera and pairs and _declared_options(args.camera):
             # typed and checked by the plugin's own list of options, before anything is opened
             from ..hardware.cameras import parse_options as camera_options
 
-            cam_opts = camera_options(args.camera, [p for p in args.camera_options.split(",") if p.strip()])
+            cam_opts = camera_options(args.camera, pairs)
+        else:
+            cam_opts = parse_options(args.camera_options)
     except ValueError as exc:
         raise UserError(f"--camera-options: {exc}") from None
     clock = VirtualClock() if sim else RealClock()

@@ -137,7 +137,8 @@ class ProfileStore:
         if verification is not None:
             d["verification"] = verification
         write_json_atomic(path, d)
-        _set_aside_if_damaged(self.active_path, "active")
+        if self.active_problem():                   # damaged as load_active sees it: kept aside
+            _set_aside(self.active_path)
         write_json_atomic(self.active_path, {"active": path.name, "saved": time.time()})
         return path
 
@@ -152,11 +153,19 @@ class ProfileStore:
     def load_active(self) -> CalibrationMap | None:
         """The active profile; None when there is none yet. Raises ValueError when active.json is
         there but damaged, or names a profile that is gone: the caller says so."""
+        damaged = self.active_problem()
+        if damaged:
+            raise ValueError(damaged)
         p = self.active_file()
-        if p is None and self.active_path.exists():
-            raise ValueError(f"{self.active_path} is damaged or names a profile that is not there; it and "
-                             f"the profiles beside it are left as they are")
         return load_profile(p) if p else None
+
+    def active_problem(self) -> str | None:
+        """What is wrong with an active.json that is there but names no profile (None: no file,
+        or a good one)."""
+        if self.active_path.exists() and self.active_file() is None:
+            return (f"{self.active_path} is damaged or names a profile that is not there; it and the profiles "
+                    "beside it are left as they are")
+        return None
 
     @property
     def budget_path(self) -> Path:
@@ -220,20 +229,6 @@ class ProfileStore:
     def history(self) -> list[Path]:
         return sorted(p for p in self.dir.glob("*.json")
                       if p.name not in ("active.json", "budget.json")) if self.dir.exists() else []
-
-
-def _set_aside_if_damaged(path: Path, key: str) -> None:
-    """Before a file is written anew: one that is there but unreadable (no key in it) is renamed
-    aside rather than overwritten, for someone to look at."""
-    try:
-        doc = json.loads(path.read_text())
-        ok = isinstance(doc, dict) and key in doc
-    except FileNotFoundError:
-        return
-    except (OSError, ValueError, TypeError):
-        ok = False
-    if not ok:
-        _set_aside(path)
 
 
 def _set_aside(path: Path) -> None:

@@ -7,6 +7,7 @@ from PySide6 import QtCore, QtWidgets
 from .. import __version__
 from ..core.settings import Settings
 from ..hardware.acquisition import FrameGrabber
+from ..core.station.calibration_flow import verified_text
 from ..core.station.live import LiveDetector, OverlayPlacement
 from ..hardware.devices import Devices, open_devices
 from ..hardware.sim.camera import SimCamera
@@ -333,9 +334,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
                 fit = _json.loads(f.read_text()).get("verification", {}) if f is not None else {}
             except (OSError, ValueError):
                 pass
-            axis = fit.get("max_axis_error_um")
-            resid = f", verified within ±{axis:.2f} µm" if axis is not None else (
-                f", verified max {fit['max_error_um']:.2f} µm" if fit.get("max_error_um") is not None else "")
+            resid = verified_text(fit)
+            resid = f", {resid}" if resid else ""
             self.calibration_label.setText(f"calibrated: {st.profile.name}{age}{resid}")
             self.calibration_label.setStyleSheet("")
         else:

@@ -64,6 +64,17 @@ class Verification(ErrorSummary):
                 "errors": self.errors_um.tolist(), "uv_px": self.uv_px.tolist(), "n": len(self.errors_um)}
 
 
+def verified_text(verification: dict | None) -> str:
+    """How a saved profile's verification came out, in a few words ('' when it has none): per
+    axis, as the budget is judged; the length for profiles saved before that was recorded."""
+    v = verification or {}
+    if v.get("max_axis_error_um") is not None:
+        return f"verified within ±{v['max_axis_error_um']:.2f} µm"
+    if v.get("max_error_um") is not None:
+        return f"verified max {v['max_error_um']:.2f} µm"
+    return ""
+
+
 @dataclass
 class FlowResult:
     step1: CalibrationResult

@@ -8,6 +8,7 @@ from PySide6 import QtCore, QtWidgets
 
 from ...core.recipe_store import RecipeExists, RecipeStore
 from ...core.recipes import SHIPPED, ProfileStore
+from ...core.station.calibration_flow import verified_text
 from ...core.station.focus import focus_reading
 from ..camera_panel import CameraPanel
 from ..live_view import LiveView
@@ -90,11 +91,7 @@ class RecipePage(QtWidgets.QWizardPage):
             for p in reversed(hist[-6:]):
                 try:
                     d = json.loads(p.read_text())
-                    v = d.get("verification") or {}
-                    fig = v.get("max_axis_error_um")
-                    what = f"{d.get('model', '?')}, verified within ±{fig:.2f} µm" if fig is not None else (
-                        f"{d.get('model', '?')}, verified max {v['max_error_um']:.2f} µm"
-                        if v.get("max_error_um") is not None else d.get("model", "?"))
+                    what = ", ".join(x for x in (d.get("model", "?"), verified_text(d.get("verification"))) if x)
                 except (OSError, ValueError):
                     what = "cannot be read"
                 mark = " ← active" if active is not None and p.name == active.name else ""
