@@ -780,3 +780,57 @@ def test_a_stop_while_homing_is_still_being_checked_drops_the_homing(station, mo
     finally:
         s.close()
         protocol_simgrbl.release(url)
+
+
+# ---- status queries ----------------------------------------------------------------------------------
+
+@pytest.fixture
+def real_time():
+    """A station, its simulated controller and a connected driver in real time: rates, and a
+    report's age, are real time (under a virtual clock the driver shares no reports)."""
+    from ledloc_gui.hardware.sim.clock import RealClock
+    from ledloc_gui.hardware.sim.station import SimStation
+
+    station = SimStation("ideal", seed=0, clock=RealClock())
+    board = protocol_simgrbl.board_for(station)
+    url = protocol_simgrbl.url_for(station)
+    s = GrblStage(url, **FAST)
+    s.connect()
+    yield station, board, s
+    s.close()
+    protocol_simgrbl.release(url)
+
+
+def test_readout_poller_and_move_share_one_status_stream(real_time):
+    """The GUI's readout, the driver's own poller and a move's wait each want reports; together
+    they send GRBL one '?' at a time near 10 Hz (DESIGN: 5-10 Hz), and the readout still learns
+    the position while the table moves, stamped with the moment the report describes."""
+    from ledloc_gui.hardware.stage_worker import StageController
+
+    station, board, s = real_time
+    seen = []
+    c = StageController(s, on_status=lambda st: seen.append((time.monotonic(), st)))
+    c.start()
+    try:
+        t0 = time.monotonic()
+        s.move_to(190_000, 150_000, speed_um_s=20_000)         # 40 mm at 20 mm/s: about 2 s
+        time.sleep(0.5)
+        t1 = time.monotonic()
+    finally:
+        c.shutdown()
+    n = sum(t0 <= q <= t1 for q in list(board.queries))
+    assert n / (t1 - t0) <= 12, f"{n} queries in {t1 - t0:.2f} s"      # each reader alone: 25-30 Hz
+    moving = [(t, st) for t, st in seen if t0 <= t <= t1 and st.state is StageState.MOVING]
+    assert len(moving) >= 3                                    # the readout saw the move
+    for t, st in moving:
+        assert st.at is not None and st.at <= t                # when the report was read, not later
+    assert tuple(encoder(station)) == pytest.approx((190_000, 150_000), abs=1.0)
+
+
+def test_a_report_from_before_a_command_is_not_reused(real_time):
+    """A reader content with a recent report never gets one from before a move was sent: the
+    readout says Moving right after the move's ack, not the Idle of a moment ago."""
+    station, board, s = real_time
+    assert s.status().state is StageState.IDLE
+    s.move_to(200_000, 150_000, wait=False)
+    assert s.status().state is StageState.MOVING

@@ -5,7 +5,7 @@ from __future__ import annotations
 import abc
 import enum
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 def move_time(length_um: float, vmax_um_s: float, accel_um_s2: float) -> float:
@@ -34,6 +34,9 @@ class StageStatus:
     y_um: float
     feed_um_s: float = 0.0
     message: str = ""
+    # the moment (time.monotonic) the position was read, when the stage knows it: a report
+    # shared by several readers is older than the call that returned it
+    at: float | None = field(default=None, compare=False)
 
 
 @dataclass(frozen=True)

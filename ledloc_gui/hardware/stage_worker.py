@@ -145,8 +145,10 @@ class StageController:
             try:
                 t0 = time.monotonic()
                 st = self.stage.status()
-                # the reply describes some moment of the round trip: its middle
-                self.track.add(0.5 * (t0 + time.monotonic()), st.x_um, st.y_um, st.state in _MOVING)
+                # the reply describes some moment of the round trip, its middle, unless the
+                # stage knows when it read the position (a report shared with other readers)
+                at = st.at if st.at is not None else 0.5 * (t0 + time.monotonic())
+                self.track.add(at, st.x_um, st.y_um, st.state in _MOVING)
                 self.last_status = st
                 self.on_status(st)
             except Exception as exc:  # keep polling: a transient fault must not end the readout

@@ -15,6 +15,7 @@ import errno
 import math
 import os
 import threading
+import time
 
 import serial
 
@@ -172,11 +173,16 @@ class GrblStage(JoggingMixin, Stage):
             self.link = None
 
     def _poll_loop(self) -> None:
-        """Keep the status fresh at poll_hz (real time), one '?' outstanding at most."""
-        while not self._stop_poll.wait(1.0 / self.poll_hz):
+        """Keep the status fresh at poll_hz (real time), one '?' outstanding at most, and none
+        while someone else (the GUI's readout, a move's wait) asked within the period."""
+        period = 1.0 / self.poll_hz
+        while not self._stop_poll.wait(period):
             link = self.link
             if link is None or link.dead is not None:
                 return
+            asked = link.asked_at
+            if asked is not None and time.monotonic() - asked < 0.9 * period:
+                continue
             if not self._homing and not link.critical:
                 try:
                     link.poke_status()
@@ -229,10 +235,11 @@ class GrblStage(JoggingMixin, Stage):
         return 25.4 if self.settings.get(13) == 1 else 1.0
 
     # ---- status ---------------------------------------------------------------------------------
-    def _fresh(self) -> Status:
+    def _fresh(self, max_age_s: float = 0.0) -> Status:
+        """A status report, of a '?' sent now (or within max_age_s, and after the last command)."""
         link = self._live()
         for _ in range(3):
-            st = link.request_status()
+            st = link.request_status(max_age_s=max_age_s)
             if st is not None:
                 return st
             if link.critical:
@@ -272,7 +279,7 @@ class GrblStage(JoggingMixin, Stage):
             msg = "manual tool change (M6): finish it on the controller, then Resume"
         if state is not StageState.ALARM and not msg:
             msg = self.position_warning
-        return StageStatus(state, x, y, feed, msg)
+        return StageStatus(state, x, y, feed, msg, at=st.at)
 
     def status(self) -> StageStatus:
         link = self.link
@@ -284,7 +291,14 @@ class GrblStage(JoggingMixin, Stage):
             return StageStatus(StageState.HOMING, *self._xy(link.status))
         if link.critical and link.status is not None:
             return StageStatus(StageState.ALARM, *self._xy(link.status), 0.0, self._alarm_message())
-        return self._to_status(self._fresh())
+        # a report asked for within the readout's period will do: the GUI's readout, the
+        # driver's poller and a move's wait then share one stream of '?' near 10 Hz
+        return self._to_status(self._fresh(max_age_s=self._shared_age_s(self.poll_interval_s)))
+
+    def _shared_age_s(self, age_s: float) -> float:
+        """How old (real time) a report may be for a reader content with a recent one: none
+        under a simulated clock that jumps (a report's real age says nothing of its time)."""
+        return 0.0 if self.clock.instant else age_s
 
     # ---- guards ---------------------------------------------------------------------------------
     def _ready(self, allow_alarm: bool = False) -> Status | None:
@@ -354,7 +368,9 @@ class GrblStage(JoggingMixin, Stage):
             raise StageError(what, hint=hint)
         elif st.state == "Run":
             self.wait_idle()
-        x0, y0 = self._xy(self._fresh())
+        # where the move starts sizes its time limit only: the report of the check will do, if
+        # nothing came between
+        x0, y0 = self._xy(st if st.state == "Idle" else self._fresh())
         tr = self._travel
         mx, my = mm((x_um - tr.x_max) / 1000.0), mm((y_um - tr.y_max) / 1000.0)
         # G21 every time: a G20 left in the parser by another client must not turn mm into inches
@@ -392,6 +408,7 @@ class GrblStage(JoggingMixin, Stage):
         idle_since = None
         moved_at, last_xy = clock.now(), None
         missed = 0
+        seq = link.status_seq      # each turn reads a report newer than the last, whoever asked for it
         while True:
             if link.alarm_seq != seen[1] or link.critical:
                 self._target = None
@@ -399,8 +416,9 @@ class GrblStage(JoggingMixin, Stage):
             if link.banner_seq != seen[0]:
                 self._target = None
                 raise StageError("The controller was reset during the move.", hint="Check the position.")
-            st = link.request_status()
+            st = link.request_status(newer_than=seq)
             if st is not None:
+                seq = link.status_seq
                 missed = 0
                 x, y = self._xy(st)
                 if st.state in _PAUSED or last_xy is None or math.hypot(x - last_xy[0], y - last_xy[1]) > 1.0:

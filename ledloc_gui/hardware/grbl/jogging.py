@@ -85,7 +85,7 @@ class JoggingMixin:
             try:
                 while not stop.is_set():
                     if self._jog_end is not None:
-                        x, y = self._xy(self._fresh())
+                        x, y = self._xy(self._fresh(max_age_s=self._shared_age_s(dt)))   # shared with the readout
                         if math.hypot(self._jog_end[0] - x, self._jog_end[1] - y) > 3 * step:
                             self.clock.sleep(dt)
                             continue

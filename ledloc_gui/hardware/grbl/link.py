@@ -1,6 +1,8 @@
 """The serial link to a GRBL controller: one reader thread sorts every line, commands are
 sent one at a time and wait for their own ``ok``/``error:N``, and one ``?`` is outstanding
-at most. No Qt; usable from a plain script."""
+at most. Reports are shared: a caller content with a recent one gets it without a query of
+its own, so the GUI's readout, the driver's poller and a move's wait together keep GRBL's
+query rate near 10 Hz. No Qt; usable from a plain script."""
 
 from __future__ import annotations
 
@@ -8,6 +10,7 @@ import collections
 import logging
 import threading
 import time
+from dataclasses import replace
 from typing import Callable
 
 from ..errors import DeviceDisconnected, DeviceTimeout, StageError
@@ -53,6 +56,9 @@ class GrblLink:
         self.bad_lines = 0
         self.messages: collections.deque[str] = collections.deque(maxlen=20)
         self._q_sent_at: float | None = None  # real time of the outstanding '?'
+        self.asked_at: float | None = None    # real time the newest '?' went out
+        self.status_asked_at: float | None = None  # ... the '?' that self.status answers (None: reuse it never)
+        self._changed_at = -float("inf")      # real time of the last bytes other than '?' (a command, a stop)
 
     # ---- lifetime ----------------------------------------------------------------------
     def start(self) -> None:
@@ -118,12 +124,15 @@ class GrblLink:
                 else:
                     self.stray_acks += 1
             elif isinstance(r, Status):
-                self.status = r
+                now = time.monotonic()
+                self.status = replace(r, at=now if self._q_sent_at is None else 0.5 * (self._q_sent_at + now))
                 self.status_seq += 1
                 if r.wco is not None:
                     self.wco = r.wco
+                self.status_asked_at = self._q_sent_at     # None for a report nobody asked for
                 self._q_sent_at = None
             elif isinstance(r, Alarm):
+                self.status_asked_at = None                # the state it showed is over
                 self.alarm_seq += 1
                 self.alarm_code = r.code
                 self.critical = self.critical or r.code in CRITICAL_ALARMS
@@ -134,6 +143,7 @@ class GrblLink:
                 self.critical = False
                 self.wco = None
                 self._q_sent_at = None
+                self.status_asked_at = None
                 self._fail_pending(StageError(f"The controller was reset while running {p.line!r}." if p else ""))
             elif isinstance(r, (Feedback, Setting)):
                 if isinstance(r, Feedback) and r.kind == "MSG":
@@ -153,6 +163,11 @@ class GrblLink:
         try:
             with self._wlock:
                 self.ser.write(data)
+                if data != STATUS_QUERY:
+                    # anything else may change the state: no report of a '?' sent before it
+                    # is written (it may come first on the wire) is reused
+                    with self._cv:
+                        self._changed_at = time.monotonic()
         except Exception as exc:
             self._die(f"Writing to {self.name} failed: {exc}")
             raise self.dead from exc
@@ -218,20 +233,40 @@ class GrblLink:
             now = time.monotonic()
             send = self._q_sent_at is None or now - self._q_sent_at > self.reply_timeout_s
             if send:
-                self._q_sent_at = now
+                self._q_sent_at = self.asked_at = now
         if send:
             self.write(STATUS_QUERY)
         return seq
 
-    def request_status(self, timeout_s: float | None = None) -> Status | None:
-        """A status report newer than now, or None if an alarm or reset came first (or none came)."""
+    def request_status(self, timeout_s: float | None = None, max_age_s: float = 0.0,
+                       newer_than: int | None = None) -> Status | None:
+        """A status report, or None if an alarm or reset came first (or none came).
+
+        Fresh by default: the report of a '?' sent after this call. Either relaxes that, for
+        reports whose '?' went out after the last command or real-time byte (a move sent since
+        makes every earlier report stale): max_age_s, the newest report will do if its '?' went
+        out at most this long ago; newer_than, a status_seq: any report after it will do,
+        whoever asked for it (a wait that polls)."""
         timeout_s = self.reply_timeout_s if timeout_s is None else timeout_s
         alarms, banners = self.alarm_seq, self.banner_seq
+        shared = max_age_s > 0 or newer_than is not None
         with self._cv:
-            older = self.status_seq if self._q_sent_at is not None else None
-        if older is not None:  # a '?' sent before this call is out: its report may predate us
-            self.wait_for(lambda: self.status_seq > older or self._q_sent_at is None
+            since = self._changed_at if max_age_s <= 0 else max(time.monotonic() - max_age_s, self._changed_at)
+
+            def usable() -> bool:     # under the lock
+                return (shared and self.status_asked_at is not None and self.status_asked_at >= since
+                        and (newer_than is None or self.status_seq > newer_than))
+
+            if usable():
+                return self.status
+            seq = self.status_seq
+            out = self._q_sent_at
+        if out is not None:  # a '?' is out: its report may do; if not, it must be answered first
+            self.wait_for(lambda: self.status_seq > seq or self._q_sent_at is None
                           or self.alarm_seq != alarms or self.banner_seq != banners, timeout_s)
+            with self._cv:
+                if usable():
+                    return self.status
         seq = self.poke_status()
         self.wait_for(lambda: self.status_seq > seq or self.alarm_seq != alarms or self.banner_seq != banners,
                       timeout_s)

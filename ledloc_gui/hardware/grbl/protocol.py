@@ -108,6 +108,8 @@ class Status(Reply):
     spindle: float | None = None
     wco: tuple[float, ...] | None = None
     fields: dict[str, str] = field(default_factory=dict, compare=False)
+    # set by the link: the moment (time.monotonic) the report describes, its round trip's middle
+    at: float | None = field(default=None, compare=False)
 
     def machine_position(self, wco: tuple[float, ...] | None) -> tuple[float, ...] | None:
         """MPos, from WPos + WCO when the report carries work positions."""

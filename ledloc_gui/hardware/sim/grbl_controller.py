@@ -70,6 +70,7 @@ class SimGrblController(CommandsMixin):
         self._disconnect_at: float | None = None
         self.link_epoch = 0
         self.received: collections.deque[str] = collections.deque(maxlen=200)  # lines, for tests
+        self.queries: collections.deque[float] = collections.deque(maxlen=1000)  # real times of '?', for tests
         self._reset_modal()
         self._planned = self.table.target
 
@@ -125,6 +126,7 @@ class SimGrblController(CommandsMixin):
     # ---- bytes ----------------------------------------------------------------------------
     def _byte(self, b: int) -> None:
         if b == 0x3F:
+            self.queries.append(time.monotonic())
             self._advance(self.clock.now())
             self._report()
         elif b == 0x21:
