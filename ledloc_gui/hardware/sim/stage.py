@@ -10,6 +10,7 @@ import numpy as np
 
 from ..errors import DeviceTimeout, StageAlarm
 from ..stage import Stage, StageState, StageStatus, Travel
+from .clock import RealClock
 from .station import SimStation, shared_station
 from .table import WAIT_SLICE_S
 
@@ -46,7 +47,8 @@ class SimStage(Stage):
 
     def status(self) -> StageStatus:
         tb = self.table
-        x, y = tb.encoder()
+        t = tb.clock.now()
+        x, y = tb.encoder(t)
         if not self._connected:
             state = StageState.DISCONNECTED
         elif tb.alarm:
@@ -58,7 +60,10 @@ class SimStage(Stage):
         else:
             self._jogging = False
             state = StageState.IDLE
-        return StageStatus(state, float(x), float(y), float(tb.speed()), tb.alarm or "")
+        # on wall time the moment of the reading is known exactly (a thread held up between the
+        # reading and its reply would otherwise misplace it); a virtual clock's is no host time
+        at = t if isinstance(tb.clock, RealClock) else None
+        return StageStatus(state, float(x), float(y), float(tb.speed(t)), tb.alarm or "", at=at)
 
     def _check_alarm(self):
         if self.table.alarm:
