@@ -55,6 +55,23 @@ def test_a_recorded_image_opens_in_place_of_the_camera(window, qtbot, tmp_path):
     assert all(np.isnan(r[3]) and np.isnan(r[4]) for r in window.inspection.model.rows)
 
 
+def test_an_image_of_chips_of_another_size_says_so_once(window, qtbot, tmp_path):
+    """Frames of another lens (chips 0.6 times the recipe's): the overlay is empty, and the
+    messages say why, once, not on every frame; a right image takes the warning away."""
+    img, _ = window.devices.station.frame("accurate")
+    small = cv2.resize(img, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+    cv2.imwrite(str(tmp_path / "small.png"), small)
+    cv2.imwrite(str(tmp_path / "right.png"), img)
+    assert window.open_image(str(tmp_path / "small.png"))
+    qtbot.waitUntil(lambda: "Live detection: no chip of" in window.log.toPlainText(), timeout=15000)
+    qtbot.wait(1000)                                   # several detections of the same frame
+    assert window.log.toPlainText().count("Live detection:") == 1
+    assert "check the chip size" in window.detect_label.toolTip()
+    assert window.open_image(str(tmp_path / "right.png"))
+    qtbot.waitUntil(lambda: window.overlay.result is not None and len(window.overlay.result) > 100, timeout=15000)
+    assert window.detect_label.toolTip() == ""
+
+
 def test_closing_in_the_middle_of_a_run_stops_the_table_and_joins_every_thread(qtbot):
     win = MainWindow(open_devices(preset="default", seed=2), Settings.load())
     qtbot.addWidget(win)

@@ -45,9 +45,22 @@ class ChipViewMixin:
                 register.ids_for(table, reading_order(r.result), whole)
             self.overlay.show(r.result, carry, ids, table)
             self.detect_label.setText(f"detection {1000 * r.seconds:.1f} ms, {len(r.result)} chips")
+            self._tell_detection_warning(r.result.warnings[0] if r.result.warnings else "")
             self._refresh_inspection()
         # the overlay's frame and the one shown may have been taken at different table positions
         self.overlay.set_offset(*self._shift(self._det_at, self._shown_at))
+
+    def _tell_detection_warning(self, warn: str) -> None:
+        """What the detector says is wrong (chips of another size than the recipe's: a frame of
+        another lens, a recording of other chips): told once in the messages, not every frame,
+        and kept on the detection label while it lasts."""
+        if warn != getattr(self, "_det_warning", ""):
+            self._det_warning = warn
+            if warn:
+                self.report(f"Live detection: {warn}. The recipe's chip size is chosen in "
+                            "Calibration → Calibration wizard.")
+        self.detect_label.setToolTip(warn)
+        self.detect_label.setStyleSheet("color: #ef6c00;" if warn else "")
 
     def _shift(self, t_from, t_to) -> tuple[float, float]:
         """Where the chips of the frame of time t_from lie in the frame of t_to (px; 0 if unknown)."""
