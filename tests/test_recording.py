@@ -1,6 +1,7 @@
 """Recording from a camera into a folder the image-folder camera replays, table positions included."""
 
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -8,8 +9,8 @@ import pytest
 from ledloc_gui.hardware.acquisition import FrameGrabber
 from ledloc_gui.hardware.camera import Frame
 from ledloc_gui.hardware.cameras.folder_camera import FolderCamera
-from ledloc_gui.hardware.cameras.recording import (INDEX_NAME, INFO_NAME, Recorder, RecordingError, read_index,
-                                                   record_sequence, save_frame)
+from ledloc_gui.hardware.cameras.recording import (INDEX_NAME, INFO_NAME, LiveRecording, Recorder, RecordingError,
+                                                   TrackPosition, read_index, record_sequence, save_frame)
 from ledloc_gui.hardware.sim.camera import SimCamera
 from ledloc_gui.hardware.sim.stage import SimStage
 
@@ -127,3 +128,86 @@ def test_detection_on_a_replayed_recording_matches_the_live_frame(station, tmp_p
         again = replay.grab()
     chips = detect(live.image).chips()
     assert len(chips) > 10 and detect(again.image).chips() == chips
+
+
+# ---- a live recording, beside the view -------------------------------------------------------------
+
+@pytest.fixture
+def live(tmp_path):
+    """A real-time simulated station with its camera grabbed as the live view grabs it and the
+    stage read out as the GUI reads it (frames and readouts on the host clock)."""
+    from ledloc_gui.hardware.sim.clock import RealClock
+    from ledloc_gui.hardware.sim.station import SimStation
+    from ledloc_gui.hardware.stage_worker import StageController
+
+    st = SimStation("default", seed=0, clock=RealClock())
+    cam, stage = SimCamera(station=st), SimStage(station=st)
+    stage.connect()
+    grabber = FrameGrabber(cam, paced=True)
+    grabber.start()
+    ctl = StageController(stage)
+    ctl.start()
+    yield grabber, ctl
+    ctl.shutdown()
+    grabber.stop()
+    cam.close()
+
+
+def rows(folder):
+    import csv
+    return list(csv.DictReader((folder / INDEX_NAME).open()))
+
+
+def test_a_live_recording_places_each_frame_where_the_table_was(live, tmp_path):
+    """Frames taken while the table moves get the position at their own moment (between two
+    readouts), and their order and count are kept; stop() ends it with every row written."""
+    grabber, ctl = live
+    truth = {}
+    latest = grabber.latest
+
+    def spy():                                   # the simulator's encoder at each frame, by index
+        f = latest()
+        if f is not None:
+            truth[f.index] = f.meta["truth"]["table"]["encoder_um"]
+        return f
+    grabber.latest = spy
+    rec = LiveRecording(grabber, tmp_path / "rec", position=TrackPosition(ctl.track)).start()
+    ctl.move_to(160_000, 150_000, speed_um_s=10_000)          # 10 mm at 10 mm/s
+    deadline = time.monotonic() + 10
+    while ctl.stage.position()[0] < 159_999 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert rec.stop() and rec.error is None
+    got = rows(tmp_path / "rec")
+    assert len(got) == rec.frames == len(list((tmp_path / "rec").glob("frame_*.png"))) >= 10
+    assert [r["file"] for r in got] == sorted(r["file"] for r in got)
+    err = [np.hypot(float(r["table_x_um"]) - truth[int(r["index"])][0], float(r["table_y_um"]) - truth[int(r["index"])][1])
+           for r in got]
+    moving = [e for r, e in zip(got, err) if 150_500 < float(r["table_x_um"]) < 159_500]
+    assert len(moving) >= 5
+    print(f"max error {max(err):.1f} um over {len(err)} frames ({len(moving)} moving at 10 mm/s)")
+    assert max(err) < 100.0                      # 10 ms at 10 mm/s; carried on from a readout: up to 1000
+
+
+def test_a_live_recording_stops_at_its_count_and_keeps_an_interval(live, tmp_path):
+    grabber, ctl = live
+    rec = LiveRecording(grabber, tmp_path / "rec", count=3, interval_s=0.2).start()
+    rec._thread.join(10)
+    assert not rec.running and rec.frames == 3 and rec.error is None
+    t = [float(r["timestamp_s"]) for r in rows(tmp_path / "rec")]
+    assert len(t) == 3 and min(np.diff(t)) >= 0.2 - 1e-6
+
+
+def test_a_live_recording_refuses_a_used_folder_and_tells_a_disk_fault(live, tmp_path, monkeypatch):
+    grabber, ctl = live
+    save_frame(frame(np.zeros((8, 8), np.uint8)), tmp_path / "used")
+    with pytest.raises(RecordingError, match="already holds a recording of 1 frames"):
+        LiveRecording(grabber, tmp_path / "used")
+    rec = LiveRecording(grabber, tmp_path / "full")
+
+    def no_space(path, data):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr("ledloc_gui.hardware.cameras.recording.write_atomic", no_space)
+    rec.start()
+    rec._thread.join(10)
+    assert not rec.running and rec.frames == 0
+    assert "No space left on device" in rec.error

@@ -44,6 +44,8 @@ def test_position_prints_the_error_map(capsys):
     (["--camera", "folder", "position"], "needs both --camera NAME and --port URL"),
     (["--port", "", "position"], "--port is empty"),
     (["--sim", "--port", "/dev/ttyLEDLOC-NONE", "position"], "contradict"),
+    (["record", "--frames", "3"], "record needs --out DIR"),
+    (["budget", "--every", "2"], "--out and --every are for record"),
     (["--camera", "folder", "--camera-options", "bogus=1", "--port", "/dev/ttyLEDLOC-NONE", "position"],
      "the folder camera has no option 'bogus'"),
     (["--camera", "folder", "--camera-options", "rate=fast", "--port", "/dev/ttyLEDLOC-NONE", "position"],
@@ -416,3 +418,18 @@ def test_repeatability_gives_one_chips_centre_frame_by_frame(capsys):
     # the chip nearest the localization point (the image centre), spread as the frame's chips are
     assert np.hypot(t["mean_px"][0] - 639.5, t["mean_px"][1] - 511.5) < 100
     assert 0 < np.ptp(t["x_px"]) <= rep["range_max_px"] + 1e-9
+
+
+def test_record_writes_frames_the_folder_camera_replays_with_their_table_positions(capsys, tmp_path):
+    from ledloc_gui.hardware.cameras.folder_camera import FolderCamera
+
+    rc, out, _ = run_json(capsys, "--seed", "3", "record", "--frames", "3", "--out", str(tmp_path / "rec"))
+    assert rc == 0 and out["frames"] == 3 and out["files"] == [f"frame_00000{i}.png" for i in range(3)]
+    with FolderCamera(path=str(tmp_path / "rec"), rate=0, loop=False) as cam:
+        f = cam.grab()
+    assert f.meta["table_um"] == pytest.approx((150_000.0, 150_000.0), abs=0.01)
+    assert f.image.shape == (1024, 1280)
+    # the same folder again: refused before anything is set up, the recording kept
+    assert main(["station", "record", "--frames", "2", "--out", str(tmp_path / "rec")]) == 2
+    assert "already holds a recording of 3 frames" in capsys.readouterr().err
+    assert len(list((tmp_path / "rec").glob("frame_*.png"))) == 3

@@ -93,6 +93,17 @@ def positive_float(text: str) -> float:
     return v
 
 
+def non_negative_float(text: str) -> float:
+    """A time or interval: a finite number, 0 or more."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (math.isfinite(v) and v >= 0):
+        raise argparse.ArgumentTypeError(f"{text} must be 0 or a positive number")
+    return v
+
+
 def check_port(port: str | None) -> None:
     """A controller's serial port, when given, is not blank: an unset $PORT in a script must not
     leave the simulator answering for the table."""

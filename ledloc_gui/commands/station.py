@@ -10,9 +10,9 @@ from typing import Any
 import numpy as np
 
 from . import UserError
-from ._io import baud_rate, check_port, output_path, positive_float, positive_int, seed_int
+from ._io import baud_rate, check_port, non_negative_float, output_path, positive_float, positive_int, seed_int
 
-ACTIONS = ("calibrate", "position", "repeatability", "budget")
+ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
 
 
 def register(sub) -> None:
@@ -22,13 +22,15 @@ def register(sub) -> None:
     from ..core.station.analysis import STILL_FRAMES
 
     p = sub.add_parser(
-        "station", help="run the station: calibrate | position | repeatability | budget",
+        "station", help="run the station: calibrate | position | repeatability | budget | record",
         description="Run the station's jobs on the simulated station (the default) or on hardware. "
                     "calibrate: the two-step flow (solve alpha, verify against the systematic error, "
                     "solve the tilts only if needed, verify again) and save the profile for the recipe. "
                     "position: S-order positioning of k x k chips from one image, printing the error map. "
                     "repeatability: N still frames. budget: image and table repeatability and the "
-                    "systematic error they give. Every run is recorded in the results store. "
+                    "systematic error they give. record: N frames into a new folder (--out), with "
+                    "the table position of each, for the image-folder camera to replay. "
+                    "Every run is recorded in the results store. "
                     "Each call is a fresh process: on the simulated station the same seed gives the "
                     "same station, and profiles saved by calibrate are used by later calls.")
     p.add_argument("action", choices=ACTIONS)
@@ -55,7 +57,7 @@ def register(sub) -> None:
     p.add_argument("--model", default="auto", choices=[m for m in MODEL_NAMES if m not in ("common", "paper")],
                    help="calibrate: the full model for step 2, used only if step 1 misses the budget")
     p.add_argument("--frames", type=positive_int, default=STILL_FRAMES,
-                   help=f"repeatability/budget: still frames (default {STILL_FRAMES})")
+                   help=f"repeatability/budget: still frames; record: frames (default {STILL_FRAMES})")
     p.add_argument("--returns", type=positive_int, default=10, help="budget: out-and-back moves")
     p.add_argument("--tolerance-um", type=positive_float, metavar="T",
                    help="fine positioning ends when the chip is within T µm (default: the recipe's)")
@@ -63,6 +65,10 @@ def register(sub) -> None:
     p.add_argument("--pairs-out", type=output_path, metavar="FILE",
                    help="calibrate: write every correspondence the flow measured (its chips and the "
                         "verifications') as PAIRS.csv, for `ledloc calibrate FILE --model paper|common|...`")
+    p.add_argument("--out", type=output_path, metavar="DIR",
+                   help="record: the folder for the frames (new, or without a recording in it)")
+    p.add_argument("--every", type=non_negative_float, default=0.0, metavar="S",
+                   help="record: one frame every S seconds (default 0: every frame)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)
 
@@ -86,6 +92,17 @@ def _open(args):
         if args.chips < 3:
             raise UserError(f"--chips {args.chips}: calibration needs at least 3 chips (alpha, scale and "
                             "the offset from their correspondences)")
+    if args.action == "record":
+        from ..hardware.cameras.recording import read_index
+
+        if not args.out:
+            raise UserError("record needs --out DIR: the folder for the frames")
+        held = read_index(args.out)
+        if held:
+            raise UserError(f"--out {args.out}: the folder already holds a recording of {len(held)} frames; "
+                            "choose a new folder")
+    elif args.out or args.every:
+        raise UserError("--out and --every are for record")
     if args.action in ("repeatability", "budget") and args.frames < 2:
         raise UserError(f"--frames {args.frames}: a spread needs at least 2 still frames")
     if args.action == "budget" and args.returns < 2:
@@ -290,6 +307,8 @@ def _do(args, station, devices) -> dict[str, Any]:
                       f"(px from its mean):")
                 for i, (x, y) in enumerate(zip(track["x_px"], track["y_px"]), 1):
                     print(f"  {i:3d}  {x - mx:+.3f}  {y - my:+.3f}")
+    elif args.action == "record":
+        out.update(_record(args, devices))
     else:
         b, img, tab = station.measure_budget(args.frames, args.returns, _progress(args))
         n = station.settings.frames()
@@ -303,6 +322,23 @@ def _do(args, station, devices) -> dict[str, Any]:
             print(f"fine positioning averages {n} frame{'s' if n > 1 else ''} a check from now on "
                   f"(tolerance {station.settings.tolerance_um:g} µm)")
     return out
+
+
+def _record(args, devices) -> dict[str, Any]:
+    from ..hardware.cameras.recording import RecordingError, record_sequence
+
+    def progress(n, frame):
+        if not args.json and (n == 1 or n == args.frames or n % 10 == 0):
+            print(f"  frame {n} of {args.frames}", file=sys.stderr)
+    try:
+        paths = record_sequence(devices.camera, args.out, args.frames, stage=devices.stage,
+                                interval_s=args.every, progress=progress)
+    except RecordingError as exc:
+        raise UserError(str(exc)) from None
+    folder = str(paths[0].parent) if paths else args.out
+    if not args.json:
+        print(f"{len(paths)} frames recorded in {folder} (with the table position of each in frames.csv)")
+    return {"folder": folder, "frames": len(paths), "files": [p.name for p in paths]}
 
 
 def _print_error_map(run_, k: int) -> None:

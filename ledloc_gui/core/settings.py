@@ -37,6 +37,9 @@ DEFAULTS: dict[str, Any] = {
         "jog_speed_um_s": 10_000.0,
         "move_speed_um_s": 100_000.0,
         "report_folder": "",
+        "record_folder": "",        # where new recordings go (each in a folder of its own)
+        "record_interval_s": 0.0,   # 0: every frame
+        "record_frames": 0,         # 0: until stopped
         "overlay": True,            # the chip overlay (and the live detection behind it) shown
     },
 }

@@ -38,6 +38,15 @@ class CameraPanel(QtWidgets.QWidget):
         self.camera = None
         self._loading = False
 
+    def add_recording(self, action, label: QtWidgets.QLabel) -> None:
+        """The Record toggle (the window's action, also in the File menu) and its status line."""
+        button = QtWidgets.QToolButton()
+        button.setDefaultAction(action)
+        button.setToolButtonStyle(QtCore.Qt.ToolButtonStyle.ToolButtonTextOnly)
+        self.layout().addRow("Recording", button)
+        self.layout().addRow(label)
+        self.record_button = button
+
     def set_camera(self, camera) -> None:
         self.camera = camera
         self.name_label.setText(getattr(camera, "name", "camera"))

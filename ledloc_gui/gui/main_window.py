@@ -23,6 +23,7 @@ from .live_view import LiveView
 from .menus import build_menus
 from .inspection import InspectionPanel
 from .overlay import ChipOverlay
+from .recording_ui import RecordingControl
 from .screen import fit_to_screen
 from .station_actions import StationActions
 from .stage_adapter import StageAdapter
@@ -52,6 +53,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.camera_dock = self._dock("Camera", "cameraDock", self.scrolled(self.camera_panel),
                                       QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
         self.camera_panel.failed.connect(self.report)
+        self.recording = RecordingControl(self)
+        self.camera_panel.add_recording(self.recording.action, self.recording.label)
         self.log = QtWidgets.QPlainTextEdit()
         self.log.setReadOnly(True)
         self.log.setMaximumBlockCount(2000)
@@ -157,6 +160,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         if wiz is not None and wiz.isVisible():
             wiz.reject()         # it works on the devices about to close
         self.actions_.shutdown(1.0)
+        self.recording.shutdown()            # every frame written gets its row, from this camera
         if close_stage:
             self.stage.shutdown(0.5)
         if self.live_detector is not None:
@@ -262,7 +266,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.calibration_label = ElidedLabel("")
         self.drift_label = QtWidgets.QLabel("")
         for lab in (self.connection_label, self.position_label, self.fps_label, self.detect_label,
-                    self.calibration_label, self.drift_label):
+                    self.calibration_label, self.drift_label, self.recording.status_label):
             lab.setContentsMargins(6, 0, 6, 0)
             sb.addPermanentWidget(lab)
 

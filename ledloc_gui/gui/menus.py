@@ -13,6 +13,7 @@ def build_menus(win) -> None:
     open_img = file_menu.addAction("&Open image…")
     open_img.setShortcut(QtGui.QKeySequence.StandardKey.Open)
     open_img.triggered.connect(win._open_image_dialog)
+    file_menu.addAction(win.recording.action)
     file_menu.addSeparator()
     quit_act = file_menu.addAction("&Quit")
     quit_act.setShortcut(QtGui.QKeySequence.StandardKey.Quit)

@@ -6,6 +6,7 @@ from __future__ import annotations
 from PySide6 import QtWidgets
 
 from ..core.recipes import Recipe
+from .dialog_parts import problem_and_buttons
 
 
 def _spin(value: float, suffix: str, decimals: int = 1, top: float = 50_000.0) -> QtWidgets.QDoubleSpinBox:
@@ -51,15 +52,7 @@ class RecipeDialog(QtWidgets.QDialog):
                        ("Exposure", self.exposure), ("Gain", self.gain))
         for label, w in self.fields:
             form.addRow(label, w)
-        self.problem = QtWidgets.QLabel("")
-        self.problem.setWordWrap(True)
-        self.problem.setStyleSheet("color: #c62828;")
-        form.addRow(self.problem)
-        buttons = QtWidgets.QDialogButtonBox(QtWidgets.QDialogButtonBox.StandardButton.Ok
-                                             | QtWidgets.QDialogButtonBox.StandardButton.Cancel)
-        buttons.accepted.connect(self.accept)
-        buttons.rejected.connect(self.reject)
-        form.addRow(buttons)
+        self.problem = problem_and_buttons(self, form)
 
     def accept(self) -> None:
         for label, w in self.fields:

@@ -8,6 +8,7 @@ position when it was grabbed. The folder camera reads that file back into each f
 
 from __future__ import annotations
 
+import collections
 import csv
 import io
 import json
@@ -72,7 +73,7 @@ class Recorder:
             raise ValueError(f"format must be one of: {', '.join(FORMATS)}")
         self.folder = Path(folder).expanduser()
         self.fmt = fmt
-        self._lock = threading.Lock()
+        self._lock = threading.RLock()     # add() holds it over add_image() and add_row()
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -105,9 +106,22 @@ class Recorder:
     def add(self, frame: Frame, table_um: tuple[float, float] | None = None) -> Path:
         """Save one frame; ``table_um`` is the table position (µm) when it was grabbed."""
         with self._lock:
-            name = f"frame_{self._next:06d}{FORMATS[self.fmt]}"
-            path = self.folder / name
+            path = self.add_image(frame)
+            self.add_row(path, frame, table_um)
+            return path
+
+    def add_image(self, frame: Frame) -> Path:
+        """The frame's file only; its row follows with add_row (frames.csv keeps the order of
+        the rows, which a live recording writes once the table position is known)."""
+        with self._lock:
+            path = self.folder / f"frame_{self._next:06d}{FORMATS[self.fmt]}"
             self._write(path, encode(frame.image, self.fmt))
+            self._next += 1
+            self.paths.append(path)
+            return path
+
+    def add_row(self, path: Path, frame: Frame, table_um: tuple[float, float] | None = None) -> None:
+        with self._lock:
             x, y = ("", "") if table_um is None else (f"{float(table_um[0]):.3f}", f"{float(table_um[1]):.3f}")
             index = self.folder / INDEX_NAME
             new = not index.exists()
@@ -116,15 +130,12 @@ class Recorder:
                     w = csv.writer(fh)
                     if new:
                         w.writerow(COLUMNS)
-                    w.writerow([name, frame.index, f"{frame.timestamp:.6f}", f"{frame.exposure_ms:g}",
+                    w.writerow([path.name, frame.index, f"{frame.timestamp:.6f}", f"{frame.exposure_ms:g}",
                                 f"{frame.gain:g}", x, y])
             except OSError as exc:
                 raise RecordingError(f"Cannot write {INDEX_NAME} into {str(self.folder)!r}: "
                                      f"{exc.strerror or exc}.") from None
-            self._next += 1
             self.count += 1
-            self.paths.append(path)
-            return path
 
 
 def save_frame(frame: Frame, folder: str | Path, table_um: tuple[float, float] | None = None,
@@ -181,3 +192,124 @@ def _next_from_grabber(grabber, last_index, timeout_s: float, stop: threading.Ev
                                  hint=grabber.error or "")
         stop.wait(0.005)
     return None
+
+
+class TrackPosition:
+    """The table position at a frame's moment from the stage's PositionTrack (GUI readouts,
+    stamped on the host clock as the frames are). A frame's row waits for the first readout
+    after the frame (at most wait_s) so that a moving table is placed between two readouts,
+    not carried on from the last one."""
+
+    def __init__(self, track, wait_s: float = 0.3):
+        self.track = track
+        self.wait_s = wait_s
+
+    def ready(self, frame: Frame) -> bool:
+        t = frame.host_time_s
+        newest = self.track.newest_time
+        return t is None or (newest is not None and newest >= t) or time.monotonic() - t > self.wait_s
+
+    def __call__(self, frame: Frame) -> tuple[float, float] | None:
+        p = self.track.at(frame.host_time_s)
+        return None if p is None else (float(p[0]), float(p[1]))
+
+
+class LiveRecording:
+    """Records a FrameGrabber's newest frames (each once) in a thread of its own, beside the
+    live view, until stop(), ``count`` frames, or a fault (kept in ``error``, in words).
+
+    Frames that come while one is being written are not recorded (``skipped`` counts them):
+    the live view and the camera are never slowed down by the disk. The folder is checked
+    when this is made, so a bad one is refused before anything runs."""
+
+    def __init__(self, grabber, folder: str | Path, *, count: int | None = None, interval_s: float = 0.0,
+                 position: TrackPosition | None = None, fmt: str = "png", append: bool = False,
+                 frame_timeout_s: float = 10.0):
+        if count is not None and count < 1:
+            raise ValueError("record at least one frame")
+        if not (interval_s >= 0):
+            raise ValueError("the interval between frames must be 0 s or more")
+        cam = grabber.camera
+        self.grabber = grabber
+        self.recorder = Recorder(folder, append=append, fmt=fmt, camera_name=getattr(cam, "name", ""),
+                                 settings=_settings_of(cam))
+        self.count, self.interval_s, self.position = count, float(interval_s), position
+        self.frame_timeout_s = frame_timeout_s
+        self.frames = 0
+        self.skipped = 0
+        self.error: str | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="recording", daemon=True)
+
+    @property
+    def folder(self) -> Path:
+        return self.recorder.folder
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def start(self) -> "LiveRecording":
+        self._thread.start()
+        return self
+
+    def stop(self, timeout_s: float = 5.0) -> bool:
+        """Stop and finish the rows of frames already written; True once the thread has ended."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    def _run(self) -> None:
+        pending: collections.deque = collections.deque()   # (path, frame): written, row not yet
+        last_index = last_t = None
+        seen_at = time.monotonic()
+        try:
+            while not self._stop.is_set() and (self.count is None or self.frames < self.count):
+                f = self._next(last_index)
+                if f is None:
+                    if getattr(self.grabber, "paused", False):
+                        seen_at = time.monotonic()     # a station job has the camera: no fault
+                    elif time.monotonic() - seen_at > self.frame_timeout_s:
+                        raise RecordingError(f"No new frame from the camera in {self.frame_timeout_s:g} s; "
+                                             "recording stopped.", hint=self.grabber.error or "")
+                else:
+                    seen_at = time.monotonic()
+                    if not self.interval_s and last_index is not None and f.index > last_index + 1:
+                        self.skipped += f.index - last_index - 1
+                    last_index = f.index
+                    if not (self.interval_s and last_t is not None and f.timestamp - last_t < self.interval_s):
+                        last_t = f.timestamp
+                        pending.append((self.recorder.add_image(f), f))
+                        self.frames += 1
+                while pending and (self.position is None or self.position.ready(pending[0][1])):
+                    self._row(*pending.popleft())
+            while pending:                       # stopped: each frame written still gets its row
+                path, f = pending.popleft()
+                while self.position is not None and not self.position.ready(f):
+                    time.sleep(0.01)             # ready() gives up after its wait_s
+                self._row(path, f)
+        except RecordingError as exc:
+            self.error = str(exc)
+        except Exception as exc:    # a fault of the camera or the disk ends the recording, in words
+            self.error = f"Recording stopped: {type(exc).__name__}: {exc}"
+
+    def _row(self, path: Path, f: Frame) -> None:
+        self.recorder.add_row(path, f, self.position(f) if self.position is not None else None)
+
+    def _next(self, last_index, wait_s: float = 0.05) -> Frame | None:
+        """The newest frame if it is new, else None after a short wait (rows may be due)."""
+        end = time.monotonic() + wait_s
+        while True:
+            f = self.grabber.latest()
+            if f is not None and f.index != last_index:
+                return f
+            if self._stop.wait(0.005) or time.monotonic() > end:
+                return None
+
+
+def _settings_of(cam) -> dict[str, Any]:
+    try:
+        return cam.settings()
+    except Exception:   # a camera that cannot say its settings is still recorded
+        return {}

@@ -1,0 +1,159 @@
+"""Recording the live camera from the window: a dialog for where and how often, and the
+control that runs a LiveRecording beside the view (the table can be jogged meanwhile) and
+says how far it has got."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from PySide6 import QtCore, QtGui, QtWidgets
+
+from ..core.settings import data_dir
+from ..hardware.cameras.recording import LiveRecording, RecordingError, TrackPosition
+from .dialog_parts import problem_and_buttons
+
+
+class RecordDialog(QtWidgets.QDialog):
+    """Where to record, one frame how often, how many. start(folder, interval_s, count) is
+    called on OK and returns '' or why it cannot start; the dialog stays open on a refusal."""
+
+    def __init__(self, parent, folder: str, interval_s: float, count: int, start):
+        super().__init__(parent)
+        self.setWindowTitle("Record frames")
+        self._start = start
+        form = QtWidgets.QFormLayout(self)
+        row = QtWidgets.QHBoxLayout()
+        self.folder = QtWidgets.QLineEdit(folder)
+        self.folder.setMinimumWidth(self.folder.fontMetrics().horizontalAdvance("x" * 48))
+        browse = QtWidgets.QPushButton("Choose folder…")
+        browse.clicked.connect(self._browse)
+        row.addWidget(self.folder, 1)
+        row.addWidget(browse)
+        form.addRow("Folder", row)
+        self.interval = QtWidgets.QDoubleSpinBox()
+        self.interval.setRange(0.0, 3600.0)
+        self.interval.setDecimals(2)
+        self.interval.setSuffix(" s")
+        self.interval.setSpecialValueText("every frame")
+        self.interval.setValue(interval_s)
+        form.addRow("One frame every", self.interval)
+        self.count = QtWidgets.QSpinBox()
+        self.count.setRange(0, 1_000_000)
+        self.count.setSpecialValueText("until stopped")
+        self.count.setValue(count)
+        form.addRow("Frames", self.count)
+        note = QtWidgets.QLabel("Each frame is saved losslessly (PNG) with its time, exposure, gain and the "
+                                "table position when it was taken. The table can be moved meanwhile. "
+                                "Stage → Hardware settings… with the image-folder camera replays it.")
+        note.setWordWrap(True)
+        note.setStyleSheet("color: #757575;")
+        form.addRow(note)
+        self.problem = problem_and_buttons(self, form, "Start recording")
+
+    def _browse(self) -> None:
+        d = QtWidgets.QFileDialog.getExistingDirectory(self, "Recording folder", self.folder.text())
+        if d:
+            self.folder.setText(d)
+
+    def accept(self) -> None:
+        folder = self.folder.text().strip()
+        if not folder:
+            self.problem.setText("Choose a folder for the recording.")
+            return
+        why = self._start(folder, self.interval.value(), self.count.value())
+        if why:
+            self.problem.setText(why)
+            return
+        super().accept()
+
+
+class RecordingControl(QtCore.QObject):
+    """The window's one recording: the Record action starts it (after the dialog) and stops it;
+    the status line says frames so far; it ends on its own at its count or on a fault, told in
+    the messages. Every frame written gets its row before the recording counts as ended."""
+
+    def __init__(self, window):
+        super().__init__(window)
+        self.w = window
+        self.recording: LiveRecording | None = None
+        self.action = QtGui.QAction("&Record frames…", window)
+        self.action.setCheckable(True)
+        self.action.setShortcut(QtGui.QKeySequence("Ctrl+Shift+R"))
+        self.action.setToolTip("Record the live camera, with the table position of every frame, into a folder")
+        self.action.triggered.connect(self._triggered)
+        self.label = QtWidgets.QLabel("")          # in the Camera dock: how far, and where
+        self.label.setWordWrap(True)
+        self.status_label = QtWidgets.QLabel("")   # in the status bar: that it runs, always in sight
+        self.status_label.setStyleSheet("color: #c62828; font-weight: bold;")
+        self._timer = QtCore.QTimer(self)
+        self._timer.timeout.connect(self.refresh)
+
+    def _triggered(self, checked: bool) -> None:
+        if not checked:
+            self.stop()
+            return
+        self.action.setChecked(False)          # checked once it runs, not while the dialog is open
+        ui = self.w.settings.data["ui"]
+        parent = ui.get("record_folder") or str(data_dir() / "recordings")
+        dlg = RecordDialog(self.w, str(Path(parent) / time.strftime("%Y%m%d-%H%M%S")),
+                           float(ui.get("record_interval_s", 0.0)), int(ui.get("record_frames", 0)), self.start)
+        self.dialog = dlg
+        dlg.open()
+
+    def start(self, folder: str, interval_s: float = 0.0, count: int = 0) -> str:
+        """Start recording; '' when it runs, else why not (in words)."""
+        if self.recording is not None and self.recording.running:
+            return f"A recording into {self.recording.folder} is running; stop it first."
+        try:
+            rec = LiveRecording(self.w.grabber, folder, count=count or None, interval_s=interval_s,
+                                position=TrackPosition(self.w.stage.controller.track))
+        except (RecordingError, ValueError) as exc:
+            return str(exc)
+        ui = self.w.settings.data["ui"]
+        ui["record_folder"] = str(Path(folder).expanduser().parent)    # new recordings go beside it
+        ui["record_interval_s"], ui["record_frames"] = float(interval_s), int(count)
+        self.recording = rec.start()
+        self.action.setChecked(True)
+        self.action.setText("Stop &recording")
+        self.w.report(f"Recording into {rec.folder}" + (f", one frame every {interval_s:g} s" if interval_s else "")
+                      + (f", {count} frames." if count else ", until stopped."))
+        self._timer.start(250)
+        self.refresh()
+        return ""
+
+    def stop(self) -> None:
+        rec = self.recording
+        if rec is None:
+            self.action.setChecked(False)
+            return
+        rec.stop(5.0)
+        self.refresh()
+
+    def refresh(self) -> None:
+        rec = self.recording
+        if rec is None:
+            return
+        skipped = f"; {rec.skipped} frames came while one was being saved" if rec.skipped else ""
+        if rec.running:
+            self.label.setText(f"● Recording: {rec.frames} frames{skipped}\n{rec.folder}")
+            self.label.setStyleSheet("color: #c62828; font-weight: bold;")
+            self.status_label.setText(f"● REC {rec.frames}")
+            self.status_label.setToolTip(str(rec.folder))
+            return
+        self._timer.stop()
+        self.recording = None
+        self.action.setChecked(False)
+        self.action.setText("&Record frames…")
+        self.label.setStyleSheet("")
+        self.status_label.setText("")
+        self.label.setText(f"Last recording: {rec.frames} frames in {rec.folder}")
+        if rec.error:
+            self.w.report(f"The recording into {rec.folder} stopped after {rec.frames} frames: {rec.error}")
+        else:
+            self.w.report(f"Recording ended: {rec.frames} frames in {rec.folder}{skipped}.")
+
+    def shutdown(self) -> None:
+        """Before the camera goes (a device change, closing the window)."""
+        if self.recording is not None:
+            self.stop()

@@ -1,0 +1,90 @@
+"""Recording the live camera from the window: the dialog, the Record toggle, its status, the
+end told in the messages, and the frames with their table positions on disk."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from ledloc_gui.core.settings import Settings
+from ledloc_gui.gui.main_window import MainWindow
+from ledloc_gui.hardware.cameras.recording import INDEX_NAME, save_frame
+from ledloc_gui.hardware.camera import Frame
+from ledloc_gui.hardware.devices import open_devices
+
+import numpy as np
+
+
+@pytest.fixture
+def window(qtbot):
+    win = MainWindow(open_devices(preset="default", seed=3))
+    qtbot.addWidget(win)
+    win.show()
+    yield win
+    win.shutdown()
+
+
+def rows(folder):
+    with open(folder / INDEX_NAME, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+def open_dialog(win, qtbot):
+    win.recording.action.trigger()
+    qtbot.waitUntil(lambda: getattr(win.recording, "dialog", None) is not None and win.recording.dialog.isVisible(),
+                    timeout=3000)
+    return win.recording.dialog
+
+
+def test_record_while_jogging_then_stop(window, qtbot, tmp_path):
+    """The dialog starts a recording; the table moves meanwhile; Stop ends it with a row for
+    every frame, the table position of each, and the end told in the messages."""
+    dlg = open_dialog(window, qtbot)
+    assert not window.recording.action.isChecked()            # not before it runs
+    assert str(tmp_path / "data" / "recordings") in dlg.folder.text()   # a new folder of its own, by default
+    dlg.folder.setText(str(tmp_path / "rec"))
+    dlg.accept()
+    assert not dlg.isVisible() and window.recording.action.isChecked()
+    assert window.recording.action.text() == "Stop &recording"
+    window.stage.controller.move_to(151_000, 150_000, speed_um_s=2_000)
+    qtbot.waitUntil(lambda: window.recording.recording is not None and window.recording.recording.frames >= 5,
+                    timeout=15_000)
+    qtbot.waitUntil(lambda: "REC" in window.recording.status_label.text(), timeout=3000)
+    window.recording.action.trigger()                           # Stop recording
+    assert window.recording.recording is None and not window.recording.action.isChecked()
+    assert window.recording.status_label.text() == ""
+    got = rows(tmp_path / "rec")
+    files = sorted(p.name for p in (tmp_path / "rec").glob("frame_*.png"))
+    assert [r["file"] for r in got] == files and len(files) >= 5
+    xs = [float(r["table_x_um"]) for r in got]
+    assert all(150_000 - 1 <= x <= 151_000 + 1 for x in xs) and xs == sorted(xs)   # the move, in order
+    assert f"Recording ended: {len(files)} frames in {tmp_path / 'rec'}" in window.log.toPlainText()
+    window.save_ui()
+    assert Settings.load().data["ui"]["record_folder"] == str(tmp_path), "new recordings go beside it"
+
+
+def test_a_folder_that_holds_a_recording_is_refused_in_the_dialog(window, qtbot, tmp_path):
+    save_frame(Frame(np.zeros((8, 8), np.uint8), 0.0, 1.0, 1.0, 0), tmp_path / "used")
+    dlg = open_dialog(window, qtbot)
+    dlg.folder.setText(str(tmp_path / "used"))
+    dlg.accept()
+    assert dlg.isVisible() and "already holds a recording of 1 frames" in dlg.problem.text()
+    assert window.recording.recording is None and not window.recording.action.isChecked()
+    dlg.folder.setText("")
+    dlg.accept()
+    assert dlg.isVisible() and "Choose a folder" in dlg.problem.text()
+    dlg.reject()
+    assert not window.recording.action.isChecked()
+
+
+def test_a_recording_with_a_count_ends_by_itself_and_a_device_change_ends_one_running(window, qtbot, tmp_path):
+    assert window.recording.start(str(tmp_path / "three"), interval_s=0.0, count=3) == ""
+    qtbot.waitUntil(lambda: window.recording.recording is None, timeout=15_000)
+    assert len(rows(tmp_path / "three")) == 3 and not window.recording.action.isChecked()
+    assert "Recording ended: 3 frames" in window.log.toPlainText()
+    assert window.recording.start(str(tmp_path / "open")) == ""
+    qtbot.waitUntil(lambda: window.recording.recording.frames >= 2, timeout=15_000)
+    window.switch_devices(open_devices(preset="default", seed=4))
+    assert window.recording.recording is None                   # ended with the camera it recorded
+    assert len(rows(tmp_path / "open")) == len(list((tmp_path / "open").glob("frame_*.png"))) >= 2
