@@ -88,3 +88,17 @@ def test_a_recording_with_a_count_ends_by_itself_and_a_device_change_ends_one_ru
     window.switch_devices(open_devices(preset="default", seed=4))
     assert window.recording.recording is None                   # ended with the camera it recorded
     assert len(rows(tmp_path / "open")) == len(list((tmp_path / "open").glob("frame_*.png"))) >= 2
+
+
+def test_a_recorded_image_is_recorded_without_a_table_position(window, qtbot, tmp_path):
+    """An image opened in place of the camera does not follow the table: its frames get no
+    position (the table's would be wrong for them)."""
+    import cv2
+
+    img, _ = window.devices.station.frame("fast")
+    cv2.imwrite(str(tmp_path / "wafer.png"), img)
+    assert window.open_image(str(tmp_path / "wafer.png"))
+    assert window.recording.start(str(tmp_path / "rec"), count=1) == ""
+    qtbot.waitUntil(lambda: window.recording.recording is None, timeout=15_000)
+    got = rows(tmp_path / "rec")
+    assert len(got) == 1 and got[0]["table_x_um"] == "" and got[0]["table_y_um"] == ""

@@ -105,9 +105,11 @@ class RecordingControl(QtCore.QObject):
         """Start recording; '' when it runs, else why not (in words)."""
         if self.recording is not None and self.recording.running:
             return f"A recording into {self.recording.folder} is running; stop it first."
+        # a recorded image does not follow the table: where the table is says nothing of its frames
+        track = TrackPosition(self.w.stage.controller.track) if self.w.camera_sees_table else None
         try:
             rec = LiveRecording(self.w.grabber, folder, count=count or None, interval_s=interval_s,
-                                position=TrackPosition(self.w.stage.controller.track))
+                                position=track)
         except (RecordingError, ValueError) as exc:
             return str(exc)
         ui = self.w.settings.data["ui"]
