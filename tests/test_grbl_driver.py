@@ -822,8 +822,8 @@ def test_readout_poller_and_move_share_one_status_stream(real_time):
     assert n / (t1 - t0) <= 12, f"{n} queries in {t1 - t0:.2f} s"      # each reader alone: 25-30 Hz
     moving = [(t, st) for t, st in seen if t0 <= t <= t1 and st.state is StageState.MOVING]
     assert len(moving) >= 3                                    # the readout saw the move
-    for t, st in moving:
-        assert st.at is not None and st.at <= t                # when the report was read, not later
+    at = [st.at for t, st in moving]
+    assert None not in at and at == sorted(at)                 # each readout stamped when it was read
     assert tuple(encoder(station)) == pytest.approx((190_000, 150_000), abs=1.0)
 
 
@@ -834,3 +834,32 @@ def test_a_report_from_before_a_command_is_not_reused(real_time):
     assert s.status().state is StageState.IDLE
     s.move_to(200_000, 150_000, wait=False)
     assert s.status().state is StageState.MOVING
+
+
+def test_a_query_right_behind_a_move_line_is_not_taken_for_after_its_ack(real_time):
+    """Another reader's '?' that goes out just behind the move's line is answered before the
+    line is parsed (GRBL answers real-time bytes at once): its report shows the table Idle at
+    the start, and must not be handed out after the move's ok."""
+    station, board, s = real_time
+    link = s.link
+    orig = link._write
+
+    def write(data, changes):
+        orig(data, changes)
+        if data.startswith(b"G21 G90 G53"):
+            link.poke_status()            # a '?' right behind the line on the wire
+    link._write = write
+    s.move_to(200_000, 150_000, speed_um_s=20_000, wait=False)
+    assert s.status().state is StageState.MOVING
+
+
+def test_a_held_key_jogs_in_short_steps(real_time):
+    """GRBL's jogging guide: each step lasts dt > v²/(2·a·(N − 1)) in mm and s, at least 50 ms,
+    so little is queued ahead of the table (a lost connection runs what is queued)."""
+    station, board, s = real_time
+    s.jog_continuous(1, 0, 10_000)                        # 10 mm/s
+    time.sleep(0.6)
+    s.jog_stop()
+    steps = [ln for ln in board.received if ln.startswith("$J=")]
+    xs = [float(ln.split("X")[1].split()[0]) for ln in steps]
+    assert len(steps) >= 5 and max(np.diff(xs)) <= 0.5 + 1e-6          # 0.5 mm: 50 ms at 10 mm/s

@@ -142,6 +142,7 @@ class StageController:
 
     def _poll(self) -> None:
         while not self._stop.is_set():
+            st = None
             try:
                 t0 = time.monotonic()
                 st = self.stage.status()
@@ -154,7 +155,12 @@ class StageController:
             except Exception as exc:  # keep polling: a transient fault must not end the readout
                 self._report(f"Status: {exc}")
                 self._stop.wait(1.0)
-            if self._soon.wait(POLL_INTERVAL_S):
+            wait = POLL_INTERVAL_S
+            if st is not None and st.at is not None:
+                # the next readout a period after the moment this one describes: a report
+                # shared with other readers may be most of a period old already
+                wait = min(POLL_INTERVAL_S, max(0.02, POLL_INTERVAL_S - (time.monotonic() - st.at)))
+            if self._soon.wait(wait):
                 self._soon.clear()
                 self._stop.wait(AFTER_STOP_S)
 

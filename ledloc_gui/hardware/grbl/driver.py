@@ -325,7 +325,7 @@ class GrblStage(JoggingMixin, Stage):
             raise StageAlarm("The controller is in alarm.", hint="Unlock ($X) or home ($H) the table first.")
         return st
 
-    def _command(self, line: str, **kw):
+    def _command(self, line: str, **kw):  # kw: link.command's (timeout_s, clock, continues)
         try:
             return self._live().command(line, **kw)
         except DeviceTimeout:

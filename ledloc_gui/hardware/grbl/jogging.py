@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 from ..errors import StageError, StageStopped
 from .protocol import JOG_CANCEL, mm
@@ -42,8 +43,9 @@ class JoggingMixin:
             with self._motion_lock:
                 if self._halts() != stops:
                     raise StageStopped("The jog was stopped before it started.")
-                self._command(f"$J=G21 G90 G53 X{mx} Y{my} F{speed_um_s * 0.06:.3f}")
                 queued = self._jog_end is not None
+                # the next step of a jog under way changes no state: reports stay usable
+                self._command(f"$J=G21 G90 G53 X{mx} Y{my} F{speed_um_s * 0.06:.3f}", continues=queued)
                 self._jog_end = (tx, ty)
                 self._target = (tr.x_max + float(mx) * 1000.0, tr.y_max + float(my) * 1000.0)
             step = self._budget(math.hypot(tx - base[0], ty - base[1]), min(speed_um_s, self._rapid_um_s()))
@@ -76,7 +78,11 @@ class JoggingMixin:
         stops = self._halts()
         if self._ready().state != "Jog":
             self._jog_end = None
-        dt = max(0.05, speed_um_s ** 2 / (2 * self._accel_um_s2() * 14))
+        # the guide's dt > v²/(2·a·(N − 1)), N = 15 planner blocks, in its units: mm/s and mm/s²
+        # (in µm it would be a thousand times longer: 7 mm steps at 10 mm/s, 21 mm queued that a
+        # lost connection would still run)
+        v_mm, a_mm = speed_um_s / 1000.0, self._accel_um_s2() / 1000.0
+        dt = max(0.05, v_mm ** 2 / (2 * a_mm * 14))
         step = speed_um_s * dt
         stop = threading.Event()
         self._cont_error = None
@@ -85,8 +91,12 @@ class JoggingMixin:
             try:
                 while not stop.is_set():
                     if self._jog_end is not None:
-                        x, y = self._xy(self._fresh(max_age_s=self._shared_age_s(dt)))   # shared with the readout
-                        if math.hypot(self._jog_end[0] - x, self._jog_end[1] - y) > 3 * step:
+                        # a report up to a readout's period old will do (shared with the
+                        # readout): the table has gone on at the jog's speed since its moment
+                        st = self._fresh(max_age_s=self._shared_age_s(self.poll_interval_s))
+                        x, y = self._xy(st)
+                        gone = speed_um_s * max(time.monotonic() - st.at, 0.0) if st.at and st.state == "Jog" else 0.0
+                        if math.hypot(self._jog_end[0] - x, self._jog_end[1] - y) - gone > 3 * step:
                             self.clock.sleep(dt)
                             continue
                     if not self._jog_step(ux / n * step, uy / n * step, speed_um_s, stops):

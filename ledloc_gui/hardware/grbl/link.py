@@ -158,12 +158,15 @@ class GrblLink:
 
     # ---- writing ---------------------------------------------------------------------------
     def write(self, data: bytes) -> None:
+        self._write(data, changes=data != STATUS_QUERY)
+
+    def _write(self, data: bytes, changes: bool) -> None:
         if self.dead is not None:
             raise self.dead
         try:
             with self._wlock:
                 self.ser.write(data)
-                if data != STATUS_QUERY:
+                if changes:
                     # anything else may change the state: no report of a '?' sent before it
                     # is written (it may come first on the wire) is reused
                     with self._cv:
@@ -196,8 +199,10 @@ class GrblLink:
             clock.sleep(step_s)
 
     def command(self, line: str, *, timeout_s: float | None = None, clock=None,
-                want_kind: str | None = None) -> list[Reply]:
+                want_kind: str | None = None, continues: bool = False) -> list[Reply]:
         """Send one line and wait for its ack; returns the push lines that came with it.
+        continues: the line carries on a motion under way (the next step of a held-key jog),
+        so the reports from before it still describe the state (Jog), and stay usable.
         Raises GrblError (error:N), GrblAlarm, DeviceTimeout, DeviceDisconnected."""
         timeout_s = self.reply_timeout_s if timeout_s is None else timeout_s
         with self._cmd_lock:
@@ -207,11 +212,15 @@ class GrblLink:
                     raise self.dead
                 self._pending = p
             try:
-                self.write(line.encode("ascii") + b"\n")
+                self._write(line.encode("ascii") + b"\n", changes=not continues)
                 done = self.wait_for(lambda: p.result is not None, timeout_s, clock)
             finally:
                 with self._cv:
                     self._pending = None
+                    if not continues:
+                        # a '?' that trailed the line on the wire is answered before the line is
+                        # parsed (real-time bytes come first): no report from before the ack
+                        self._changed_at = time.monotonic()
             if not done:
                 raise DeviceTimeout(f"The controller on {self.name} did not acknowledge {line!r} "
                                     f"within {timeout_s:.1f} s.", hint="Check the connection.")
