@@ -69,7 +69,7 @@ def test_a_folder_that_holds_a_recording_is_refused_in_the_dialog(window, qtbot,
     dlg = open_dialog(window, qtbot)
     dlg.folder.setText(str(tmp_path / "used"))
     dlg.accept()
-    assert dlg.isVisible() and "already holds a recording of 1 frames" in dlg.problem.text()
+    assert dlg.isVisible() and "already holds a recording of 1 frame" in dlg.problem.text()
     assert window.recording.recording is None and not window.recording.action.isChecked()
     dlg.folder.setText("")
     dlg.accept()
@@ -102,3 +102,33 @@ def test_a_recorded_image_is_recorded_without_a_table_position(window, qtbot, tm
     qtbot.waitUntil(lambda: window.recording.recording is None, timeout=15_000)
     got = rows(tmp_path / "rec")
     assert len(got) == 1 and got[0]["table_x_um"] == "" and got[0]["table_y_um"] == ""
+
+
+def test_choose_folder_puts_a_new_folder_inside_the_one_chosen(window, qtbot, tmp_path, monkeypatch):
+    from PySide6 import QtWidgets
+
+    save_frame(Frame(np.zeros((8, 8), np.uint8), 0.0, 1.0, 1.0, 0), tmp_path / "recordings")
+    dlg = open_dialog(window, qtbot)
+    name = dlg.folder.text().rsplit("/", 1)[-1]
+    monkeypatch.setattr(QtWidgets.QFileDialog, "getExistingDirectory",
+                        staticmethod(lambda *a, **k: str(tmp_path / "recordings")))
+    dlg._browse()
+    assert dlg.folder.text() == str(tmp_path / "recordings" / name)     # not into the folder itself
+    dlg.reject()
+
+
+def test_a_job_pauses_the_recording_visibly_and_a_fault_stays_in_sight(window, qtbot, tmp_path, monkeypatch):
+    assert window.recording.start(str(tmp_path / "rec")) == ""
+    qtbot.waitUntil(lambda: window.recording.recording.frames >= 1, timeout=15_000)
+    window.grabber.pause()                          # as a station job does
+    qtbot.waitUntil(lambda: "paused" in window.recording.status_label.text(), timeout=3000)
+    assert "a station job has the camera" in window.recording.label.text()
+    import ledloc_gui.hardware.cameras.recording as recording
+
+    def no_space(path, data):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(recording, "write_atomic", no_space)
+    window.grabber.resume()
+    qtbot.waitUntil(lambda: window.recording.recording is None, timeout=15_000)
+    assert "No space left on device" in window.recording.label.text()
+    assert "stopped after" in window.log.toPlainText()

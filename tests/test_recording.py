@@ -159,8 +159,10 @@ def rows(folder):
 
 
 def test_a_live_recording_places_each_frame_where_the_table_was(live, tmp_path):
-    """Frames taken while the table moves get the position at their own moment (between two
-    readouts), and their order and count are kept; stop() ends it with every row written."""
+    """Frames taken while the table stands still get its position; frames taken while it moves
+    are placed between the two readouts around them and say so: their error is within the
+    distance between those readouts (the table moves straight). Order and count are kept;
+    stop() ends it with every row written."""
     grabber, ctl = live
     truth = {}
     latest = grabber.latest
@@ -172,35 +174,109 @@ def test_a_live_recording_places_each_frame_where_the_table_was(live, tmp_path):
         return f
     grabber.latest = spy
     rec = LiveRecording(grabber, tmp_path / "rec", position=TrackPosition(ctl.track)).start()
+    time.sleep(0.3)
     ctl.move_to(160_000, 150_000, speed_um_s=10_000)          # 10 mm at 10 mm/s
     deadline = time.monotonic() + 10
     while ctl.stage.position()[0] < 159_999 and time.monotonic() < deadline:
         time.sleep(0.05)
+    time.sleep(0.3)
     assert rec.stop() and rec.error is None
     got = rows(tmp_path / "rec")
     assert len(got) == rec.frames == len(list((tmp_path / "rec").glob("frame_*.png"))) >= 10
     assert [r["file"] for r in got] == sorted(r["file"] for r in got)
-    err = [np.hypot(float(r["table_x_um"]) - truth[int(r["index"])][0], float(r["table_y_um"]) - truth[int(r["index"])][1])
-           for r in got]
-    moving = [e for r, e in zip(got, err) if 150_500 < float(r["table_x_um"]) < 159_500]
-    assert len(moving) >= 5
-    print(f"max error {max(err):.1f} um over {len(err)} frames ({len(moving)} moving at 10 mm/s)")
-    assert max(err) < 100.0                      # 10 ms at 10 mm/s; carried on from a readout: up to 1000
+
+    def err(r):
+        x, y = truth[int(r["index"])]
+        return np.hypot(float(r["table_x_um"]) - x, float(r["table_y_um"]) - y)
+    known = [r for r in got if r["table_span_um"] != ""]
+    still = [r for r in known if r["table_moving"] == "0"]
+    moving = [r for r in known if r["table_moving"] == "1"]
+    assert len(known) >= 0.8 * len(got) and len(still) >= 2 and len(moving) >= 3
+    assert max(err(r) for r in still) <= 1.0                   # the encoder's resolution
+    for r in moving:
+        assert err(r) <= float(r["table_span_um"]) + 2.0, r    # within what the row says
+
+
+def test_a_disk_fault_keeps_the_rows_of_the_frames_already_saved(live, tmp_path, monkeypatch):
+    """Rows wait for a readout after their frame; a disk fault on the next image must not drop
+    them: every image on the disk has its row, and the replay keeps the recorded times."""
+    grabber, ctl = live
+
+    class Late:                                   # rows are due a second after their frame
+        wait_s = 1.0
+
+        def ready(self, f):
+            return time.monotonic() - f.host_time_s > 1.0
+
+        def __call__(self, f):
+            return (1.0, 2.0)
+
+        def motion(self, f):
+            return (0.0, False)
+    import ledloc_gui.hardware.cameras.recording as recording
+    real, calls = recording.write_atomic, []
+
+    def fails_later(path, data):
+        calls.append(path)
+        if len(calls) > 4:                        # recording.json, then three frames
+            raise OSError(28, "No space left on device")
+        real(path, data)
+    monkeypatch.setattr(recording, "write_atomic", fails_later)
+    rec = LiveRecording(grabber, tmp_path / "rec", position=Late()).start()
+    rec._thread.join(10)
+    assert not rec.running and "No space left on device" in rec.error
+    got = rows(tmp_path / "rec")
+    assert [r["file"] for r in got] == sorted(p.name for p in (tmp_path / "rec").glob("frame_*.png"))
+    assert len(got) == 3 and all(r["table_x_um"] == "1.000" for r in got)
+
+
+def test_a_replay_keeps_recorded_times_when_rows_are_missing(tmp_path):
+    for i in range(4):
+        save_frame(frame(np.full((8, 8), i, np.uint8), i=i, t=10.0 + 0.25 * i), tmp_path / "r")
+    index = tmp_path / "r" / INDEX_NAME
+    lines = index.read_text().splitlines()
+    index.write_text("\n".join(lines[:2] + lines[3:4]) + "\n")    # the 2nd and 4th rows lost
+    with FolderCamera(path=str(tmp_path / "r"), rate=0, loop=False) as cam:
+        t = [cam.grab().timestamp for _ in range(4)]
+    assert t == pytest.approx([0.0, 0.25, 0.5, 0.75])
+
+
+def test_a_folder_of_other_files_is_refused_but_an_empty_one_taken(tmp_path):
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "holiday.png").write_bytes(b"")
+    with pytest.raises(RecordingError, match=r"is not empty \(1 file in it\)"):
+        Recorder(tmp_path / "other")
+    (tmp_path / "empty" / ".hidden").mkdir(parents=True)
+    Recorder(tmp_path / "empty")                   # hidden files do not count
+    Recorder(tmp_path / "empty")                   # nor the info of a recording of no frames
+    with pytest.raises(RecordingError, match="is a file, not a folder"):
+        Recorder(tmp_path / "other" / "holiday.png")
+
+
+def test_a_replayed_frame_is_recorded_with_the_position_it_was_recorded_with(sim, tmp_path):
+    cam, stage = sim
+    save_frame(frame(np.zeros((8, 8), np.uint8)), tmp_path / "first", table_um=(1000.0, 2000.0))
+    stage.move_to(123_000, 124_000)
+    with FolderCamera(path=str(tmp_path / "first"), rate=0) as replay:
+        record_sequence(replay, tmp_path / "again", 1, stage=stage)
+    assert read_index(tmp_path / "again")["frame_000000.png"]["table_um"] == (1000.0, 2000.0)
 
 
 def test_a_live_recording_stops_at_its_count_and_keeps_an_interval(live, tmp_path):
     grabber, ctl = live
-    rec = LiveRecording(grabber, tmp_path / "rec", count=3, interval_s=0.2).start()
+    rec = LiveRecording(grabber, tmp_path / "rec", count=4, interval_s=0.2).start()
     rec._thread.join(10)
-    assert not rec.running and rec.frames == 3 and rec.error is None
-    t = [float(r["timestamp_s"]) for r in rows(tmp_path / "rec")]
-    assert len(t) == 3 and min(np.diff(t)) >= 0.2 - 1e-6
+    assert not rec.running and rec.frames == 4 and rec.error is None
+    t = np.array([float(r["timestamp_s"]) for r in rows(tmp_path / "rec")])
+    due = t[0] + 0.2 * np.arange(4)
+    assert len(t) == 4 and np.all(t >= due - 1e-6)            # none early
+    assert t[-1] - due[-1] < 0.2                               # and no drift from each one's lateness
 
 
 def test_a_live_recording_refuses_a_used_folder_and_tells_a_disk_fault(live, tmp_path, monkeypatch):
     grabber, ctl = live
     save_frame(frame(np.zeros((8, 8), np.uint8)), tmp_path / "used")
-    with pytest.raises(RecordingError, match="already holds a recording of 1 frames"):
+    with pytest.raises(RecordingError, match="already holds a recording of 1 frame"):
         LiveRecording(grabber, tmp_path / "used")
     rec = LiveRecording(grabber, tmp_path / "full")
 

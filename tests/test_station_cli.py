@@ -433,3 +433,17 @@ def test_record_writes_frames_the_folder_camera_replays_with_their_table_positio
     assert main(["station", "record", "--frames", "2", "--out", str(tmp_path / "rec")]) == 2
     assert "already holds a recording of 3 frames" in capsys.readouterr().err
     assert len(list((tmp_path / "rec").glob("frame_*.png"))) == 3
+
+
+def test_record_every_s_on_the_simulated_station_spaces_its_frames_in_its_own_time(capsys, tmp_path):
+    import csv
+
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "notes.txt").write_text("x")
+    assert main(["station", "record", "--frames", "2", "--out", str(tmp_path / "other")]) == 2
+    assert "is not empty (1 file in it)" in capsys.readouterr().err
+    rc, out, _ = run_json(capsys, "record", "--frames", "3", "--every", "2", "--out", str(tmp_path / "rec"))
+    assert rc == 0
+    with open(tmp_path / "rec" / "frames.csv", newline="") as fh:
+        t = [float(r["timestamp_s"]) for r in csv.DictReader(fh)]
+    assert np.diff(t) == pytest.approx([2.0, 2.0], abs=0.05)

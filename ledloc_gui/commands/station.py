@@ -9,6 +9,7 @@ from typing import Any
 
 import numpy as np
 
+from ..core.words import plural
 from . import UserError
 from ._io import baud_rate, check_port, non_negative_float, output_path, positive_float, positive_int, seed_int
 
@@ -30,7 +31,7 @@ def register(sub) -> None:
                     "repeatability: N still frames. budget: image and table repeatability and the "
                     "systematic error they give. record: N frames into a new folder (--out), with "
                     "the table position of each, for the image-folder camera to replay. "
-                    "Every run is recorded in the results store. "
+                    "Every calibrate, position, repeatability and budget run is recorded in the results store. "
                     "Each call is a fresh process: on the simulated station the same seed gives the "
                     "same station, and profiles saved by calibrate are used by later calls.")
     p.add_argument("action", choices=ACTIONS)
@@ -93,14 +94,13 @@ def _open(args):
             raise UserError(f"--chips {args.chips}: calibration needs at least 3 chips (alpha, scale and "
                             "the offset from their correspondences)")
     if args.action == "record":
-        from ..hardware.cameras.recording import read_index
+        from ..hardware.cameras.recording import folder_problem
 
         if not args.out:
             raise UserError("record needs --out DIR: the folder for the frames")
-        held = read_index(args.out)
-        if held:
-            raise UserError(f"--out {args.out}: the folder already holds a recording of {len(held)} frames; "
-                            "choose a new folder")
+        why = folder_problem(args.out)
+        if why:
+            raise UserError(f"--out: {why} Choose a new or empty folder.")
     elif args.out or args.every:
         raise UserError("--out and --every are for record")
     if args.action in ("repeatability", "budget") and args.frames < 2:
@@ -319,7 +319,7 @@ def _do(args, station, devices) -> dict[str, Any]:
             print(f"table   ±{d['table_um']:.2f} µm  (σ {tab.sigma_um:.3f} µm out and back)")
             print(f"table accuracy (data sheet) ±{d['table_accuracy_um']:.2f} µm")
             print(f"systematic error (error budget): {d['systematic_error_um']:.2f} µm")
-            print(f"fine positioning averages {n} frame{'s' if n > 1 else ''} a check from now on "
+            print(f"fine positioning averages {plural(n, 'frame')} a check from now on "
                   f"(tolerance {station.settings.tolerance_um:g} µm)")
     return out
 
@@ -332,12 +332,13 @@ def _record(args, devices) -> dict[str, Any]:
             print(f"  frame {n} of {args.frames}", file=sys.stderr)
     try:
         paths = record_sequence(devices.camera, args.out, args.frames, stage=devices.stage,
-                                interval_s=args.every, progress=progress)
+                                interval_s=args.every, progress=progress,
+                                clock=devices.station.clock if devices.station is not None else None)
     except RecordingError as exc:
         raise UserError(str(exc)) from None
     folder = str(paths[0].parent) if paths else args.out
     if not args.json:
-        print(f"{len(paths)} frames recorded in {folder} (with the table position of each in frames.csv)")
+        print(f"{plural(len(paths), 'frame')} recorded in {folder} (with the table position of each in frames.csv)")
     return {"folder": folder, "frames": len(paths), "files": [p.name for p in paths]}
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from ..core.settings import data_dir
+from ..core.words import plural
 from ..hardware.cameras.recording import LiveRecording, RecordingError, TrackPosition
 from .dialog_parts import problem_and_buttons
 
@@ -44,17 +45,23 @@ class RecordDialog(QtWidgets.QDialog):
         self.count.setValue(count)
         form.addRow("Frames", self.count)
         note = QtWidgets.QLabel("Each frame is saved losslessly (PNG) with its time, exposure, gain and the "
-                                "table position when it was taken. The table can be moved meanwhile. "
-                                "Stage → Hardware settings… with the image-folder camera replays it.")
+                                "table position when it was taken. The table can be moved meanwhile: a "
+                                "frame taken while it moves gets a position between two readouts, and its "
+                                "row says so and how far apart they were. Frames that come while one is "
+                                "being saved are not kept (the count says how many). Stage → Hardware "
+                                "settings… with the image-folder camera replays it.")
         note.setWordWrap(True)
         note.setStyleSheet("color: #757575;")
         form.addRow(note)
         self.problem = problem_and_buttons(self, form, "Start recording")
 
     def _browse(self) -> None:
-        d = QtWidgets.QFileDialog.getExistingDirectory(self, "Recording folder", self.folder.text())
+        """Where the recording's own folder goes: the chosen folder gets a new one inside it
+        (a recording is never mixed into a folder of other files)."""
+        current = Path(self.folder.text().strip() or ".")
+        d = QtWidgets.QFileDialog.getExistingDirectory(self, "Put the recording in", str(current.parent))
         if d:
-            self.folder.setText(d)
+            self.folder.setText(str(new_folder(Path(d), current.name or time.strftime("%Y%m%d-%H%M%S"))))
 
     def accept(self) -> None:
         folder = self.folder.text().strip()
@@ -63,9 +70,20 @@ class RecordDialog(QtWidgets.QDialog):
             return
         why = self._start(folder, self.interval.value(), self.count.value())
         if why:
-            self.problem.setText(why)
+            # a long path has no spaces to wrap at: let it wrap after each separator
+            self.problem.setText(why.replace("/", "/\u200b"))
+            self.adjustSize()
             return
         super().accept()
+
+
+def new_folder(parent: Path, name: str) -> Path:
+    """parent/name, or parent/name-2, -3 … when that exists already (two recordings started
+    within the same second)."""
+    p, n = parent / name, 2
+    while p.exists():
+        p, n = parent / f"{name}-{n}", n + 1
+    return p
 
 
 class RecordingControl(QtCore.QObject):
@@ -96,7 +114,7 @@ class RecordingControl(QtCore.QObject):
         self.action.setChecked(False)          # checked once it runs, not while the dialog is open
         ui = self.w.settings.data["ui"]
         parent = ui.get("record_folder") or str(data_dir() / "recordings")
-        dlg = RecordDialog(self.w, str(Path(parent) / time.strftime("%Y%m%d-%H%M%S")),
+        dlg = RecordDialog(self.w, str(new_folder(Path(parent), time.strftime("%Y%m%d-%H%M%S"))),
                            float(ui.get("record_interval_s", 0.0)), int(ui.get("record_frames", 0)), self.start)
         self.dialog = dlg
         dlg.open()
@@ -105,6 +123,7 @@ class RecordingControl(QtCore.QObject):
         """Start recording; '' when it runs, else why not (in words)."""
         if self.recording is not None and self.recording.running:
             return f"A recording into {self.recording.folder} is running; stop it first."
+        folder = str(Path(folder).expanduser().absolute())     # not the launch folder's, later
         # a recorded image does not follow the table: where the table is says nothing of its frames
         track = TrackPosition(self.w.stage.controller.track) if self.w.camera_sees_table else None
         try:
@@ -113,22 +132,23 @@ class RecordingControl(QtCore.QObject):
         except (RecordingError, ValueError) as exc:
             return str(exc)
         ui = self.w.settings.data["ui"]
-        ui["record_folder"] = str(Path(folder).expanduser().parent)    # new recordings go beside it
+        ui["record_folder"] = str(Path(folder).parent)    # new recordings go beside it
         ui["record_interval_s"], ui["record_frames"] = float(interval_s), int(count)
         self.recording = rec.start()
         self.action.setChecked(True)
         self.action.setText("Stop &recording")
         self.w.report(f"Recording into {rec.folder}" + (f", one frame every {interval_s:g} s" if interval_s else "")
-                      + (f", {count} frames." if count else ", until stopped."))
+                      + (f", {plural(count, 'frame')}." if count else ", until stopped."))
         self._timer.start(250)
         self.refresh()
         return ""
 
-    def stop(self) -> None:
+    def stop(self, why: str = "") -> None:
         rec = self.recording
         if rec is None:
             self.action.setChecked(False)
             return
+        self._why_ended = why
         rec.stop(5.0)
         self.refresh()
 
@@ -136,26 +156,35 @@ class RecordingControl(QtCore.QObject):
         rec = self.recording
         if rec is None:
             return
-        skipped = f"; {rec.skipped} frames came while one was being saved" if rec.skipped else ""
+        frames = plural(rec.frames, "frame")
+        skipped = f"; {plural(rec.skipped, 'frame')} came while one was being saved (not kept)" \
+            if rec.skipped else ""
         if rec.running:
-            self.label.setText(f"● Recording: {rec.frames} frames{skipped}\n{rec.folder}")
+            # a station job takes the camera: the recording waits, and says so
+            paused = " (paused: a station job has the camera)" if getattr(self.w.grabber, "paused", False) else ""
+            self.label.setText(f"● Recording: {frames}{skipped}{paused}\n{rec.folder}")
             self.label.setStyleSheet("color: #c62828; font-weight: bold;")
-            self.status_label.setText(f"● REC {rec.frames}")
-            self.status_label.setToolTip(str(rec.folder))
+            self.status_label.setText(f"● REC {rec.frames}" + (" paused" if paused else ""))
+            self.status_label.setToolTip(str(rec.folder) + paused)
             return
         self._timer.stop()
         self.recording = None
         self.action.setChecked(False)
         self.action.setText("&Record frames…")
-        self.label.setStyleSheet("")
         self.status_label.setText("")
-        self.label.setText(f"Last recording: {rec.frames} frames in {rec.folder}")
         if rec.error:
-            self.w.report(f"The recording into {rec.folder} stopped after {rec.frames} frames: {rec.error}")
+            # kept in sight on the dock (the messages scroll on): a long recording left alone
+            self.label.setText(f"The last recording stopped after {frames}: {rec.error}\n{rec.folder}")
+            self.label.setStyleSheet("color: #c62828;")
+            self.w.report(f"The recording into {rec.folder} stopped after {frames}: {rec.error}")
         else:
-            self.w.report(f"Recording ended: {rec.frames} frames in {rec.folder}{skipped}.")
+            self.label.setText(f"Last recording: {frames} in {rec.folder}")
+            self.label.setStyleSheet("")
+            why = getattr(self, "_why_ended", "")
+            self.w.report(f"Recording ended{f' ({why})' if why else ''}: {frames} in {rec.folder}{skipped}.")
+        self._why_ended = ""
 
     def shutdown(self) -> None:
         """Before the camera goes (a device change, closing the window)."""
         if self.recording is not None:
-            self.stop()
+            self.stop("the camera was closed")

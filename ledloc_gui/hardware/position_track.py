@@ -43,6 +43,25 @@ class PositionTrack:
         with self._lock:
             return self._t[-1] if self._t else None
 
+    def motion_around(self, t: float | None) -> tuple[float, bool] | None:
+        """How far (µm) the table went between the readouts on either side of t, and whether it
+        moved then: at(t) lies on the straight line between them, so for a move that does not
+        turn back its error is at most that far (near a start or a stop it can be a good part
+        of it; in steady motion it is far less). None when t is not between two readouts,
+        except after the last one of a table standing still: (0, False)."""
+        if t is None:
+            return None
+        with self._lock:
+            times, pts = list(self._t), list(self._p)
+        k = bisect.bisect_right(times, t)
+        if k == 0:
+            return None
+        if k == len(times):
+            return (0.0, False) if not pts[-1][2] else None
+        (x0, y0, m0), (x1, y1, m1) = pts[k - 1], pts[k]
+        span = float(np.hypot(x1 - x0, y1 - y0))
+        return span, bool(m0 or m1 or span > 0)
+
     def at(self, t: float | None) -> np.ndarray | None:
         """(x, y) µm at time t, or None where the track cannot tell: before its first readout,
         or well after the last one of a table that was moving."""

@@ -70,6 +70,7 @@ class FolderCamera(Camera):
         self.name = f"image folder {self.path.name}"
         self._files: list[Path] = []
         self._index_meta: dict[str, dict[str, Any]] = {}
+        self._times: np.ndarray | None = None
         self._pos = 0
         self._loops = 0
         self._delivered = 0
@@ -125,6 +126,7 @@ class FolderCamera(Camera):
                 raise DeviceNotFound(f"None of the {len(files)} images in {str(self.path)!r} could be read; "
                                      "they are damaged or not images.")
             self._files = files
+            self._times = self._recorded_times()
             self._size = (first.shape[1], first.shape[0])
             self._pos = self._loops = self._delivered = 0
             self._next_t = time.monotonic()
@@ -188,13 +190,27 @@ class FolderCamera(Camera):
             return Frame(img, self._timestamp(pos, loops, rec), float(rec.get("exposure_ms") or self.exposure_ms),
                          float(rec.get("gain") or 1.0), self._delivered, meta)
 
+    def _recorded_times(self) -> np.ndarray | None:
+        """Each file's recorded time from the first's (s), a file without a row placed between
+        its neighbours' (a recording cut short by a disk fault may lack the last rows); None
+        when fewer than two files have times, or they do not rise."""
+        t = np.array([self._index_meta.get(f.name, {}).get("timestamp_s", np.nan) for f in self._files], float)
+        known = np.flatnonzero(np.isfinite(t))
+        if len(known) < 2 or np.any(np.diff(t[known]) <= 0):
+            return None
+        t = np.interp(np.arange(len(t)), known, t[known], left=np.nan, right=np.nan)
+        step = float(np.median(np.diff(t[known]) / np.diff(known)))
+        for i in range(known[0] - 1, -1, -1):          # before the first row, after the last:
+            t[i] = t[i + 1] - step                     # one median frame step apart
+        for i in range(known[-1] + 1, len(t)):
+            t[i] = t[i - 1] + step
+        return t - t[0]
+
     def _timestamp(self, pos: int, loops: int, rec: dict[str, Any]) -> float:
         """Recorded time when known, else the replay clock; always rising across loops."""
         period = 1.0 / self.rate if self.rate > 0 else 0.1
-        times = [self._index_meta.get(f.name, {}).get("timestamp_s") for f in (self._files[0], self._files[-1])]
-        if rec.get("timestamp_s") is not None and None not in times:
-            span = times[1] - times[0] + period
-            return rec["timestamp_s"] - times[0] + loops * span
+        if self._times is not None:
+            return float(self._times[pos] + loops * (self._times[-1] + period))
         return (loops * len(self._files) + pos) * period
 
     def settings(self) -> dict[str, Any]:

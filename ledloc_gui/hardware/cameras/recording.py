@@ -20,12 +20,17 @@ from typing import Any, Callable
 import cv2
 
 from ...core.files import write_atomic
+from ...core.words import plural
 from ..camera import Camera, Frame
 from ..errors import DeviceError
 
 INDEX_NAME = "frames.csv"
 INFO_NAME = "recording.json"
-COLUMNS = ("file", "index", "timestamp_s", "exposure_ms", "gain", "table_x_um", "table_y_um")
+# table_moving: 1 when the table moved between the position readouts around the frame, whose
+# straight line gave its position; table_span_um: how far apart they were (the bound of that
+# position's error for a move that does not turn back)
+COLUMNS = ("file", "index", "timestamp_s", "exposure_ms", "gain", "table_x_um", "table_y_um",
+           "table_moving", "table_span_um")
 FORMATS = {"png": ".png", "tiff": ".tif"}
 
 
@@ -61,11 +66,32 @@ def encode(image, fmt: str = "png") -> bytes:
     return buf.tobytes()
 
 
+def folder_problem(folder: str | Path) -> str | None:
+    """Why a new recording cannot go into this folder, in words; None when it can (it does not
+    exist yet, or is empty but for hidden files and the info of a recording of no frames)."""
+    folder = Path(folder).expanduser()
+    if not folder.exists():
+        return None
+    if not folder.is_dir():
+        return f"{str(folder)!r} is a file, not a folder."
+    existing = read_index(folder)
+    if existing:
+        return f"The folder {str(folder)!r} already holds a recording of {plural(len(existing), 'frame')}."
+    try:
+        others = [p for p in folder.iterdir() if not p.name.startswith(".") and p.name != INFO_NAME]
+    except OSError as exc:
+        return f"The folder {str(folder)!r} cannot be read: {exc.strerror or exc}."
+    if others:
+        return f"The folder {str(folder)!r} is not empty ({plural(len(others), 'file')} in it)."
+    return None
+
+
 class Recorder:
     """Adds frames to a recording folder, one file per frame plus a row in frames.csv.
 
-    ``append=False`` refuses a folder that already holds a recording, so two sessions are
-    never mixed by accident; ``append=True`` continues its numbering."""
+    ``append=False`` refuses a folder that is not empty (folder_problem), so a recording is
+    never mixed with other frames or images by accident; ``append=True`` continues its
+    numbering."""
 
     def __init__(self, folder: str | Path, *, append: bool = False, fmt: str = "png",
                  camera_name: str = "", settings: dict[str, Any] | None = None):
@@ -74,19 +100,19 @@ class Recorder:
         self.folder = Path(folder).expanduser()
         self.fmt = fmt
         self._lock = threading.RLock()     # add() holds it over add_image() and add_row()
+        why = None if append else folder_problem(self.folder)
+        if why:
+            raise RecordingError(why, hint="Choose a new or empty folder.")
         try:
             self.folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
             raise RecordingError(f"The folder {str(self.folder)!r} cannot be created: "
                                  f"{exc.strerror or exc}.") from None
         existing = read_index(self.folder)
-        if existing and not append:
-            raise RecordingError(f"The folder {str(self.folder)!r} already holds a recording of "
-                                 f"{len(existing)} frames.", hint="Choose an empty folder, or append to it.")
         self.count = len(existing)
         self._next = self._next_number()
         self.paths: list[Path] = []
-        if not (self.folder / INFO_NAME).exists():
+        if not append or not (self.folder / INFO_NAME).exists():
             info = {"camera": camera_name, "settings": settings or {},
                     "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
             self._write(self.folder / INFO_NAME, (json.dumps(info, indent=1, default=str) + "\n").encode())
@@ -120,9 +146,13 @@ class Recorder:
             self.paths.append(path)
             return path
 
-    def add_row(self, path: Path, frame: Frame, table_um: tuple[float, float] | None = None) -> None:
+    def add_row(self, path: Path, frame: Frame, table_um: tuple[float, float] | None = None,
+                motion: tuple[float, bool] | None = None) -> None:
+        """frames.csv's row of a frame written by add_image; motion: (span µm, moving) of the
+        readouts the position was interpolated between, when known."""
         with self._lock:
             x, y = ("", "") if table_um is None else (f"{float(table_um[0]):.3f}", f"{float(table_um[1]):.3f}")
+            moving, span = ("", "") if motion is None or table_um is None else (int(motion[1]), f"{motion[0]:.1f}")
             index = self.folder / INDEX_NAME
             new = not index.exists()
             try:
@@ -131,7 +161,7 @@ class Recorder:
                     if new:
                         w.writerow(COLUMNS)
                     w.writerow([path.name, frame.index, f"{frame.timestamp:.6f}", f"{frame.exposure_ms:g}",
-                                f"{frame.gain:g}", x, y])
+                                f"{frame.gain:g}", x, y, moving, span])
             except OSError as exc:
                 raise RecordingError(f"Cannot write {INDEX_NAME} into {str(self.folder)!r}: "
                                      f"{exc.strerror or exc}.") from None
@@ -153,10 +183,12 @@ def _position(stage) -> tuple[float, float] | None:
 
 def record_sequence(source, folder: str | Path, count: int, *, stage=None, interval_s: float = 0.0,
                     stop: threading.Event | None = None, progress: Callable[[int, Frame], None] | None = None,
-                    timeout_s: float = 10.0, fmt: str = "png", append: bool = False) -> list[Path]:
+                    timeout_s: float = 10.0, fmt: str = "png", append: bool = False, clock=None) -> list[Path]:
     """Record ``count`` frames from a Camera (grabbed here) or a FrameGrabber (its newest
-    frames, each once), with the table position at each frame. Stops early when ``stop``
-    is set. Blocking: the GUI runs it in a worker thread."""
+    frames, each once), with the table position at each frame (a table standing still: it is
+    read when the frame is saved). A replayed frame keeps the position it was recorded with; a
+    camera that does not see the table (a recording) gets none from it. Stops early when
+    ``stop`` is set. clock: whose time the interval is (a simulated station's own)."""
     from ..acquisition import FrameGrabber
 
     if count < 1:
@@ -173,11 +205,18 @@ def record_sequence(source, folder: str | Path, count: int, *, stage=None, inter
         if frame is None:
             break
         last_index = frame.index
-        rec.add(frame, _position(stage))
+        if "table_um" in frame.meta:
+            where = frame.meta["table_um"]
+        else:
+            where = _position(stage) if getattr(cam, "sees_table", True) else None
+        rec.add(frame, where)
         if progress:
             progress(len(rec.paths), frame)
         if interval_s > 0 and len(rec.paths) < count:
-            stop.wait(interval_s)
+            if clock is not None and getattr(clock, "instant", False):
+                clock.sleep(interval_s)      # simulated time: its frames are that far apart
+            else:
+                stop.wait(interval_s)
     return rec.paths
 
 
@@ -212,6 +251,9 @@ class TrackPosition:
     def __call__(self, frame: Frame) -> tuple[float, float] | None:
         p = self.track.at(frame.host_time_s)
         return None if p is None else (float(p[0]), float(p[1]))
+
+    def motion(self, frame: Frame) -> tuple[float, bool] | None:
+        return self.track.motion_around(frame.host_time_s)
 
 
 class LiveRecording:
@@ -262,7 +304,7 @@ class LiveRecording:
 
     def _run(self) -> None:
         pending: collections.deque = collections.deque()   # (path, frame): written, row not yet
-        last_index = last_t = None
+        last_index = due = None
         seen_at = time.monotonic()
         try:
             while not self._stop.is_set() and (self.count is None or self.frames < self.count):
@@ -278,24 +320,42 @@ class LiveRecording:
                     if not self.interval_s and last_index is not None and f.index > last_index + 1:
                         self.skipped += f.index - last_index - 1
                     last_index = f.index
-                    if not (self.interval_s and last_t is not None and f.timestamp - last_t < self.interval_s):
-                        last_t = f.timestamp
+                    if due is None or f.timestamp >= due:
+                        # one frame every S: due on the first frame's time + k·S (no drift from
+                        # each frame's lateness); after a pause, S from this frame
+                        due = f.timestamp + self.interval_s if due is None or due + self.interval_s <= f.timestamp \
+                            else due + self.interval_s
                         pending.append((self.recorder.add_image(f), f))
                         self.frames += 1
                 while pending and (self.position is None or self.position.ready(pending[0][1])):
                     self._row(*pending.popleft())
-            while pending:                       # stopped: each frame written still gets its row
-                path, f = pending.popleft()
-                while self.position is not None and not self.position.ready(f):
-                    time.sleep(0.01)             # ready() gives up after its wait_s
-                self._row(path, f)
         except RecordingError as exc:
             self.error = str(exc)
         except Exception as exc:    # a fault of the camera or the disk ends the recording, in words
             self.error = f"Recording stopped: {type(exc).__name__}: {exc}"
+        finally:
+            self._finish(pending)
+
+    def _finish(self, pending) -> None:
+        """Every frame written gets its row, after a stop or a fault alike (its image is on the
+        disk; the index may still take a row when the next image did not fit)."""
+        while pending:
+            path, f = pending.popleft()
+            while self.position is not None and not self.position.ready(f):
+                time.sleep(0.01)             # ready() gives up after its wait_s
+            try:
+                self._row(path, f)
+            except RecordingError as exc:
+                self.error = self.error or str(exc)
+                return                       # the next rows would fail alike
 
     def _row(self, path: Path, f: Frame) -> None:
-        self.recorder.add_row(path, f, self.position(f) if self.position is not None else None)
+        if "table_um" in f.meta:        # a replayed frame knows where it was taken
+            self.recorder.add_row(path, f, f.meta["table_um"])
+        elif self.position is not None:
+            self.recorder.add_row(path, f, self.position(f), self.position.motion(f))
+        else:
+            self.recorder.add_row(path, f)
 
     def _next(self, last_index, wait_s: float = 0.05) -> Frame | None:
         """The newest frame if it is new, else None after a short wait (rows may be due)."""
