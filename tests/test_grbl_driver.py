@@ -230,7 +230,7 @@ def test_continuous_jog_for_a_held_key(stage, station):
     stage.jog_stop()
     assert not station.table.is_moving()
     x1, y1 = encoder(station)
-    assert x1 > x0 + 2_000 and y1 == pytest.approx(y0)
+    assert x1 >= x0 + 2_000 and y1 == pytest.approx(y0)    # 0.5 mm steps: it may stop on one's end
     assert stage.status().state is StageState.IDLE
     assert_in_sync(stage, station)
 
