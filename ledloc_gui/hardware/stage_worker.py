@@ -156,10 +156,12 @@ class StageController:
                 self._report(f"Status: {exc}")
                 self._stop.wait(1.0)
             wait = POLL_INTERVAL_S
-            if st is not None and st.at is not None:
+            age = None if st is None or st.at is None else time.monotonic() - st.at
+            if age is not None and age < POLL_INTERVAL_S:
                 # the next readout a period after the moment this one describes: a report
-                # shared with other readers may be most of a period old already
-                wait = min(POLL_INTERVAL_S, max(0.02, POLL_INTERVAL_S - (time.monotonic() - st.at)))
+                # shared with other readers may be most of a period old already (an older one,
+                # the last before a homing that answers nothing, does not hurry the next)
+                wait = max(0.02, POLL_INTERVAL_S - age)
             if self._soon.wait(wait):
                 self._soon.clear()
                 self._stop.wait(AFTER_STOP_S)

@@ -288,9 +288,11 @@ class GrblStage(JoggingMixin, Stage):
             x, y = self._xy(last) if last else (math.nan, math.nan)
             return StageStatus(StageState.DISCONNECTED, x, y, 0.0, str(link.dead) if link else "not connected")
         if self._homing and link.status is not None:
-            return StageStatus(StageState.HOMING, *self._xy(link.status))
+            # the last report from before (GRBL answers no '?' while homing), stamped with its
+            # own moment: the track does not take it for where the table is now
+            return StageStatus(StageState.HOMING, *self._xy(link.status), at=link.status.at)
         if link.critical and link.status is not None:
-            return StageStatus(StageState.ALARM, *self._xy(link.status), 0.0, self._alarm_message())
+            return StageStatus(StageState.ALARM, *self._xy(link.status), 0.0, self._alarm_message(), at=link.status.at)
         # a report asked for within the readout's period will do: the GUI's readout, the
         # driver's poller and a move's wait then share one stream of '?' near 10 Hz
         return self._to_status(self._fresh(max_age_s=self._shared_age_s(self.poll_interval_s)))
