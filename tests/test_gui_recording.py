@@ -132,3 +132,12 @@ def test_a_job_pauses_the_recording_visibly_and_a_fault_stays_in_sight(window, q
     qtbot.waitUntil(lambda: window.recording.recording is None, timeout=15_000)
     assert "No space left on device" in window.recording.label.text()
     assert "stopped after" in window.log.toPlainText()
+
+
+def test_a_replayed_recording_shows_each_frames_own_time_and_position(window, qtbot, tmp_path):
+    for i in range(3):
+        save_frame(Frame(np.full((64, 80), 40 * i, np.uint8), 5.0 + i, 1.0, 1.0, i), tmp_path / "rec",
+                   table_um=(152_100.0 + i * 1000, 151_400.0))
+    assert window.open_image(str(tmp_path / "rec"))
+    qtbot.waitUntil(lambda: "recorded at X 15" in window.fps_label.text(), timeout=5000)
+    assert "mm Y 151.400 mm" in window.fps_label.text() and "frame at" in window.fps_label.text()

@@ -30,6 +30,7 @@ class ChipViewMixin:
             self._shown_at = f.host_time_s
             self.live.show_frame(f.image)
             self.frames_shown += 1
+            self._shown_frame = f
         r = self.live_detector.latest() if self.live_detector is not None else None
         if r is not None and r.frame_index != self._last_det and self.overlay.visible:
             self._last_det = r.frame_index

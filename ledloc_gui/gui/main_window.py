@@ -185,6 +185,12 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         if path:
             self.open_image(path)
 
+    def _open_recording_dialog(self) -> None:
+        start = self.settings.data["ui"].get("record_folder") or ""
+        path = QtWidgets.QFileDialog.getExistingDirectory(self, "Open a recording (a folder of frames)", start)
+        if path:
+            self.open_image(path)
+
     def open_image(self, path: str) -> bool:
         """Show a recorded image (or replay a folder) in place of the camera, with the overlay;
         the table stays as it is. A file that cannot be read is told and nothing changes."""
@@ -200,6 +206,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self._detach(close_stage=False)
         d = self.devices
         d.camera.close()
+        self._shown_frame = None
         self._attach(Devices(cam, d.stage, d.station, []), reuse_stage=True)
         self.stage_panel.set_step_um(step)
         self.stage_panel.speed_spin.setValue(speed / 1000.0)
@@ -366,7 +373,15 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             self.report(d.message + " Press RECALIBRATE… in the status bar to open the wizard.")
 
     def _update_status(self) -> None:
-        self.fps_label.setText(f"camera {self.grabber.fps():.0f} fps")
+        text = f"camera {self.grabber.fps():.0f} fps"
+        f = getattr(self, "_shown_frame", None)
+        if f is not None and not self.camera_sees_table:
+            # a replay: its frame's own time and table position, not the live table's
+            text += f" · frame at {f.timestamp:.2f} s"
+            if "table_um" in f.meta:
+                x, y = f.meta["table_um"]
+                text += f", recorded at X {x / 1000:.3f} mm Y {y / 1000:.3f} mm"
+        self.fps_label.setText(text)
         if self.grabber.error:
             self.statusBar().showMessage(f"Camera: {self.grabber.error}", 2000)
 

@@ -13,6 +13,10 @@ def build_menus(win) -> None:
     open_img = file_menu.addAction("&Open image…")
     open_img.setShortcut(QtGui.QKeySequence.StandardKey.Open)
     open_img.triggered.connect(win._open_image_dialog)
+    open_rec = file_menu.addAction("Open &recording…")
+    open_rec.setToolTip("Replay a folder of recorded frames in place of the camera (their times and "
+                        "table positions are shown in the status bar)")
+    open_rec.triggered.connect(win._open_recording_dialog)
     file_menu.addAction(win.recording.action)
     file_menu.addSeparator()
     quit_act = file_menu.addAction("&Quit")

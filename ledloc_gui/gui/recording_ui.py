@@ -48,8 +48,8 @@ class RecordDialog(QtWidgets.QDialog):
                                 "table position when it was taken. The table can be moved meanwhile: a "
                                 "frame taken while it moves gets a position between two readouts, and its "
                                 "row says so and how far apart they were. Frames that come while one is "
-                                "being saved are not kept (the count says how many). Stage → Hardware "
-                                "settings… with the image-folder camera replays it.")
+                                "being saved are not kept (the count says how many). File → Open "
+                                "recording… replays it.")
         note.setWordWrap(True)
         note.setStyleSheet("color: #757575;")
         form.addRow(note)
