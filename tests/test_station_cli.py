@@ -193,7 +193,7 @@ def test_a_swapped_wafer_keeps_profiles_of_its_own(capsys):
     """Each call is a fresh process: the swapped station starts from the profile the station had
     before the swap (which the drift watch then finds off), and what is calibrated after the swap
     stays with the swapped wafer."""
-    base = ["--preset", "paper", "--seed", "4"]
+    base = ["--seed", "4"]
     rc, cal, _ = run_json(capsys, *base, "calibrate")
     assert rc == 0 and cal["passed"]
     rc, pos, _ = run_json(capsys, *base, "--wafer-swap", "position")
