@@ -863,3 +863,32 @@ def test_a_held_key_jogs_in_short_steps(real_time):
     steps = [ln for ln in board.received if ln.startswith("$J=")]
     xs = [float(ln.split("X")[1].split()[0]) for ln in steps]
     assert len(steps) >= 5 and max(np.diff(xs)) <= 0.5 + 1e-6          # 0.5 mm: 50 ms at 10 mm/s
+
+
+def test_a_stop_after_the_worker_let_a_go_to_through_still_drops_it(real_time):
+    """As on the simulated table (test_stage_worker): a STOP between the stage worker's queue
+    and the driver's own check drops the Go-to; GRBL is sent no move."""
+    from ledloc_gui.hardware.stage_worker import StageController
+
+    station, board, s = real_time
+    gate, entered = threading.Event(), threading.Event()
+    real = s.move_to
+
+    def held_up(*a, **k):
+        entered.set()
+        gate.wait(5)
+        return real(*a, **k)
+    s.move_to = held_up
+    errors = []
+    c = StageController(s, on_error=errors.append)
+    c.start()
+    try:
+        c.move_to(200_000, 150_000)
+        assert entered.wait(5)
+        c.stop_now()
+        gate.set()
+        time.sleep(0.5)
+        assert not any(ln.startswith("G21 G90 G53 G0") for ln in board.received), board.received
+        assert tuple(encoder(station)) == pytest.approx((150_000, 150_000), abs=1.0) and not errors
+    finally:
+        c.shutdown()

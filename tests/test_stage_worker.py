@@ -116,3 +116,28 @@ def test_a_stop_is_followed_by_a_readout_without_waiting_for_the_next_poll(monke
         assert wait_for(lambda: c.track.newest_time != first, timeout=5.0)
     finally:
         assert c.shutdown(2.0)
+
+
+def test_a_stop_after_the_queue_let_a_move_through_still_drops_it(ctl):
+    """The window between the worker taking a move from its queue and the stage starting it:
+    a STOP there drops the move (it was asked for before the STOP), the table stays."""
+    import time
+
+    gate, entered = threading.Event(), threading.Event()
+    real = ctl.stage.move_to
+
+    def held_up(*a, **k):                     # the worker has passed its own check, and waits here
+        entered.set()
+        gate.wait(5)
+        return real(*a, **k)
+    ctl.stage.move_to = held_up
+    before = ctl.stage.position()
+    ctl.move_to(160_000, 150_000)
+    assert entered.wait(5)
+    ctl.stop_now()
+    gate.set()
+    time.sleep(0.3)
+    assert ctl.stage.position() == pytest.approx(before) and not ctl.stage.table.is_moving()
+    assert ctl.errors == [], "dropped by the operator's own STOP: no fault"
+    ctl.move_to(151_000, 150_000)             # asked for after the STOP: it runs
+    assert wait_for(lambda: ctl.stage.position() == pytest.approx((151_000, 150_000)))

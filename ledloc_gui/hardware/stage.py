@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import abc
+import contextlib
 import enum
 import math
+import threading
 from dataclasses import dataclass, field
 
 
@@ -105,6 +107,31 @@ class Stage(abc.ABC):
     @abc.abstractmethod
     def stop(self) -> None:
         """Halt the table at once (decelerate to rest); the remaining move is dropped."""
+
+    # A command queued to run later (stage_worker) is asked for when it is queued: a STOP in
+    # between must drop it, even a STOP that comes after the queue let it through and before
+    # the command itself looked. The stage counts its stops; the queue takes the count with
+    # the command and runs it inside asked_at(count).
+    def halt_marks(self):
+        """The stage's count of stops and jog cancels so far (None: it keeps none)."""
+        return None
+
+    @contextlib.contextmanager
+    def asked_at(self, marks):
+        """Run the commands of this block (on this thread) as asked for when halt_marks() gave
+        marks: a stop or jog cancel since then drops them as the stage drops any command."""
+        tl = self.__dict__.setdefault("_asked_tl", threading.local())
+        tl.marks = marks
+        try:
+            yield
+        finally:
+            tl.marks = None
+
+    def asked_marks(self):
+        """The marks the command running on this thread was asked for at, else the count now."""
+        tl = self.__dict__.get("_asked_tl")
+        m = getattr(tl, "marks", None) if tl is not None else None
+        return m if m is not None else self.halt_marks()
 
     def feed_hold(self) -> None:
         """Pause the motion (decelerate to rest, keep the rest of the move for resume())."""

@@ -8,6 +8,7 @@ Callbacks run on the worker or poller thread; a GUI adapter forwards them as sig
 
 from __future__ import annotations
 
+import contextlib
 import queue
 import threading
 import time
@@ -53,7 +54,9 @@ class StageController:
     def submit(self, what: str, fn: Callable[..., Any], *args, **kw) -> None:
         with self._lock:
             gen = self._generation
-        self._q.put((gen, what, fn, args, kw))
+        # asked for now: a STOP from now on drops it, even once it has left the queue
+        marks = getattr(self.stage, "halt_marks", lambda: None)()
+        self._q.put((gen, marks, what, fn, args, kw))
 
     def move_to(self, x_um: float, y_um: float, speed_um_s: float | None = None) -> None:
         self.stage.check_travel(x_um, y_um)   # refused here, before anything is queued or sent
@@ -123,14 +126,16 @@ class StageController:
     def _work(self) -> None:
         while not self._stop.is_set():
             try:
-                gen, what, fn, args, kw = self._q.get(timeout=0.1)
+                gen, marks, what, fn, args, kw = self._q.get(timeout=0.1)
             except queue.Empty:
                 continue
             if gen != self._generation:
                 continue
             self.on_busy(True, what)
             try:
-                fn(*args, **kw)
+                asked = getattr(self.stage, "asked_at", None)
+                with asked(marks) if asked is not None else contextlib.nullcontext():
+                    fn(*args, **kw)
             except DeviceError as exc:
                 # cut short by STOP (or a released jog key) on purpose: that is no fault to report
                 if gen == self._generation:

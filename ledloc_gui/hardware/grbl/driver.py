@@ -342,6 +342,9 @@ class GrblStage(JoggingMixin, Stage):
     def _accel_um_s2(self) -> float:
         return min(self._setting(120, 5000.0), self._setting(121, 5000.0)) * 1000.0
 
+    def halt_marks(self) -> tuple[int, int]:
+        return self._stops, self._jog_cancels
+
     def _count_halt(self, jog_only: bool = False) -> None:
         """Count a stop (or a jog cancel) under the motion lock: a motion command asked for
         before it, and not yet sent, is dropped (see _motion_lock)."""
@@ -360,7 +363,7 @@ class GrblStage(JoggingMixin, Stage):
         if speed_um_s is not None and not (math.isfinite(speed_um_s) and speed_um_s > 0):
             raise StageError(f"Move speed {speed_um_s} µm/s must be a positive number.")
         self.check_travel(x_um, y_um)  # host-side soft limits: nothing is sent for a bad target
-        stops = self._stops
+        stops = self.asked_marks()[0]
         st = self._ready()
         self.check_travel(x_um, y_um)  # again: the travel may only now be read from the board
         if st.state == "Jog":
@@ -477,7 +480,7 @@ class GrblStage(JoggingMixin, Stage):
         return max(self.tolerance_um, 0.6 * step)
 
     def home(self) -> None:
-        stops = self._stops
+        stops = self.asked_marks()[0]
         self._ready(allow_alarm=True)
         link = self._live()
         if link.critical:

@@ -21,17 +21,13 @@ class JoggingMixin:
         """Start a relative jog (stopping at the travel edge) and return once it is acknowledged."""
         if not all(math.isfinite(v) for v in (dx_um, dy_um, speed_um_s)) or speed_um_s <= 0:
             raise StageError("A jog needs finite distances and a positive speed.")
-        stops = self._halts()
+        stops = self.asked_marks()
         if self._ready().state != "Jog":
             self._jog_end = None  # start from where the table is, not where an old jog ended
         self._jog_step(dx_um, dy_um, speed_um_s, stops)
 
-    def _halts(self) -> tuple[int, int]:
-        """The stop and jog-cancel counts: a jog asked for at these counts is dropped by either."""
-        return self._stops, self._jog_cancels
-
     def _jog_step(self, dx_um: float, dy_um: float, speed_um_s: float, stops: tuple[int, int]) -> bool:
-        """One $J= (False at the travel edge). stops: _halts() when the jog was asked for; a stop
+        """One $J= (False at the travel edge). stops: halt_marks() when the jog was asked for; a stop
         or jog cancel since drops it (GRBL would ignore a cancel sent before it)."""
         with self._jog_lock:  # jog_cancel waits here until the jog is acknowledged
             base = self._jog_end or self._xy(self._fresh())
@@ -41,7 +37,7 @@ class JoggingMixin:
             tr = self._travel
             mx, my = mm((tx - tr.x_max) / 1000.0), mm((ty - tr.y_max) / 1000.0)
             with self._motion_lock:
-                if self._halts() != stops:
+                if self.halt_marks() != stops:
                     raise StageStopped("The jog was stopped before it started.")
                 queued = self._jog_end is not None
                 # the next step of a jog under way changes no state: reports stay usable
@@ -75,7 +71,7 @@ class JoggingMixin:
         n = math.hypot(ux, uy)
         if n == 0 or not math.isfinite(n) or not (speed_um_s > 0):
             raise StageError("A continuous jog needs a direction and a positive speed.")
-        stops = self._halts()
+        stops = self.asked_marks()
         if self._ready().state != "Jog":
             self._jog_end = None
         # the guide's dt > v²/(2·a·(N − 1)), N = 15 planner blocks, in its units: mm/s and mm/s²

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..errors import DeviceTimeout, StageAlarm
+from ..errors import DeviceTimeout, StageAlarm, StageStopped
 from ..stage import Stage, StageState, StageStatus, Travel
 from .clock import RealClock
 from .station import SimStation, shared_station
@@ -21,7 +21,17 @@ class SimStage(Stage):
         self._preset, self._seed = preset, seed
         self._connected = False
         self._jogging = False
+        self._stops = self._jog_cancels = 0      # see Stage.halt_marks
         self.name = "simulated table"
+
+    def halt_marks(self) -> tuple[int, int]:
+        return self._stops, self._jog_cancels
+
+    def _check_asked(self, jog: bool) -> None:
+        """A command asked for before a stop (or, for a jog, a jog cancel) is dropped."""
+        m = self.asked_marks()
+        if m[0] != self._stops or (jog and m[1] != self._jog_cancels):
+            raise StageStopped("The motion was stopped before it started.")
 
     @property
     def station(self) -> SimStation:
@@ -79,6 +89,7 @@ class SimStage(Stage):
     def move_to(self, x_um: float, y_um: float, speed_um_s: float | None = None, wait: bool = True) -> None:
         self._check_alarm()
         self.check_travel(x_um, y_um)
+        self._check_asked(jog=False)
         if self.table.is_moving():
             self.wait_idle()
         self._jogging = False
@@ -88,6 +99,7 @@ class SimStage(Stage):
 
     def jog(self, dx_um: float, dy_um: float, speed_um_s: float) -> None:
         self._check_alarm()
+        self._check_asked(jog=True)
         x, y = self.table.encoder()
         tr = self.travel
         # a jog stops at the travel limit rather than being refused (as GRBL's soft-limit jog does)
@@ -100,9 +112,11 @@ class SimStage(Stage):
         self.table.move_to(tx, ty, speed_um_s)
 
     def jog_cancel(self) -> None:
+        self._jog_cancels += 1
         self.table.stop()
 
     def stop(self) -> None:
+        self._stops += 1
         self.table.stop()
 
     def feed_hold(self) -> None:
