@@ -287,3 +287,23 @@ def test_a_live_recording_refuses_a_used_folder_and_tells_a_disk_fault(live, tmp
     rec._thread.join(10)
     assert not rec.running and rec.frames == 0
     assert "No space left on device" in rec.error
+
+
+def test_frames_a_station_job_takes_while_the_recording_waits_are_not_called_missed(live, tmp_path):
+    grabber, ctl = live
+    rec = LiveRecording(grabber, tmp_path / "rec").start()
+    deadline = time.monotonic() + 10
+    while rec.frames < 2 and time.monotonic() < deadline:
+        time.sleep(0.01)
+    grabber.pause()                          # a job takes the camera: its own grabs
+    time.sleep(0.2)
+    before = rec.skipped
+    for _ in range(20):
+        grabber.camera.grab()
+    grabber.resume()
+    n = rec.frames
+    while rec.frames < n + 1 and time.monotonic() < deadline:
+        time.sleep(0.002)
+    across = rec.skipped - before            # the first frame after the pause
+    assert rec.stop() and rec.error is None
+    assert across < 20, across               # the job's 20 grabs are not frames it missed

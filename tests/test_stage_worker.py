@@ -141,3 +141,38 @@ def test_a_stop_after_the_queue_let_a_move_through_still_drops_it(ctl):
     assert ctl.errors == [], "dropped by the operator's own STOP: no fault"
     ctl.move_to(151_000, 150_000)             # asked for after the STOP: it runs
     assert wait_for(lambda: ctl.stage.position() == pytest.approx((151_000, 150_000)))
+
+
+def test_a_stop_while_a_go_to_waits_for_the_motion_before_drops_it(ctl):
+    """A Go-to queued behind a jog waits for the jog to end; STOP then ends both."""
+    import time
+
+    ctl.jog(-100_000, 0, 5_000)                             # 20 s of jog
+    assert wait_for(lambda: ctl.stage.table.is_moving())
+    ctl.move_to(160_000, 150_000)
+    time.sleep(0.2)                                         # the Go-to is waiting for the jog
+    ctl.stop_now()
+    assert wait_for(lambda: not ctl.stage.table.is_moving())
+    time.sleep(0.3)
+    x, y = ctl.stage.position()
+    assert x < 150_000 and not ctl.stage.table.is_moving(), "the Go-to did not run after STOP"
+
+
+def test_a_stop_drops_a_homing_asked_for_before_it(ctl):
+    import time
+
+    gate, entered = threading.Event(), threading.Event()
+    real = ctl.stage.home
+
+    def held_up():
+        entered.set()
+        gate.wait(5)
+        return real()
+    ctl.stage.home = held_up
+    before = ctl.stage.position()
+    ctl.home()
+    assert entered.wait(5)
+    ctl.stop_now()
+    gate.set()
+    time.sleep(0.3)
+    assert ctl.stage.position() == pytest.approx(before) and not ctl.stage.table.is_moving()

@@ -55,11 +55,12 @@ class ChipViewMixin:
         """What the detector says is wrong (chips of another size than the recipe's: a frame of
         another lens, a recording of other chips): told once in the messages, not every frame,
         and kept on the detection label while it lasts."""
-        if warn != getattr(self, "_det_warning", ""):
-            self._det_warning = warn
-            if warn:
-                self.report(f"Live detection: {warn}. The recipe's chip size is chosen in "
-                            "Calibration → Calibration wizard.")
+        if warn == getattr(self, "_det_warning", ""):
+            return
+        self._det_warning = warn
+        if warn:
+            self.report(f"Live detection: {warn}. The recipe's chip size is chosen in "
+                        "Calibration → Calibration wizard.")
         self.detect_label.setToolTip(warn)
         self.detect_label.setStyleSheet("color: #ef6c00;" if warn else "")
 

@@ -113,8 +113,10 @@ class Stage(abc.ABC):
     # the command itself looked. The stage counts its stops; the queue takes the count with
     # the command and runs it inside asked_at(count).
     def halt_marks(self):
-        """The stage's count of stops and jog cancels so far (None: it keeps none)."""
-        return None
+        """The stage's count of stops and jog cancels so far (None: it keeps none; a stage
+        that counts them keeps them in _stops and _jog_cancels)."""
+        stops = getattr(self, "_stops", None)
+        return None if stops is None else (stops, self._jog_cancels)
 
     @contextlib.contextmanager
     def asked_at(self, marks):

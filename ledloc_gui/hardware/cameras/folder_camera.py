@@ -187,7 +187,7 @@ class FolderCamera(Camera):
             meta: dict[str, Any] = {"file": str(f), "position": pos, "loop": loops}
             if "table_um" in rec:
                 meta["table_um"] = rec["table_um"]
-            return Frame(img, self._timestamp(pos, loops, rec), float(rec.get("exposure_ms") or self.exposure_ms),
+            return Frame(img, self._timestamp(pos, loops), float(rec.get("exposure_ms") or self.exposure_ms),
                          float(rec.get("gain") or 1.0), self._delivered, meta)
 
     def _recorded_times(self) -> np.ndarray | None:
@@ -206,7 +206,7 @@ class FolderCamera(Camera):
             t[i] = t[i - 1] + step
         return t - t[0]
 
-    def _timestamp(self, pos: int, loops: int, rec: dict[str, Any]) -> float:
+    def _timestamp(self, pos: int, loops: int) -> float:
         """Recorded time when known, else the replay clock; always rising across loops."""
         period = 1.0 / self.rate if self.rate > 0 else 0.1
         if self._times is not None:

@@ -305,20 +305,23 @@ class LiveRecording:
     def _run(self) -> None:
         pending: collections.deque = collections.deque()   # (path, frame): written, row not yet
         last_index = due = None
-        seen_at = time.monotonic()
+        seen_at, paused = time.monotonic(), False
         try:
             while not self._stop.is_set() and (self.count is None or self.frames < self.count):
                 f = self._next(last_index)
                 if f is None:
                     if getattr(self.grabber, "paused", False):
-                        seen_at = time.monotonic()     # a station job has the camera: no fault
+                        # a station job has the camera: no fault, and the frames it takes
+                        # meanwhile are no frames this recording missed
+                        seen_at, paused = time.monotonic(), True
                     elif time.monotonic() - seen_at > self.frame_timeout_s:
                         raise RecordingError(f"No new frame from the camera in {self.frame_timeout_s:g} s; "
                                              "recording stopped.", hint=self.grabber.error or "")
                 else:
                     seen_at = time.monotonic()
-                    if not self.interval_s and last_index is not None and f.index > last_index + 1:
+                    if not (self.interval_s or paused) and last_index is not None and f.index > last_index + 1:
                         self.skipped += f.index - last_index - 1
+                    paused = False
                     last_index = f.index
                     if due is None or f.timestamp >= due:
                         # one frame every S: due on the first frame's time + k·S (no drift from

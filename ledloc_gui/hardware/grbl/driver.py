@@ -293,14 +293,14 @@ class GrblStage(JoggingMixin, Stage):
             return StageStatus(StageState.HOMING, *self._xy(link.status), at=link.status.at)
         if link.critical and link.status is not None:
             return StageStatus(StageState.ALARM, *self._xy(link.status), 0.0, self._alarm_message(), at=link.status.at)
-        # a report asked for within the readout's period will do: the GUI's readout, the
-        # driver's poller and a move's wait then share one stream of '?' near 10 Hz
-        return self._to_status(self._fresh(max_age_s=self._shared_age_s(self.poll_interval_s)))
+        return self._to_status(self._recent())
 
-    def _shared_age_s(self, age_s: float) -> float:
-        """How old (real time) a report may be for a reader content with a recent one: none
-        under a simulated clock that jumps (a report's real age says nothing of its time)."""
-        return 0.0 if self.clock.instant else age_s
+    def _recent(self) -> Status:
+        """A report asked for within the readout's period (real time): the GUI's readout, the
+        driver's poller, a move's wait and a held key's jog then share one stream of '?' near
+        10 Hz. Under a simulated clock that jumps, a fresh one (a report's real age says
+        nothing of its simulated time)."""
+        return self._fresh(max_age_s=0.0 if self.clock.instant else self.poll_interval_s)
 
     # ---- guards ---------------------------------------------------------------------------------
     def _ready(self, allow_alarm: bool = False) -> Status | None:
@@ -341,9 +341,6 @@ class GrblStage(JoggingMixin, Stage):
 
     def _accel_um_s2(self) -> float:
         return min(self._setting(120, 5000.0), self._setting(121, 5000.0)) * 1000.0
-
-    def halt_marks(self) -> tuple[int, int]:
-        return self._stops, self._jog_cancels
 
     def _count_halt(self, jog_only: bool = False) -> None:
         """Count a stop (or a jog cancel) under the motion lock: a motion command asked for

@@ -89,7 +89,7 @@ class JoggingMixin:
                     if self._jog_end is not None:
                         # a report up to a readout's period old will do (shared with the
                         # readout): the table has gone on at the jog's speed since its moment
-                        st = self._fresh(max_age_s=self._shared_age_s(self.poll_interval_s))
+                        st = self._recent()
                         x, y = self._xy(st)
                         gone = speed_um_s * max(time.monotonic() - st.at, 0.0) if st.at and st.state == "Jog" else 0.0
                         if math.hypot(self._jog_end[0] - x, self._jog_end[1] - y) - gone > 3 * step:

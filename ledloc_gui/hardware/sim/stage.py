@@ -24,9 +24,6 @@ class SimStage(Stage):
         self._stops = self._jog_cancels = 0      # see Stage.halt_marks
         self.name = "simulated table"
 
-    def halt_marks(self) -> tuple[int, int]:
-        return self._stops, self._jog_cancels
-
     def _check_asked(self, jog: bool) -> None:
         """A command asked for before a stop (or, for a jog, a jog cancel) is dropped."""
         m = self.asked_marks()
@@ -80,6 +77,7 @@ class SimStage(Stage):
             raise StageAlarm(f"The table is in alarm ({self.table.alarm}).", hint="Unlock or home it first.")
 
     def home(self) -> None:
+        self._check_asked(jog=False)
         self.table.home()
         self.wait_idle()
 
@@ -92,6 +90,7 @@ class SimStage(Stage):
         self._check_asked(jog=False)
         if self.table.is_moving():
             self.wait_idle()
+            self._check_asked(jog=False)     # a STOP while it waited for the motion before
         self._jogging = False
         self.table.move_to(x_um, y_um, speed_um_s)
         if wait:
@@ -108,6 +107,7 @@ class SimStage(Stage):
         if self.table.is_moving():
             self.table.stop()
             self.table.wait_idle(settle=False)
+            self._check_asked(jog=True)
         self._jogging = True
         self.table.move_to(tx, ty, speed_um_s)
 
