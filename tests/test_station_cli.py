@@ -198,6 +198,9 @@ def test_a_swapped_wafer_keeps_profiles_of_its_own(capsys):
     assert rc == 0 and cal["passed"]
     rc, pos, _ = run_json(capsys, *base, "--wafer-swap", "position")
     assert rc == 0 and pos["calibrated"] and "drifted" in pos["drift"]
+    assert main(["results", "--kind", "positioning", "--json"]) == 0
+    runs = json.loads(capsys.readouterr().out)
+    assert runs[0]["status"] == "ok" and "drifted" in runs[0]["note"], "the listing says it, not a bare ok"
     rc, swapped, _ = run_json(capsys, *base, "--wafer-swap", "calibrate")
     assert rc == 0 and swapped["passed"] and swapped["profile"] != cal["profile"]
     rc, pos, _ = run_json(capsys, *base, "position", "--chips", "9")

@@ -231,7 +231,9 @@ class Station:
             raise
         self.stage.move_to(*origin, wait=True)
         run = PositionRun(out, uv_all[idx], np.array([r.positioning_error_um for r in out]))
-        self._record(self._position_record(out, started, "ok", ""))
+        # the run itself went well; what its errors say of the calibration goes with it
+        drift = self.drift_status()
+        self._record(self._position_record(out, started, "ok", drift.message if drift.recalibrate else ""))
         return run
 
     def _position_record(self, out, started, status, note) -> Run:
