@@ -82,26 +82,24 @@ def seed_int(text: str) -> int:
     return _whole(text, 0)
 
 
-def positive_float(text: str) -> float:
-    """A length or scale: a finite number above 0."""
+def _finite(text: str, zero_ok: bool) -> float:
     try:
         v = float(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"{text} must be a positive number")
+    if not (math.isfinite(v) and (v >= 0 if zero_ok else v > 0)):
+        raise argparse.ArgumentTypeError(f"{text} must be {'0 or ' if zero_ok else ''}a positive number")
     return v
+
+
+def positive_float(text: str) -> float:
+    """A length or scale: a finite number above 0."""
+    return _finite(text, zero_ok=False)
 
 
 def non_negative_float(text: str) -> float:
     """A time or interval: a finite number, 0 or more."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not (math.isfinite(v) and v >= 0):
-        raise argparse.ArgumentTypeError(f"{text} must be 0 or a positive number")
-    return v
+    return _finite(text, zero_ok=True)
 
 
 def check_port(port: str | None) -> None:

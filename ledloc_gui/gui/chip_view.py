@@ -55,7 +55,7 @@ class ChipViewMixin:
         """What the detector says is wrong (chips of another size than the recipe's: a frame of
         another lens, a recording of other chips): told once in the messages, not every frame,
         and kept on the detection label while it lasts."""
-        if warn == getattr(self, "_det_warning", ""):
+        if warn == self._det_warning:
             return
         self._det_warning = warn
         if warn:

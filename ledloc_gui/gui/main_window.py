@@ -82,6 +82,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self._status_timer = QtCore.QTimer(self)
         self._status_timer.timeout.connect(self._update_status)
         self.frames_shown = 0
+        self._det_warning = ""                  # what the live detector last said was wrong (told once)
         self._shut = False
         self._attach(devices)
         # the stage panel whole, the camera's below it (a saved layout replaces this)
@@ -132,6 +133,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self._placement: OverlayPlacement | None = None
         self.update_station_status()
         self._last_index = -1
+        self._shown_frame = None
         self._timer.start(VIEW_INTERVAL_MS)
         self._status_timer.start(250)
         self.connection_label.setText(self._describe_devices())
@@ -206,7 +208,6 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self._detach(close_stage=False)
         d = self.devices
         d.camera.close()
-        self._shown_frame = None
         self._attach(Devices(cam, d.stage, d.station, []), reuse_stage=True)
         self.stage_panel.set_step_um(step)
         self.stage_panel.speed_spin.setValue(speed / 1000.0)
@@ -374,7 +375,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
 
     def _update_status(self) -> None:
         text = f"camera {self.grabber.fps():.0f} fps"
-        f = getattr(self, "_shown_frame", None)
+        f = self._shown_frame
         if f is not None and not self.camera_sees_table:
             # a replay: its frame's own time and table position, not the live table's
             text += f" · frame at {f.timestamp:.2f} s"

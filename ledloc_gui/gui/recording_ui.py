@@ -95,6 +95,8 @@ class RecordingControl(QtCore.QObject):
         super().__init__(window)
         self.w = window
         self.recording: LiveRecording | None = None
+        self.dialog: RecordDialog | None = None
+        self._why_ended = ""                   # said with the end: why it was stopped, if not by the operator
         self.action = QtGui.QAction("&Record frames…", window)
         self.action.setCheckable(True)
         self.action.setShortcut(QtGui.QKeySequence("Ctrl+Shift+R"))
@@ -161,7 +163,7 @@ class RecordingControl(QtCore.QObject):
             if rec.skipped else ""
         if rec.running:
             # a station job takes the camera: the recording waits, and says so
-            paused = " (paused: a station job has the camera)" if getattr(self.w.grabber, "paused", False) else ""
+            paused = " (paused: a station job has the camera)" if self.w.grabber.paused else ""
             self.label.setText(f"● Recording: {frames}{skipped}{paused}\n{rec.folder}")
             self.label.setStyleSheet("color: #c62828; font-weight: bold;")
             self.status_label.setText(f"● REC {rec.frames}" + (" paused" if paused else ""))
@@ -180,7 +182,7 @@ class RecordingControl(QtCore.QObject):
         else:
             self.label.setText(f"Last recording: {frames} in {rec.folder}")
             self.label.setStyleSheet("")
-            why = getattr(self, "_why_ended", "")
+            why = self._why_ended
             self.w.report(f"Recording ended{f' ({why})' if why else ''}: {frames} in {rec.folder}{skipped}.")
         self._why_ended = ""
 

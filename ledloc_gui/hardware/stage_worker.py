@@ -8,7 +8,6 @@ Callbacks run on the worker or poller thread; a GUI adapter forwards them as sig
 
 from __future__ import annotations
 
-import contextlib
 import queue
 import threading
 import time
@@ -55,8 +54,7 @@ class StageController:
         with self._lock:
             gen = self._generation
         # asked for now: a STOP from now on drops it, even once it has left the queue
-        marks = getattr(self.stage, "halt_marks", lambda: None)()
-        self._q.put((gen, marks, what, fn, args, kw))
+        self._q.put((gen, self.stage.halt_marks(), what, fn, args, kw))
 
     def move_to(self, x_um: float, y_um: float, speed_um_s: float | None = None) -> None:
         self.stage.check_travel(x_um, y_um)   # refused here, before anything is queued or sent
@@ -133,8 +131,7 @@ class StageController:
                 continue
             self.on_busy(True, what)
             try:
-                asked = getattr(self.stage, "asked_at", None)
-                with asked(marks) if asked is not None else contextlib.nullcontext():
+                with self.stage.asked_at(marks):
                     fn(*args, **kw)
             except DeviceError as exc:
                 # cut short by STOP (or a released jog key) on purpose: that is no fault to report

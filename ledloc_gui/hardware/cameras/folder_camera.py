@@ -198,12 +198,12 @@ class FolderCamera(Camera):
         known = np.flatnonzero(np.isfinite(t))
         if len(known) < 2 or np.any(np.diff(t[known]) <= 0):
             return None
-        t = np.interp(np.arange(len(t)), known, t[known], left=np.nan, right=np.nan)
+        i = np.arange(len(t))
         step = float(np.median(np.diff(t[known]) / np.diff(known)))
-        for i in range(known[0] - 1, -1, -1):          # before the first row, after the last:
-            t[i] = t[i + 1] - step                     # one median frame step apart
-        for i in range(known[-1] + 1, len(t)):
-            t[i] = t[i - 1] + step
+        # between rows: in line with the neighbours; before the first, after the last: one
+        # median frame step apart
+        t = np.interp(i, known, t[known])
+        t += step * (np.minimum(i - known[0], 0) + np.maximum(i - known[-1], 0))
         return t - t[0]
 
     def _timestamp(self, pos: int, loops: int) -> float:

@@ -196,7 +196,7 @@ def record_sequence(source, folder: str | Path, count: int, *, stage=None, inter
     cam = source.camera if isinstance(source, FrameGrabber) else source
     if not isinstance(cam, Camera):
         raise TypeError("record from a Camera or a FrameGrabber")
-    rec = Recorder(folder, append=append, fmt=fmt, camera_name=cam.name, settings=cam.settings())
+    rec = Recorder(folder, append=append, fmt=fmt, camera_name=cam.name, settings=_settings_of(cam))
     stop = stop or threading.Event()
     last_index = None
     while len(rec.paths) < count and not stop.is_set():
@@ -220,17 +220,24 @@ def record_sequence(source, folder: str | Path, count: int, *, stage=None, inter
     return rec.paths
 
 
-def _next_from_grabber(grabber, last_index, timeout_s: float, stop: threading.Event) -> Frame | None:
-    deadline = time.monotonic() + timeout_s
-    while not stop.is_set():
+def _new_frame(grabber, last_index, wait_s: float, stop: threading.Event) -> Frame | None:
+    """The grabber's newest frame once it is another than last_index; None after wait_s, or
+    when stop is set."""
+    end = time.monotonic() + wait_s
+    while True:
         f = grabber.latest()
         if f is not None and f.index != last_index:
             return f
-        if time.monotonic() > deadline:
-            raise RecordingError(f"No new frame from the camera in {timeout_s:g} s; recording stopped.",
-                                 hint=grabber.error or "")
-        stop.wait(0.005)
-    return None
+        if stop.wait(0.005) or time.monotonic() > end:
+            return None
+
+
+def _next_from_grabber(grabber, last_index, timeout_s: float, stop: threading.Event) -> Frame | None:
+    f = _new_frame(grabber, last_index, timeout_s, stop)
+    if f is None and not stop.is_set():
+        raise RecordingError(f"No new frame from the camera in {timeout_s:g} s; recording stopped.",
+                             hint=grabber.error or "")
+    return f
 
 
 class TrackPosition:
@@ -310,7 +317,7 @@ class LiveRecording:
             while not self._stop.is_set() and (self.count is None or self.frames < self.count):
                 f = self._next(last_index)
                 if f is None:
-                    if getattr(self.grabber, "paused", False):
+                    if self.grabber.paused:
                         # a station job has the camera: no fault, and the frames it takes
                         # meanwhile are no frames this recording missed
                         seen_at, paused = time.monotonic(), True
@@ -325,9 +332,10 @@ class LiveRecording:
                     last_index = f.index
                     if due is None or f.timestamp >= due:
                         # one frame every S: due on the first frame's time + k·S (no drift from
-                        # each frame's lateness); after a pause, S from this frame
-                        due = f.timestamp + self.interval_s if due is None or due + self.interval_s <= f.timestamp \
-                            else due + self.interval_s
+                        # each frame's lateness); after a pause (a whole S missed), from this frame
+                        if due is None or due + self.interval_s <= f.timestamp:
+                            due = f.timestamp
+                        due += self.interval_s
                         pending.append((self.recorder.add_image(f), f))
                         self.frames += 1
                 while pending and (self.position is None or self.position.ready(pending[0][1])):
@@ -360,15 +368,9 @@ class LiveRecording:
         else:
             self.recorder.add_row(path, f)
 
-    def _next(self, last_index, wait_s: float = 0.05) -> Frame | None:
+    def _next(self, last_index) -> Frame | None:
         """The newest frame if it is new, else None after a short wait (rows may be due)."""
-        end = time.monotonic() + wait_s
-        while True:
-            f = self.grabber.latest()
-            if f is not None and f.index != last_index:
-                return f
-            if self._stop.wait(0.005) or time.monotonic() > end:
-                return None
+        return _new_frame(self.grabber, last_index, 0.05, self._stop)
 
 
 def _settings_of(cam) -> dict[str, Any]:

@@ -342,6 +342,10 @@ class GrblStage(JoggingMixin, Stage):
     def _accel_um_s2(self) -> float:
         return min(self._setting(120, 5000.0), self._setting(121, 5000.0)) * 1000.0
 
+    def _brake_s(self) -> float:
+        """Twice the time to brake from the rapid rate: how long a halt may take to come to rest."""
+        return 2 * self._rapid_um_s() / self._accel_um_s2()
+
     def _count_halt(self, jog_only: bool = False) -> None:
         """Count a stop (or a jog cancel) under the motion lock: a motion command asked for
         before it, and not yet sent, is dropped (see _motion_lock)."""
@@ -547,7 +551,7 @@ class GrblStage(JoggingMixin, Stage):
         link = self._live()
         self._stop_continuous(cancel=False)
         link.write(FEED_HOLD)
-        deadline = self.clock.now() + 2 * self._rapid_um_s() / self._accel_um_s2() + self.timeout_margin_s
+        deadline = self.clock.now() + self._brake_s() + self.timeout_margin_s
         while self.clock.now() < deadline and not link.critical:
             st = link.request_status()
             if st is not None and (st.state in ("Idle", "Alarm") or (st.state == "Hold" and st.substate == 0)):

@@ -63,7 +63,7 @@ class JoggingMixin:
                 return
             link.write(JOG_CANCEL)
             self._jog_end = self._target = None
-        self.wait_idle(timeout_s=self._budget(0.0, 1.0) + 2 * self._rapid_um_s() / self._accel_um_s2())
+        self.wait_idle(timeout_s=self._budget(0.0, 1.0) + self._brake_s())
 
     def jog_continuous(self, ux: float, uy: float, speed_um_s: float) -> None:
         """Jog along (ux, uy) until jog_stop() (a held key): short jogs keep the planner fed,
