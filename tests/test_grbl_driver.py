@@ -371,7 +371,9 @@ def test_a_stop_while_the_move_awaits_its_ack_stops_that_move(station, board, ur
     s = GrblStage(url, reply_timeout_s=2.0, banner_timeout_s=0.25)
     s.connect()
     try:
-        board.faults.ack_delay_s = 0.15
+        # the ok comes late enough for the stop's own status round trip to be answered first,
+        # even with the machine busy (0.15 s was not, once, with other test runs beside)
+        board.faults.ack_delay_s = 0.5
         errors = []
         t = threading.Thread(target=lambda: _catch(errors, s.move_to, 10_000, 10_000))
         t.start()

@@ -1,5 +1,7 @@
 """The live overlay, chip selection, double-click centring and S-order runs, as an operator uses them."""
 
+import time
+
 import numpy as np
 import pytest
 from PySide6 import QtCore
@@ -139,3 +141,28 @@ def test_chip_ids_are_laid_out_once_per_detection_not_per_frame(window, qtbot):
     assert labels.recorded == r0, "repainting with new frames replays the ids"
     window.live.view.scaleBy((0.5, 0.5))             # zoomed: the ids move on screen, laid out again
     qtbot.waitUntil(lambda: labels.recorded == r0 + 1, timeout=3000)
+
+
+def test_a_job_started_as_the_last_one_ends_keeps_the_camera_to_itself(window, qtbot):
+    """The live view resumes its grabbing a moment after a job ends: a job started in that
+    moment (the wizard's next step started at once) must still have the camera to itself, or
+    the live view draws frames and detects on them throughout it."""
+    seen = []
+
+    def second(progress, cancel):
+        frames = window.grabber.frames
+        for _ in range(30):               # 0.3 s: well past the resume's 30 ms
+            if cancel.cancelled:
+                break
+            time.sleep(0.01)
+            seen.append((window.grabber.paused, window.grabber.frames - frames))
+        return None
+
+    def start_second(_):
+        assert window.actions_.run_job("second", second, ended.append) is not None
+    ended = []
+    assert window.actions_.run_job("first", lambda progress, cancel: None, start_second) is not None
+    qtbot.waitUntil(lambda: bool(ended), timeout=10000)
+    assert seen and all(paused for paused, _ in seen), "the camera was resumed during the second job"
+    assert seen[-1][1] <= 1, "the live view grabbed frames during the second job"
+    qtbot.waitUntil(lambda: not window.grabber.paused, timeout=3000)    # and resumes after it

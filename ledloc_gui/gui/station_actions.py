@@ -80,7 +80,12 @@ class StationActions(QtCore.QObject):
         self.w.show_progress("", 1.0)
         # the results are painted first: a resumed camera and live detection compete for the
         # interpreter, and every Qt call of the GUI thread would wait for it
-        QtCore.QTimer.singleShot(30, self.w.grabber.resume)
+        QtCore.QTimer.singleShot(30, self._resume_camera)
+
+    def _resume_camera(self) -> None:
+        # a job started within those 30 ms (the wizard's next step, say) has the camera now
+        if not self._active:
+            self.w.grabber.resume()
 
     def cancel(self) -> None:
         if self.busy:
