@@ -75,6 +75,18 @@ def walk_to(wiz, qtbot, stage):
         next_page(wiz)
 
 
+def leave_if_asked(wiz, answer="Leave"):
+    """Answer Cancel's question (asked when the wizard holds measurements), if it was asked."""
+    box = wiz.leave_question
+    if box is not None:
+        next(b for b in box.buttons() if b.text() == answer).click()
+
+
+def cancel(wiz, answer="Leave"):
+    wiz.button(Btn.CancelButton).click()
+    leave_if_asked(wiz, answer)
+
+
 def active_profile(win):
     f = win.station.profiles.active_file()
     return None if f is None else f.read_text()
@@ -149,8 +161,10 @@ def test_wizard_cancel_at_every_step_keeps_the_old_profile(window, qtbot, stage)
         page.job.progressed.connect(cancel_once)
         qtbot.waitUntil(lambda: not page.running, timeout=30_000)
         assert seen, "the step ended before it could be cancelled"
+        assert not sim(window).table.is_moving(), "the table stops before anything is asked"
+        leave_if_asked(wiz)
     else:
-        wiz.button(Btn.CancelButton).click()
+        cancel(wiz)
     qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
     assert not sim(window).table.is_moving()
     assert active_profile(window) == before
@@ -268,7 +282,7 @@ def test_wizard_recipe_created_used_exported_and_imported(window, qtbot, tmp_pat
     assert not page.import_recipe(str(out)) and "exists already" in page.problem.text()
     assert page.clash == "25mil-b", "Import… offers to replace it"
     assert page.import_recipe(str(out), replace=True) and page.problem.text() == "", "no stale message"
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def test_wizard_edits_the_recipe_in_use_and_the_station_takes_it(window, qtbot):
@@ -285,7 +299,7 @@ def test_wizard_edits_the_recipe_in_use_and_the_station_takes_it(window, qtbot):
     assert window.station.settings.tolerance_um == 2.0, "the station in use took the change"
     assert wiz.session.station is window.station
     assert "within 2 µm" in page.details.text()
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def test_wizard_damaged_recipe_file_is_reported_and_left_alone(window, qtbot, tmp_path):
@@ -302,7 +316,7 @@ def test_wizard_damaged_recipe_file_is_reported_and_left_alone(window, qtbot, tm
                                           "pitch_x_um": 2, "pitch_y_um": 2}}))
     assert not wiz.recipe_page.import_recipe(str(bad))
     assert "Not imported" in wiz.recipe_page.problem.text() and "chip width above 0" in wiz.recipe_page.problem.text()
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def _drifted(win, rot_deg=0.0, scale=0.0):
@@ -327,7 +341,7 @@ def test_wizard_opens_at_the_step_a_drift_warning_calls_for(window, qtbot, rot, 
     assert PAGES[wiz.currentId()] == step
     assert ("turned" if step == "collect" else "zoom") in wiz.currentPage().subTitle()
     assert not wiz.button(Btn.BackButton).isVisible() or not wiz.button(Btn.BackButton).isEnabled()
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def test_wizard_focus_page_reads_focus_and_lighting(window, qtbot):
@@ -342,7 +356,7 @@ def test_wizard_focus_page_reads_focus_and_lighting(window, qtbot):
     window.devices.camera.set("gain", 8.0)
     qtbot.waitUntil(lambda: page.reading.saturated > 0.01, timeout=10_000)
     qtbot.waitUntil(lambda: "saturated" in page.verdict.text(), timeout=5000)
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def test_wizard_model_comparison_shows_why_the_choice_was_made(window, qtbot):
@@ -357,7 +371,7 @@ def test_wizard_model_comparison_shows_why_the_choice_was_made(window, qtbot):
     assert res["chosen"].residual_rms_um < res["common"].residual_rms_um
     assert "held out" in dlg.view.texts[2].text()
     dlg.close()
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def test_wizard_keeps_the_lighting_in_the_recipe_and_sets_it_when_used(window, qtbot):
@@ -368,7 +382,7 @@ def test_wizard_keeps_the_lighting_in_the_recipe_and_sets_it_when_used(window, q
     wiz.focus_page.camera.set_camera(cam)
     assert wiz.focus_page.keep_lighting() and "exposure 3.5 ms" in wiz.focus_page.kept.text()
     assert RecipeStore().get("25mil").exposure_ms == 3.5
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
     cam.set("exposure_ms", 9.0)
     window.calibration.use_recipe("25mil")
     assert cam.settings()["exposure_ms"] == pytest.approx(3.5)
@@ -385,7 +399,7 @@ def test_a_recipe_gone_since_the_last_run_falls_back_to_the_wafers_own(qtbot):
         assert win.station is not None and win.station.recipe.name == "25mil"
         assert "'gone-since' chosen last cannot be used" in win.log.toPlainText()
         wiz = open_wizard(win, qtbot)               # and the wizard, where another is chosen, opens
-        wiz.button(Btn.CancelButton).click()
+        cancel(wiz)
     finally:
         win.shutdown()
 
@@ -404,7 +418,7 @@ def test_still_frames_without_chips_fail_the_step_instead_of_a_nan_budget(window
     page = run_step(wiz, qtbot)
     assert not page.isComplete() and not wiz.button(Btn.NextButton).isEnabled()
     assert "No chip was found in all" in page.problem.text() and "nan" not in page.result_label.text()
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def test_back_stays_disabled_while_a_step_runs(window, qtbot, monkeypatch):
@@ -422,7 +436,7 @@ def test_back_stays_disabled_while_a_step_runs(window, qtbot, monkeypatch):
     release.set()
     qtbot.waitUntil(lambda: not page.running, timeout=5000)
     assert wiz.button(Btn.BackButton).isEnabled()
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def test_the_recipe_dialog_refuses_a_half_typed_number_rather_than_keep_the_old_one(qtbot):
@@ -452,7 +466,7 @@ def test_the_wizard_fits_a_laptop_screen(window, qtbot, start):
     wiz.resize(1100, 680)                 # what a 1280 x 720 screen leaves below its panel
     qtbot.wait(50)
     assert wiz.height() <= 680, "every page, the Verify page's plots too, fits in 680 px"
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
 
 
 def test_a_simulated_wafer_swap_from_the_menu_puts_the_calibration_off(window, qtbot):
@@ -477,8 +491,69 @@ def test_cancel_after_finish_saved_the_profile_says_the_saved_profile_stands(win
     calibrate_headless(window, qtbot)
     wiz = open_wizard(window, qtbot)
     wiz.session.saved_any = window.station.profiles.active_file()
-    wiz.button(Btn.CancelButton).click()
+    cancel(wiz)
     qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
     log = window.log.toPlainText()
     assert f"the profile {wiz.session.saved_any.name} that Finish saved is the active one" in log
     assert "still the active one" not in log
+
+
+def test_cancel_asks_before_it_drops_what_was_measured(window, qtbot):
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "table")                 # image repeatability measured
+    wiz.button(Btn.CancelButton).click()
+    box = wiz.leave_question
+    assert box is not None and box.isVisible() and wiz.isVisible()
+    assert "image repeatability" in box.text() and "nothing is saved" in box.text()
+    leave_if_asked(wiz, "Stay")
+    assert wiz.isVisible() and wiz.session.done("image"), "Stay keeps the wizard and its measurement"
+    assert "cancelled" not in window.log.toPlainText()
+    cancel(wiz)                                  # asked again; Leave
+    qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
+    # a fresh station has no profile to keep: the message does not speak of one
+    log = window.log.toPlainText()
+    assert "Calibration wizard cancelled" in log and "stays uncalibrated" in log
+    assert "previous calibration profile" not in log
+
+
+def test_esc_in_the_wizard_is_stop_not_cancel(window, qtbot):
+    from PySide6.QtCore import Qt
+    from PySide6.QtTest import QTest
+
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "table")
+    page = wiz.currentPage()
+    moving = []
+
+    def esc_while_moving(p):
+        if not moving and sim(window).table.is_moving():
+            moving.append(p.step)
+            QTest.keyClick(wiz, Qt.Key.Key_Escape)
+    page.start_button.click()
+    page.job.progressed.connect(esc_while_moving)
+    qtbot.waitUntil(lambda: not page.running, timeout=30_000)
+    assert moving, "the table never moved during the step"
+    assert not sim(window).table.is_moving()
+    assert wiz.isVisible() and wiz.leave_question is None, "Esc stopped the step; the wizard stays"
+    assert "Stopped: the table was halted" in page.problem.text()
+    assert wiz.session.done("image"), "and what was measured before is kept"
+    QTest.keyClick(wiz, Qt.Key.Key_Escape)          # nothing running: Esc still does not close it
+    assert wiz.isVisible()
+    cancel(wiz)
+
+
+def test_cancel_puts_back_the_recipe_the_wizard_opened_with(window, qtbot):
+    calibrate_headless(window, qtbot)
+    profile = active_profile(window)
+    wiz = open_wizard(window, qtbot)
+    wiz.recipe_page.combo.setCurrentText("35mil")
+    next_page(wiz)                               # the station is rebuilt for 35 mil chips
+    assert window.station.recipe.name == "35mil" and not window.station.calibrated
+    cancel(wiz)
+    qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
+    assert window.station.recipe.name == "25mil" and active_profile(window) == profile
+    assert Settings.load().data["hardware"]["recipe"] == "25mil", "and so after a restart"
+    log = window.log.toPlainText()
+    assert "The recipe 25mil it opened with is back in use" in log
+    assert "previous calibration profile is still the active one" in log
+    assert "NOT calibrated" not in window.calibration_label.text()

@@ -1,20 +1,21 @@
 """The calibration wizard after a wafer swap (the paper's section 4.1 and Fig. 15).
 
 Eight pages over one Recalibration session; the work of each runs in a worker as the
-window's job, so STOP in the main window halts it too. Cancel stops the table and leaves
-the previous profile active; nothing is saved before Finish.
+window's job, so STOP in the main window halts it too. Esc is STOP here as there. Cancel
+stops the table, asks before it drops what was measured, and leaves everything as it was:
+the recipe in use when the wizard opened and its profile; nothing is saved before Finish.
 """
 
 from __future__ import annotations
 
-from PySide6 import QtWidgets
+from PySide6 import QtCore, QtWidgets
 
-from ...core.station.recalibration import Recalibration
+from ...core.station.recalibration import STAGES, Recalibration
 from ..screen import fit_to_screen
 from .calibrate_pages import CollectPage, SavePage, SolvePage, VerifyPage
 from .measure_pages import ImagePage, TablePage
 from .setup_pages import FocusPage, RecipePage
-from .work_page import WorkPage
+from .work_page import WorkPage, kept
 
 PAGES = ("recipe", "focus", "image", "table", "collect", "solve", "verify", "save")
 
@@ -24,6 +25,8 @@ class CalibrationWizard(QtWidgets.QWizard):
         super().__init__(host)
         self.host = host
         self.session = Recalibration(host.station)
+        self.start_recipe = host.station.recipe.name     # what Cancel goes back to
+        self.leave_question: QtWidgets.QMessageBox | None = None
         self.setWindowTitle("Calibration wizard")
         self.setWizardStyle(QtWidgets.QWizard.WizardStyle.ClassicStyle)
         self.setOption(QtWidgets.QWizard.WizardOption.NoBackButtonOnStartPage, True)
@@ -65,18 +68,53 @@ class CalibrationWizard(QtWidgets.QWizard):
         self.comparison = compare_session(self.session, self)
         return self.comparison
 
+    def keyPressEvent(self, event) -> None:
+        # Esc is STOP in the whole station: halt the table and the running step, keep the wizard
+        # and what it measured (a dialog's Esc would throw them away)
+        if event.key() == QtCore.Qt.Key.Key_Escape:
+            self.host.stop_all()
+            event.accept()
+            return
+        super().keyPressEvent(event)
+
+    def measured(self) -> list[str]:
+        """The steps whose results Cancel would drop."""
+        return [name for name in STAGES if self.session.done(name)]
+
     def reject(self) -> None:
-        """Cancel: stop the table at once and leave; the previous profile stays active."""
+        """Cancel: stop the table at once; then, if anything was measured and not saved, ask
+        before dropping it; leaving puts back the recipe the wizard opened with."""
         page = self.running_page()
         if page is not None:
             page.job.cancel()
             page.job.join(2.0)
+        done = self.measured()
+        if done and self.session.saved_any is None:
+            self._ask_leave(done)
+            return
+        self.leave()
+
+    def _ask_leave(self, done: list[str]) -> None:
+        names = {"image": "image repeatability", "table": "table repeatability", "collect": "the collected chips",
+                 "solve": "the solution", "verify": "the verification"}
+        box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Icon.Question, "Leave the calibration wizard?",
+                                    "Leave the wizard? What it measured (" + ", ".join(names[d] for d in done) +
+                                    ") is dropped, and nothing is saved.", parent=self)
+        leave = box.addButton("Leave", QtWidgets.QMessageBox.ButtonRole.DestructiveRole)
+        box.addButton("Stay", QtWidgets.QMessageBox.ButtonRole.RejectRole)
+        box.setDefaultButton(box.buttons()[-1])
+        box.finished.connect(lambda _: self.leave() if box.clickedButton() is leave else None)
+        self.leave_question = box
+        box.open()             # not exec(): the window goes on (its live view, its STOP)
+
+    def leave(self) -> None:
+        """Close without saving (or after Finish saved and the report failed)."""
+        self.leave_question = None
         self.focus_page.leave()
         self.session.abandon()
         saved = self.session.saved_any
         if saved is None:
-            self.host.report("Calibration wizard cancelled: the table was stopped and the previous calibration "
-                             "profile is still the active one.")
+            self.host.report("Calibration wizard cancelled: the table was stopped. " + self._put_back())
         else:
             # Finish saved the profile, then the report could not be written (and a step may have
             # been redone since): the saved profile stands
@@ -84,6 +122,18 @@ class CalibrationWizard(QtWidgets.QWizard):
                              "active one; the calibration report was not written.")
             self.host.update_station_status()
         super().reject()
+
+    def _put_back(self) -> str:
+        """The recipe the wizard opened with back in use (its first page may have changed it), in words."""
+        host = self.host
+        if host.station is not None and host.station.recipe.name != self.start_recipe:
+            try:
+                host.calibration.use_recipe(self.start_recipe)
+            except (ValueError, OSError) as exc:
+                return (f"The recipe {self.start_recipe} it opened with could not be put back ({exc}); "
+                        f"the station uses {host.station.recipe.name}.")
+            return f"The recipe {self.start_recipe} it opened with is back in use. " + kept(host.station)
+        return kept(host.station)
 
     def _finished(self) -> None:
         self.focus_page.leave()

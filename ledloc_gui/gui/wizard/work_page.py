@@ -10,7 +10,13 @@ from ...core.calibration import CalibrationError
 from ...core.station.positioning import ChipLost
 from ...hardware.errors import DeviceError, StageAlarm
 
-KEPT = "Nothing was saved: the previous calibration profile is still the active one."
+
+
+def kept(station) -> str:
+    """What stays in force when the wizard saves nothing, for the station in use."""
+    if station is not None and station.calibrated:
+        return "Nothing was saved: the previous calibration profile is still the active one."
+    return "Nothing was saved: the station stays uncalibrated (this recipe has no calibration profile yet)."
 
 
 def advice_for(exc: BaseException | None, msg: str) -> str:
@@ -149,14 +155,15 @@ class WorkPage(QtWidgets.QWizardPage):
         exc = self.job.exception if self.job is not None else None
         self.job = None
         self.step_label.setText("")
-        self.problem.setText(advice_for(exc, msg) + " " + KEPT)
+        self.problem.setText(advice_for(exc, msg) + " " + kept(self.host.station))
         self._set_running(False)
         self.show_result()
 
     def _cancelled(self) -> None:
         self.job = None
         self.step_label.setText("")
-        self.problem.setText("Stopped: the table was halted. " + KEPT + " Press Start to do this step again.")
+        self.problem.setText("Stopped: the table was halted. " + kept(self.host.station) +
+                             " Press Start to do this step again.")
         self._set_running(False)
         self.show_result()
 
