@@ -91,7 +91,7 @@ def test_ok_in_hardware_settings_keeps_the_cameras_exposure_and_gain(window, qtb
     window.camera_panel.gain.setValue(2.5)
     qtbot.waitUntil(lambda: window.devices.camera.settings()["exposure_ms"] == 7.25, timeout=3000)
     window.open_hardware_dialog()
-    window.hardware_dialog.accept()               # nothing changed: the same simulated station again
+    window.hardware_dialog.accept()               # nothing changed: the station stays, its settings kept
     cam = window.devices.camera.settings()
     assert (cam["exposure_ms"], cam["gain"]) == (7.25, 2.5)
     assert window.settings.data["hardware"]["camera_settings"]["sim"] == {"exposure_ms": 7.25, "gain": 2.5}
@@ -128,3 +128,62 @@ def test_a_device_change_files_the_old_cameras_settings_under_its_own_name(qtbot
         assert "genicam" not in cs and cs["opencv"]["exposure_ms"] == 7.25
     finally:
         win.shutdown()
+
+
+def test_the_dialog_shows_the_station_in_use_and_ok_unchanged_keeps_it(qtbot):
+    # the command line chose another preset and seed than the settings hold (ledloc-gui --sim
+    # --preset paper --seed 3): the dialog shows those, and OK without a change keeps the station
+    win = MainWindow(open_devices(preset="paper", seed=3), Settings.load())
+    qtbot.addWidget(win)
+    try:
+        assert Settings.load().get("hardware", "preset") == "default"
+        before = win.devices
+        win.open_hardware_dialog()
+        dlg = win.hardware_dialog
+        assert dlg.preset_combo.currentData() == "paper" and dlg.seed_spin.value() == 3
+        assert dlg.camera_combo.currentText() == "sim" and dlg.stage_combo.currentText() == "sim"
+        dlg.accept()
+        assert win.devices is before and not dlg.changed, "nothing re-opened"
+        assert "Hardware settings applied" not in win.log.toPlainText()
+        assert Settings.load().get("hardware", "seed") == 3, "what was shown and confirmed is kept"
+        win.open_hardware_dialog()                    # a change is applied, and told
+        dlg = win.hardware_dialog
+        dlg.seed_spin.setValue(4)
+        dlg.accept()
+        assert win.devices is not before and win.devices.station.seed == 4
+        assert "Hardware settings applied: Simulated station (paper, seed 4)." in win.log.toPlainText()
+    finally:
+        win.shutdown()
+
+
+def test_ok_tries_a_plugin_that_fell_back_again(window, qtbot, broken_camera_plugin):
+    window.open_hardware_dialog()
+    dlg = window.hardware_dialog
+    dlg.camera_combo.setCurrentText(broken_camera_plugin)
+    dlg.accept()
+    assert window.devices.fell_back == ("camera",)
+    window.open_hardware_dialog()
+    dlg = window.hardware_dialog
+    assert dlg.camera_combo.currentText() == broken_camera_plugin, "the plugin asked for, not 'sim'"
+    failed = window.log.toPlainText().count("simulated camera instead")
+    dlg.accept()
+    assert dlg.changed and window.log.toPlainText().count("simulated camera instead") == failed + 1
+
+
+def test_hardware_and_recordings_wait_for_a_running_job(window, qtbot, tmp_path):
+    import cv2
+    import numpy as np
+
+    img = tmp_path / "still.png"
+    cv2.imwrite(str(img), np.zeros((64, 64), np.uint8))
+    assert window.actions_.s_order_run(3)
+    try:
+        assert not window.open_image(str(img))
+        window.open_hardware_dialog()
+        log = window.log.toPlainText()
+        assert f"Finish or stop what is running before opening {img}" in log
+        assert "before changing the hardware" in log
+        assert window.actions_.busy, "the run goes on"
+    finally:
+        window.stop_all()
+        qtbot.waitUntil(lambda: not window.actions_.busy, timeout=10000)

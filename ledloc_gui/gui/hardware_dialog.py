@@ -23,16 +23,25 @@ def serial_ports() -> list[str]:
 
 
 class HardwareDialog(QtWidgets.QDialog):
-    def __init__(self, settings: Settings, parent: QtWidgets.QWidget | None = None):
+    def __init__(self, settings: Settings, parent: QtWidgets.QWidget | None = None, in_use: dict | None = None):
+        """in_use: the hardware running now (as MainWindow.hardware_in_use gives it): shown, and
+        OK without a change keeps it (changed stays False); default: the settings' choice."""
         super().__init__(parent)
         self.setWindowTitle("Hardware settings")
         self.settings = settings
-        hw = settings.data["hardware"]
+        self.in_use = in_use
+        self.changed = False
+        hw = dict(settings.data["hardware"], **(in_use or {}))
+        for kind in hw.get("fell_back", ()):          # shown as asked for: OK tries it again
+            hw[kind] = settings.data["hardware"][kind]
+            hw[kind + "_options"] = settings.data["hardware"][kind + "_options"]
         form = QtWidgets.QFormLayout(self)
 
         self.camera_combo = QtWidgets.QComboBox()
         self.camera_combo.addItems(list(registry.discover("camera")))
-        self.camera_combo.setCurrentText(hw["camera"])
+        # a recorded image shown in place of the camera is no plugin to choose: the settings' one
+        self.camera_combo.setCurrentText(hw["camera"] if self.camera_combo.findText(hw["camera"]) >= 0
+                                         else settings.data["hardware"]["camera"])
         self.camera_options = QtWidgets.QLineEdit(format_options(hw["camera_options"]))
         self.camera_options.setPlaceholderText("e.g. index=0, width=1280")
         form.addRow("Camera", self.camera_combo)
@@ -98,7 +107,8 @@ class HardwareDialog(QtWidgets.QDialog):
                 self.error_label.setText("Choose the serial port the motion controller is on.")
                 return
             stage_opts = {"port": port, "baud": int(self.baud_combo.currentText())}
-        hw = self.settings.data["hardware"]
-        hw.update(camera=self.camera_combo.currentText(), camera_options=cam_opts, stage=stage,
-                  stage_options=stage_opts, preset=self.preset_combo.currentData(), seed=self.seed_spin.value())
+        chosen = dict(camera=self.camera_combo.currentText(), camera_options=cam_opts, stage=stage,
+                      stage_options=stage_opts, preset=self.preset_combo.currentData(), seed=self.seed_spin.value())
+        self.changed = self.in_use is None or any(chosen[k] != self.in_use[k] for k in chosen)
+        self.settings.data["hardware"].update(chosen)
         super().accept()

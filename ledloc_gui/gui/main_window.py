@@ -198,6 +198,9 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         the table stays as it is. A file that cannot be read is told and nothing changes."""
         from ..hardware.cameras import open_image_camera
 
+        if self.actions_.busy:            # the job has the camera and moves the table by it
+            self.report(f"Finish or stop what is running before opening {path}.")
+            return False
         try:
             cam = open_image_camera(path)
         except Exception as exc:
@@ -208,19 +211,47 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self._detach(close_stage=False)
         d = self.devices
         d.camera.close()
-        self._attach(Devices(cam, d.stage, d.station, []), reuse_stage=True)
+        self._attach(Devices(cam, d.stage, d.station, [], "image", d.stage_plugin), reuse_stage=True)
         self.stage_panel.set_step_um(step)
         self.stage_panel.speed_spin.setValue(speed / 1000.0)
         self.connection_label.setText(f"image {path}  ·  {self.stage.stage.name}")
         self.report(f"Showing {path}. Hardware settings… returns to a camera.")
         return True
 
+    def hardware_in_use(self) -> dict:
+        """The hardware this window runs on, in the settings' terms (the command line's --sim,
+        --preset, --seed may differ from what the settings hold); fell_back: the kinds whose
+        plugin failed and gave way to the simulator."""
+        hw = self.settings.data["hardware"]
+        d = self.devices
+        out = {"camera": d.camera_plugin, "stage": d.stage_plugin,
+               "camera_options": hw["camera_options"] if d.camera_plugin == hw["camera"] else {},
+               "stage_options": hw["stage_options"] if d.stage_plugin == hw["stage"] else {},
+               "preset": hw["preset"], "seed": hw["seed"], "fell_back": d.fell_back}
+        if d.station is not None:
+            out.update(preset=d.station.preset_name, seed=d.station.seed)
+        return out
+
     def open_hardware_dialog(self) -> None:
-        dlg = HardwareDialog(self.settings, self)
+        if self.actions_.busy:
+            self.report("Finish or stop what is running before changing the hardware.")
+            return
+        dlg = HardwareDialog(self.settings, self, self.hardware_in_use())
         dlg.setModal(True)
-        dlg.accepted.connect(self.apply_hardware_settings)
+        dlg.accepted.connect(lambda: self.apply_hardware_settings() if dlg.changed else self._keep_settings())
         dlg.open()
         self.hardware_dialog = dlg
+
+    def _keep_settings(self) -> None:
+        """OK without a change: the station stays; what the dialog showed is kept for the next start."""
+        self._keep_camera_settings()
+        self._save_settings()
+
+    def _save_settings(self) -> None:
+        try:
+            self.settings.save()
+        except OSError as exc:
+            self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
 
     def apply_hardware_settings(self) -> None:
         """Re-open the devices the settings name; a failing one is reported and simulated."""
@@ -232,10 +263,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             self.report(f"The hardware could not be opened: {exc}")
             return
         self.switch_devices(devices)
-        try:
-            self.settings.save()
-        except OSError as exc:
-            self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
+        self.report(f"Hardware settings applied: {self._describe_devices()}.")
+        self._save_settings()
 
     # ---- construction -------------------------------------------------------------------------
     @staticmethod

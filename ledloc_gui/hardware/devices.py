@@ -18,6 +18,10 @@ class Devices:
     stage: Stage
     station: SimStation | None = None          # set when any device is simulated
     messages: list[str] = field(default_factory=list)
+    # the plugins actually in use ('sim' where one fell back): what the hardware dialog shows
+    camera_plugin: str = "sim"
+    stage_plugin: str = "sim"
+    fell_back: tuple[str, ...] = ()            # "camera", "stage": the plugin asked for failed to open
 
     @property
     def simulated(self) -> bool:
@@ -54,7 +58,9 @@ def open_devices(camera: str = "sim", stage: str = "sim", camera_options: dict[s
     else:
         stg = registry.open_device("stage", stage, stage_options, sim_stage)
     uses_sim = cam.name == "sim" or stg.name == "sim"
-    return Devices(cam.device, stg.device, station if uses_sim else None, cam.messages + stg.messages)
+    fell = tuple(kind for kind, r in (("camera", cam), ("stage", stg)) if r.fell_back)
+    return Devices(cam.device, stg.device, station if uses_sim else None, cam.messages + stg.messages,
+                   cam.name, stg.name, fell)
 
 
 def _simulated_controller(station: SimStation) -> registry.OpenResult:
