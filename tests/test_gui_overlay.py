@@ -78,6 +78,8 @@ def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
     assert len(window.errors.before.arrows.getData()[0]) == 9 * 6
     assert "over 9 chips" in window.errors.summary.text()
+    # no budget measured on this station yet: the figure quoted is said to be the recipe's default
+    assert "(the recipe's default, not yet measured on this station)" in window.errors.summary.text()
     assert "S-order run: max error" in window.log.toPlainText() and "fine positioning:" in window.log.toPlainText()
 
 
@@ -117,9 +119,16 @@ def test_inspection_table_follows_the_overlay_both_ways_and_exports(window, qtbo
     assert chip is not None and chip["id"] == model.rows[10][0]
     # overlay -> table
     res = window.overlay.result
-    window._chip_clicked(float(res.x[3]), float(res.y[3]), False)
+    ids = window.overlay.ids
+    named = int(np.flatnonzero(ids > 0)[3])
+    window._chip_clicked(float(res.x[named]), float(res.y[named]), False)
     row = window.inspection.table.selectionModel().selectedRows()[0].row()
-    assert model.rows[row][0] == window.overlay.ids[3]
+    assert model.rows[row][0] == ids[named]
+    # chips not named yet (cut by the border) come last, without an id: not as a shared "0"
+    unnamed = int((ids <= 0).sum())
+    assert unnamed > 0 and all(r[0] is None for r in model.rows[len(ids) - unnamed:])
+    assert all(r[0] is not None for r in model.rows[:len(ids) - unnamed])
+    assert model.data(model.index(len(ids) - 1, 0)) == "—"
     # table positions: the chip's centre plus the encoder position, in µm
     st = window.stage.last_status
     k = window.inspection._index_of_row[row]
@@ -129,6 +138,7 @@ def test_inspection_table_follows_the_overlay_both_ways_and_exports(window, qtbo
     window.inspection.export_csv(str(out))
     lines = out.read_text().splitlines()
     assert lines[0].startswith("id,x_px,y_px,table_x_um") and len(lines) == model.rowCount() + 1
+    assert lines[-1].startswith(",") and not any(ln.startswith("0,") for ln in lines)
 
 
 def test_chip_ids_are_laid_out_once_per_detection_not_per_frame(window, qtbot):

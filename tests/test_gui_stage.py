@@ -130,6 +130,7 @@ def test_stop_halts_a_long_move(window, qtbot):
     assert x0 + 2_000 < x < x0 + 20_000
     qtbot.wait(300)
     assert table_xy(window)[0] == x
+    assert "STOP: the table was halted." in window.log.toPlainText(), "the stop is on record"
 
 
 def test_go_to_refuses_targets_outside_the_travel(window, qtbot):

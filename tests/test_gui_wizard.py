@@ -114,7 +114,11 @@ def test_wizard_full_pass_after_a_wafer_swap(qtbot, tmp_path, preset, limit_um):
         # the solved rotation is the camera's, and the before/after plots show the difference
         truth = sim(win).truth_params()["alpha_deg"]
         assert s.solution.final.params["alpha_deg"] == pytest.approx(truth, abs=0.02)
-        assert "PASS" in wiz.verify_page.verdict.text()
+        assert "PASS" in wiz.verify_page.verdict.text() and "µm in length" in wiz.verify_page.verdict.text()
+        said = " ".join(s.solution.decisions)
+        assert "no systematic error given" not in said, "the budget was measured: step 2 leaves it out, and says why"
+        if s.solution.step2 is not None and s.solution.step2.selection["method"] == "aicc":
+            assert "the budget cannot choose among the richer models" in said
         assert np.hypot(*s.before_errors_um(s.verification).T).max() > 10 * s.verification.max_error_um
         # a report folder that cannot be made: the profile is saved all the same, and the window says so
         (tmp_path / "a-file").write_text("")

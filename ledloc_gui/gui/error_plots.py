@@ -172,8 +172,10 @@ class ErrorComparison(QtWidgets.QWidget):
             self.set_runs(*self._last)
 
     def set_runs(self, pos_before, err_before, pos_after=None, err_after=None, field_px: float = 1280.0,
-                 budget_um: float | None = None, field_size: tuple[float, float] | None = None) -> None:
-        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um, field_size)
+                 budget_um: float | None = None, field_size: tuple[float, float] | None = None,
+                 budget_source: str = "") -> None:
+        """budget_source: where the budget comes from, when it is not measured (the recipe's default)."""
+        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um, field_size, budget_source)
         if field_size is not None:
             self.set_field(field_size)
         sets = [err_before] + ([err_after] if err_after is not None else [])
@@ -194,7 +196,8 @@ class ErrorComparison(QtWidgets.QWidget):
             lines.append(f"<b>{name}</b>: max {m.max():.2f} µm, RMS {np.sqrt(np.mean(m ** 2)):.2f} µm "
                          f"over {m.size} chips")
         if budget_um:
-            lines.append(f"error budget (systematic error): ±{budget_um:.2f} µm on each axis")
+            lines.append(f"error budget (systematic error): ±{budget_um:.2f} µm on each axis"
+                         + (f" ({budget_source})" if budget_source else ""))
         if same:
             lines.append(f"arrow scale: 1 µm = {scale:.1f} px")
         else:

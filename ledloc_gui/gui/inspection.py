@@ -42,6 +42,8 @@ class ChipTableModel(QtCore.QAbstractTableModel):
         if role != QtCore.Qt.ItemDataRole.DisplayRole:
             return None
         v = self.rows[index.row()][index.column()]
+        if v is None:                      # a chip not yet named (cut by the border so far)
+            return "—"
         if isinstance(v, float):
             return "—" if not np.isfinite(v) else (f"{v:.1f}" if index.column() in (3, 4) else f"{v:.3f}")
         return str(v)
@@ -74,11 +76,12 @@ class InspectionPanel(QtWidgets.QWidget):
 
     def show_chips(self, res: DetectionResult, ids: np.ndarray, table_um: np.ndarray | None,
                    selected: int | None) -> None:
-        order = np.argsort(ids) if len(ids) else np.zeros(0, int)
+        # ids 0 are chips without a name yet (cut by the border): listed last, without an id
+        order = np.lexsort((ids, ids <= 0)) if len(ids) else np.zeros(0, int)
         rows = []
         for k in order:
             X, Y = (table_um[k] if table_um is not None else (np.nan, np.nan))
-            rows.append((int(ids[k]), float(res.x[k]), float(res.y[k]), float(X), float(Y), float(res.angle_deg[k]),
+            rows.append((int(ids[k]) if ids[k] > 0 else None, float(res.x[k]), float(res.y[k]), float(X), float(Y), float(res.angle_deg[k]),
                          float(res.width[k]), float(res.height[k]), ", ".join(flag_names(int(res.flags[k])))))
         self._index_of_row = [int(k) for k in order]
         self._syncing = True
@@ -115,7 +118,7 @@ class InspectionPanel(QtWidgets.QWidget):
         w = csv.writer(out, lineterminator="\n")
         w.writerow(CSV_COLUMNS)
         for r in self.model.rows:
-            w.writerow([r[0], *(f"{v:.4f}" if np.isfinite(v) else "" for v in r[1:8]), r[8]])
+            w.writerow(["" if r[0] is None else r[0], *(f"{v:.4f}" if np.isfinite(v) else "" for v in r[1:8]), r[8]])
         return out.getvalue()
 
     def export_csv(self, path: str) -> None:

@@ -355,8 +355,11 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
 
     def stop_all(self) -> None:
         """STOP: halt the table at once and cancel whatever job is running."""
+        busy = self.actions_.busy
         self.actions_.cancel()
         self.stage.controller.stop_now()
+        # on record: a stopped move or job is otherwise seen only as the state turning Idle
+        self.report("STOP: the table was halted" + (f" and {self.actions_.job.name} cancelled." if busy else "."))
 
     def show_progress(self, step: str, fraction: float) -> None:
         running = bool(step) and fraction < 1.0

@@ -164,8 +164,12 @@ class Recalibration:
         check, step2, said2 = self._run(lambda: f.check(step1), f.cancel)
         decisions = [said, said2]
         if step2 is not None:
-            decisions.append(f"Step 2 chose the {step2.model} model"
-                             + (f" ({step2.selection['reason']})." if step2.selection else "."))
+            sel = step2.selection
+            # step 2 leaves the budget out on purpose (step 1 already missed it, so it cannot
+            # choose among richer models): say so, not "no systematic error given"
+            why = ("" if not sel else " (the lowest AICc: step 1 missed the budget, so the budget cannot choose "
+                   "among the richer models)" if sel["method"] == "aicc" else f" ({sel['reason']})")
+            decisions.append(f"Step 2 chose the {step2.model} model{why}.")
         self.solution = Solution(step1, check, step2, decisions)
         self.checked = len(f.uv)          # the collected chips and the check's
         return self.solution

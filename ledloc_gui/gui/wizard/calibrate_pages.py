@@ -169,10 +169,11 @@ class VerifyPage(WorkPage):
         ratio = np.hypot(*before.T).max() / max(float(np.hypot(*v.errors_um.T).max()), 1e-9)
         self.plots.same_scale.setChecked(bool(ratio < 10))
         self.plots.set_runs(v.uv_px + pt, before, v.uv_px + pt, v.errors_um, field_px=float(w),
-                            budget_um=s.budget_um, field_size=(w, h))
+                            budget_um=s.budget_um, field_size=(w, h),
+                            budget_source="" if s.budget_source.startswith("measured") else s.budget_source)
         if s.passed:
             _verdict(self.verdict, True, f"PASS: every chip within ±{v.max_axis_error_um:.2f} µm on each axis "
-                                         f"(largest error {v.max_error_um:.2f} µm, RMS {v.rms_error_um:.2f} µm), "
+                                         f"(largest error {v.max_error_um:.2f} µm in length, RMS {v.rms_error_um:.2f} µm), "
                                          f"inside the error budget of ±{s.budget_um:.2f} µm.")
         else:
             _verdict(self.verdict, False,
