@@ -550,3 +550,21 @@ def test_wrong_chip_size_says_what_the_blobs_measure():
         detect(img, (3, 3))
     with pytest.raises(ValueError, match="two numbers"):
         detect(img, "big")
+
+
+def test_chips_inside_a_bright_outline_are_found():
+    """A bright closed outline round the chips (a fixture's edge, a reflection, chips joined in
+    a loop) makes them holes of one blob: they must still be found, and the outline be no chip."""
+    img, truth = sim_frame(1, (137.0, -59.0))
+    ref = detect(img, SIZE)
+    ringed = img.copy()
+    hi = np.percentile(img, 99.5)
+    H, W = img.shape[:2]
+    for sl in (np.s_[5:9, 5:W - 5], np.s_[H - 9:H - 5, 5:W - 5], np.s_[5:H - 5, 5:9], np.s_[5:H - 5, W - 9:W - 5]):
+        ringed[sl] = hi
+    res = detect(ringed, SIZE)
+    ti, ri, ok = pair(res, truth)
+    inside = [k for k, c in enumerate(truth["chips"]) if 12 < c["x"] < W - 13 and 12 < c["y"] < H - 13]
+    assert len(inside) >= 8 and set(inside) <= set(ti.tolist())
+    assert len(ok) == len(ti), "the outline is no chip"
+    assert int(res.whole.sum()) >= len(inside) and int(ref.whole.sum()) >= len(inside)

@@ -162,8 +162,15 @@ def flatten(half: np.ndarray, chip_px: float, tolerance: float = 0.0) -> np.ndar
 
 
 def _blobs(binary: np.ndarray):
-    cs, _ = cv2.findContours(binary, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
-    return cs
+    """The outer boundary of every bright component. Not RETR_EXTERNAL: it drops components
+    that lie in a hole of another (chips inside a bright outline, a fixture's edge, a ring of
+    chips joined across a frame's tiles), and at the same cost RETR_CCOMP puts every outer
+    boundary at its top level and only holes below."""
+    cs, hier = cv2.findContours(binary, cv2.RETR_CCOMP, cv2.CHAIN_APPROX_SIMPLE)
+    if hier is None:
+        return ()
+    outer = np.flatnonzero(hier[0][:, 3] < 0)
+    return cs if len(outer) == len(cs) else tuple(cs[i] for i in outer.tolist())
 
 
 def _bounding_boxes(contours, lens: np.ndarray | None = None):
