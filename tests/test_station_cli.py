@@ -450,3 +450,19 @@ def test_record_every_s_on_the_simulated_station_spaces_its_frames_in_its_own_ti
     with open(tmp_path / "rec" / "frames.csv", newline="") as fh:
         t = [float(r["timestamp_s"]) for r in csv.DictReader(fh)]
     assert np.diff(t) == pytest.approx([2.0, 2.0], abs=0.05)
+
+
+@pytest.mark.parametrize("where", ["under-a-file", "a-folder"])
+def test_a_pairs_file_that_cannot_be_written_is_refused_before_the_calibration_runs(capsys, tmp_path, where):
+    from ledloc_gui.core.settings import data_dir
+
+    (tmp_path / "a-file").write_text("")
+    (tmp_path / "a-folder").mkdir()
+    target = tmp_path / "a-file" / "pairs.csv" if where == "under-a-file" else tmp_path / "a-folder"
+    assert main(["station", "calibrate", "--pairs-out", str(target)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("ledloc station: --pairs-out:") and len(err.strip().splitlines()) == 1
+    # nothing ran: no profile saved, no run recorded
+    assert not list(data_dir().rglob("*.json")) and not list(data_dir().rglob("*.sqlite*"))
+    assert main(["station", "budget", "--pairs-out", str(tmp_path / "p.csv")]) == 2
+    assert "--pairs-out is for calibrate" in capsys.readouterr().err

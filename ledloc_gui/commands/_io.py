@@ -24,6 +24,22 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
     return d
 
 
+def check_output_file(path: str, what: str) -> None:
+    """A file a job writes at its end, checked before the job starts (a calibration that ran
+    for minutes must not end in "cannot write"): not a folder, and its folder takes a new file
+    (tried with one: permission bits say nothing to root, nor of a read-only disk)."""
+    import tempfile
+
+    p = Path(path)
+    if p.is_dir():
+        raise UserError(f"{what}: {path} is a folder; give a file name")
+    try:
+        with tempfile.NamedTemporaryFile(dir=p.parent if str(p.parent) else ".", prefix=".ledloc-probe-"):
+            pass
+    except OSError as exc:
+        raise UserError(f"{what}: cannot write {path}: {exc.strerror or exc}") from None
+
+
 MAX_COUNT = 1_000_000_000     # beyond any count of frames, chips or runs: a typing slip
 
 

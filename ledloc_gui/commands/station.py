@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.words import plural
 from . import UserError
-from ._io import baud_rate, check_port, non_negative_float, output_path, positive_float, positive_int, seed_int
+from ._io import baud_rate, check_output_file, check_port, non_negative_float, output_path, positive_float, positive_int, seed_int
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
 
@@ -103,6 +103,10 @@ def _open(args):
             raise UserError(f"--out: {why} Choose a new or empty folder.")
     elif args.out or args.every:
         raise UserError("--out and --every are for record")
+    if args.pairs_out:
+        if args.action != "calibrate":
+            raise UserError("--pairs-out is for calibrate: the correspondences its flow measures")
+        check_output_file(args.pairs_out, "--pairs-out")
     if args.action in ("repeatability", "budget") and args.frames < 2:
         raise UserError(f"--frames {args.frames}: a spread needs at least 2 still frames")
     if args.action == "budget" and args.returns < 2:
