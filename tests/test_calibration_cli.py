@@ -136,3 +136,23 @@ def test_as_a_separate_process(pairs):
                           "affine", "--json"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout)["model"] == "affine"
+
+
+@pytest.mark.parametrize("scale", ["1e300", "1e-300", "1e-12", "20000"])
+def test_a_scale_no_lens_gives_is_refused_and_no_profile_written(capsys, tmp_path, pairs, scale):
+    prof = tmp_path / "p.json"
+    code, out, err = run(capsys, pairs, "--model", "paper", "--scale-um-per-px", scale, "--save-profile", str(prof))
+    assert code == 2 and not out and not prof.exists()
+    assert "no pixel scale of a camera" in err and len(err.strip().splitlines()) == 1
+
+
+def test_a_fit_without_a_finite_solution_is_an_error_not_nan():
+    import warnings
+
+    from ledloc_gui.core.calibration import CalibrationError, fit
+
+    w = 6.0 * UV25 @ rot2(np.radians(-2.5)).T
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")          # no numpy warning on the way either
+        with pytest.raises(CalibrationError, match="no finite solution .* 1e\\+300 µm/px"):
+            fit(UV25, w, "paper", scale_um_per_px=1e300)

@@ -466,3 +466,10 @@ def test_a_pairs_file_that_cannot_be_written_is_refused_before_the_calibration_r
     assert not list(data_dir().rglob("*.json")) and not list(data_dir().rglob("*.sqlite*"))
     assert main(["station", "budget", "--pairs-out", str(tmp_path / "p.csv")]) == 2
     assert "--pairs-out is for calibrate" in capsys.readouterr().err
+
+
+def test_record_refuses_a_wait_of_more_than_a_day(capsys, tmp_path):
+    with pytest.raises(SystemExit) as exc:
+        main(["station", "record", "--frames", "2", "--every", "1e308", "--out", str(tmp_path / "rec")])
+    assert exc.value.code == 2 and "more than a day" in capsys.readouterr().err
+    assert not (tmp_path / "rec").exists()

@@ -113,9 +113,25 @@ def positive_float(text: str) -> float:
     return _finite(text, zero_ok=False)
 
 
-def non_negative_float(text: str) -> float:
-    """A time or interval: a finite number, 0 or more."""
-    return _finite(text, zero_ok=True)
+SCALE_RANGE_UM_PER_PX = (1e-3, 1e4)    # 1 nm to 10 mm a pixel: beyond any microscope or overview lens
+MAX_INTERVAL_S = 86_400.0             # a day: a longer wait between frames is a typing slip
+
+
+def scale_um_per_px(text: str) -> float:
+    """A nominal pixel scale, within what a lens can give."""
+    v = _finite(text, zero_ok=False)
+    lo, hi = SCALE_RANGE_UM_PER_PX
+    if not lo <= v <= hi:
+        raise argparse.ArgumentTypeError(f"{text} µm/px is no pixel scale of a camera (from {lo:g} to {hi:g} µm/px)")
+    return v
+
+
+def interval_s(text: str) -> float:
+    """A wait between frames in s: 0 or more (a finite number), at most a day."""
+    v = _finite(text, zero_ok=True)
+    if v > MAX_INTERVAL_S:
+        raise argparse.ArgumentTypeError(f"{text} s is more than a day ({MAX_INTERVAL_S:g} s) between frames")
+    return v
 
 
 def check_port(port: str | None) -> None:

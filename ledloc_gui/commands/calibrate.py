@@ -15,7 +15,7 @@ import numpy as np
 
 from ..core.model_names import MODEL_NAMES
 from . import UserError
-from ._io import check_input_file, output_path, positive_float
+from ._io import check_input_file, output_path, positive_float, scale_um_per_px
 
 PAIR_COLUMNS = ("u_px", "v_px", "x_um", "y_um")
 QUERY_COLUMNS = ("u_px", "v_px")
@@ -88,7 +88,7 @@ def register(subparsers) -> None:
                               description=__doc__)
     p.add_argument("pairs", metavar="PAIRS.csv", help="header u_px,v_px,x_um,y_um")
     p.add_argument("--model", default="auto", choices=MODEL_NAMES, help="default: auto")
-    p.add_argument("--scale-um-per-px", type=positive_float, metavar="S",
+    p.add_argument("--scale-um-per-px", type=scale_um_per_px, metavar="S",
                    help="nominal pixel scale (needed by common and paper)")
     p.add_argument("--systematic-error-um", type=positive_float, metavar="E",
                    help="error budget; auto picks the simplest model whose leave-one-out RMS fits it")

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from . import UserError
-from ._io import check_input_file, positive_float, positive_int
+from ._io import check_input_file, positive_int, scale_um_per_px
 
 
 def chip_size(text: str) -> tuple[float, float]:
@@ -40,7 +40,7 @@ def register(sub) -> None:
                    help="run the detection N times on each loaded image and report the median time per frame")
     p.add_argument("--repeatability", action="store_true",
                    help="treat the images as frames of a still scene and report each chip's spread")
-    p.add_argument("--scale-um-per-px", type=positive_float, metavar="S",
+    p.add_argument("--scale-um-per-px", type=scale_um_per_px, metavar="S",
                    help="pixel scale, to give the repeatability spread in µm too")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)

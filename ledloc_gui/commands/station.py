@@ -11,7 +11,8 @@ import numpy as np
 
 from ..core.words import plural
 from . import UserError
-from ._io import baud_rate, check_output_file, check_port, non_negative_float, output_path, positive_float, positive_int, seed_int
+from ._io import (baud_rate, check_output_file, check_port, interval_s, output_path, positive_float, positive_int,
+                  seed_int)
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
 
@@ -68,7 +69,7 @@ def register(sub) -> None:
                         "verifications') as PAIRS.csv, for `ledloc calibrate FILE --model paper|common|...`")
     p.add_argument("--out", type=output_path, metavar="DIR",
                    help="record: the folder for the frames (new, or without a recording in it)")
-    p.add_argument("--every", type=non_negative_float, default=0.0, metavar="S",
+    p.add_argument("--every", type=interval_s, default=0.0, metavar="S",
                    help="record: one frame every S seconds (default 0: every frame)")
     p.add_argument("--json", action="store_true", help="print JSON")
     p.set_defaults(func=run)

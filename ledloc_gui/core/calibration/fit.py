@@ -333,7 +333,12 @@ def fit(uv, w, model: str = "similarity", *, scale_um_per_px: float | None = Non
     uv, w = check_pairs(uv, w, m.min_points)
     n = len(uv)
     m.prepare(uv, w)
-    th = m.estimate(uv, w)
+    with np.errstate(all="ignore"):      # a nominal scale far off the data overflows: told below
+        th = m.estimate(uv, w)
+    if not np.all(np.isfinite(th)) or not np.all(np.isfinite(m.predict(th, uv))):
+        raise CalibrationError(f"the {m.name} model gives no finite solution for these points"
+                               + (f" with a nominal scale of {scale_um_per_px:g} µm/px (check the scale)"
+                                  if scale_um_per_px is not None else ""))
     dof = 2 * n - m.n_params
     outliers = _outliers(m, uv, w, th, dof) if robust else []
     keep = np.setdiff1d(np.arange(n), outliers)
