@@ -82,3 +82,33 @@ def test_a_raster_beyond_the_travel_is_refused_before_any_frame_is_written(tmp_p
     err = capsys.readouterr().err
     assert "reaches beyond the table's travel" in err and "at most" in err and "frame 0" not in err
     assert not any(out.iterdir())
+
+
+def test_a_frame_whose_image_cannot_be_written_leaves_no_truth_behind(tmp_path, capsys, monkeypatch):
+    """The pair is written truth first and taken back when the image fails (Ctrl-C or a full
+    disk between the two): never a frame of one file."""
+    from ledloc_gui.commands import simulate
+
+    calls = []
+
+    def interrupted_on(n, real):
+        def write(path, data):
+            calls.append(path)
+            if len(calls) == n:
+                raise KeyboardInterrupt
+            return real(path, data)
+        return write
+    # the fourth write is the second file of the second frame
+    monkeypatch.setattr(simulate, "write_atomic", interrupted_on(4, simulate.write_atomic))
+    monkeypatch.setattr(simulate, "write_json_atomic", interrupted_on(4, simulate.write_json_atomic))
+    assert main(["simulate", "--frames", "3", "--out", str(tmp_path)]) == 130     # as Ctrl-C ends it
+    assert "interrupted" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frame_0000.json", "frame_0000.png"]
+
+
+def test_a_rerun_with_fewer_frames_says_the_folder_holds_an_earlier_runs(tmp_path, capsys):
+    assert main(["simulate", "--frames", "4", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    assert main(["simulate", "--frames", "2", "--seed", "7", "--out", str(tmp_path)]) == 0
+    err = capsys.readouterr().err
+    assert "also holds 2 frame(s) of an earlier run (frame_0002.png … frame_0003.png)" in err

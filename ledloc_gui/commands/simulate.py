@@ -102,10 +102,16 @@ def run(args) -> int:
         ok, png = cv2.imencode(".png", img)
         if not ok:
             raise UserError(f"could not encode frame {i} as PNG")
+        truth["image"] = f"{name}.png"
         try:
-            write_atomic(out / f"{name}.png", png.tobytes())
-            truth["image"] = f"{name}.png"
+            # the truth first, and taken back if the image does not follow (Ctrl-C, a full disk):
+            # no frame is ever left without its truth
             write_json_atomic(out / f"{name}.json", truth)
+            try:
+                write_atomic(out / f"{name}.png", png.tobytes())
+            except BaseException:
+                (out / f"{name}.json").unlink(missing_ok=True)
+                raise
         except OSError as exc:
             raise UserError(f"cannot write into {str(out)!r}: {exc.strerror or exc}") from None
         written.append({"image": str(out / f"{name}.png"), "truth": str(out / f"{name}.json"),
@@ -113,6 +119,11 @@ def run(args) -> int:
         if not args.json:
             print(f"{out / (name + '.png')}: {len(truth['chips'])} whole chips, table at "
                   f"X {pos[0] / 1000:.3f} mm, Y {pos[1] / 1000:.3f} mm")
+    stale = sorted(p.name for p in out.glob("frame_*.png") if p.name not in {f"frame_{i:04d}.png"
+                                                                            for i in range(len(positions))})
+    if stale:
+        print(f"ledloc simulate: note: {out} also holds {len(stale)} frame(s) of an earlier run "
+              f"({stale[0]}{' … ' + stale[-1] if len(stale) > 1 else ''}), not of this one", file=sys.stderr)
     if args.json:
         json.dump({"preset": args.preset, "seed": args.seed, "frames": written,
                    "truth_params": st.truth_params()}, sys.stdout, indent=1)
