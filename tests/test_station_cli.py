@@ -473,3 +473,23 @@ def test_record_refuses_a_wait_of_more_than_a_day(capsys, tmp_path):
         main(["station", "record", "--frames", "2", "--every", "1e308", "--out", str(tmp_path / "rec")])
     assert exc.value.code == 2 and "more than a day" in capsys.readouterr().err
     assert not (tmp_path / "rec").exists()
+
+
+def test_table_jobs_refuse_recorded_frames_and_one_image_again_is_no_spread(capsys, tmp_path):
+    import cv2
+
+    from ledloc_gui.hardware.sim.protocol_simgrbl import url_for
+    from ledloc_gui.hardware.sim.station import SimStation
+
+    st = SimStation("default", seed=2)
+    img, _ = st.frame("fast")
+    cv2.imwrite(str(tmp_path / "still.png"), img)
+    base = ["station", "--camera", "folder", "--camera-options", f"path={tmp_path / 'still.png'}",
+            "--port", url_for(st)]
+    for action in ("position", "budget", "calibrate"):
+        assert main(base + [action]) == 2
+        err = capsys.readouterr().err
+        assert "recorded frames, which do not follow the table: use a live camera" in err, action
+        assert len(err.strip().splitlines()) == 1
+    assert main(base + ["repeatability", "--frames", "3"]) == 2
+    assert "one and the same recorded image: it shows no repeatability" in capsys.readouterr().err

@@ -180,11 +180,19 @@ def _progress(args):
     return lambda p: print(f"  {p.step}", file=sys.stderr) if p.done == 0 or p.done == p.total - 1 else None
 
 
+TABLE_JOBS = ("calibrate", "position", "budget")    # the actions that move the table by what the camera sees
+
+
 def run(args) -> int:
     from ..core.calibration import CalibrationError
     from ..core.station.positioning import ChipLost
 
     station, devices = _open(args)
+    if args.action in TABLE_JOBS and not getattr(devices.camera, "sees_table", True):
+        devices.close()
+        raise UserError(f"{args.action} moves the table and watches the chips move with it, but the camera shows "
+                        "recorded frames, which do not follow the table: use a live camera "
+                        "(repeatability and record work on recorded frames)")
     try:
         out = _do(args, station, devices)
     except (ChipLost, CalibrationError, ValueError) as exc:

@@ -105,12 +105,20 @@ def image_repeatability(pos: Positioner, scale_um_per_px: float, frames: int = S
     """N frames of a still scene; each chip's spread (the paper's Fig. 5)."""
     if frames < 2:
         raise ValueError("image repeatability needs at least 2 frames")
-    results = []
+    results, same = [], True
+    first = None
     for k in range(frames):
         if cancel:
             cancel.check()
         progress(Progress(f"Still frame {k + 1} of {frames}", k, frames))
-        results.append(pos.full_frame()[1])
+        f, res = pos.full_frame()
+        first = f.image if first is None else first
+        same = same and (f.image is first or np.array_equal(f.image, first))
+        results.append(res)
+    if same and not getattr(pos.ctx.camera, "sees_table", True):
+        # one recorded image shown again and again: a spread of exactly 0 would pass for a perfect camera
+        raise ValueError(f"The {frames} still frames are one and the same recorded image: it shows no "
+                         "repeatability. Measure it on the camera, or on a recording of still frames.")
     match = 0.25 * min(pos.ctx.chip_size_px)
     rep = repeatability(results, scale_um_per_px, match_px=match)
     if not len(rep.x):
