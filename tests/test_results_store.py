@@ -72,3 +72,37 @@ def test_records_from_several_threads(tmp_path):
     for t in threads:
         t.join()
     assert len(store.runs(limit=1000)) == 40
+
+
+def test_one_damaged_run_keeps_the_rest_readable_and_nan_is_stored_as_null(tmp_path, monkeypatch, capsys):
+    import json
+    import sqlite3
+
+    from ledloc_gui.cli import main
+
+    monkeypatch.setenv("LEDLOC_DATA_DIR", str(tmp_path))
+    store = ResultsStore(tmp_path / "results.sqlite")
+    good = store.record(sample_run())
+    odd = sample_run()
+    odd.summary = {"max_error_um": float("nan"), "rms_um": float("inf")}
+    nan_id = store.record(odd)
+    bad = store.record(sample_run())
+    store.close()
+    db = sqlite3.connect(tmp_path / "results.sqlite")
+    db.execute("UPDATE runs SET summary = '{not json' WHERE id = ?", (bad,))
+    db.execute("UPDATE runs SET started = 1e300 WHERE id = ?", (good,))
+    db.commit()
+    db.close()
+    store = ResultsStore(tmp_path / "results.sqlite")
+    runs = {r.id: r for r in store.runs()}
+    assert set(runs) == {good, nan_id, bad}, "every run is listed"
+    assert runs[bad].summary == {} and "its stored figures are damaged" in runs[bad].note
+    assert runs[nan_id].summary == {"max_error_um": None, "rms_um": None}
+    assert runs[good].summary == {"max_error_um": 4.2} and runs[good].note == ""
+    store.close()
+    assert main(["results"]) == 0
+    out = capsys.readouterr().out
+    assert "its stored figures are damaged" in out and "(damaged: 1e+300)" in out
+    assert main(["results", "--json"]) == 0
+    listed = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
+    assert len(listed) == 3

@@ -27,7 +27,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from ..core.files import write_atomic
+    from ..core.files import plain_json, write_atomic
     from ..core.results import ResultsStore, ResultsStoreError
     from ..core.settings import data_dir
 
@@ -54,18 +54,26 @@ def run(args) -> int:
             print(f"{args.csv}: {text.count(chr(10)) - 1} chip rows from {len(runs)} runs", file=sys.stderr)
         return 0
     if args.json:
-        json.dump([{"id": r.id, "started": r.started, "kind": r.kind, "recipe": r.recipe, "model": r.model,
-                    "status": r.status, "summary": r.summary, "note": r.note} for r in runs], sys.stdout, indent=1)
+        json.dump(plain_json([{"id": r.id, "started": r.started, "kind": r.kind, "recipe": r.recipe, "model": r.model,
+                               "status": r.status, "summary": r.summary, "note": r.note} for r in runs]),
+                  sys.stdout, indent=1)
         print()
         return 0
     if runs:
         print(f"{'run':>5}  {'started':<19}  {'kind':<13} {'recipe':<10} {'status':<9} {'model':<11}  figures")
     for r in runs:
-        stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(r.started))
-        print(f"{r.id:5d}  {stamp}  {r.kind:<13} {r.recipe:<10} {r.status:<9} {r.model or '':<11}  {_figures(r)}")
+        print(f"{r.id:5d}  {_stamp(r.started):<19}  {r.kind:<13} {r.recipe:<10} {r.status:<9} {r.model or '':<11}  {_figures(r)}")
     if not runs:
         print("no runs match")
     return 0
+
+
+def _stamp(t) -> str:
+    """The run's start as local date and time; a damaged one as what it is."""
+    try:
+        return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
+    except (OverflowError, OSError, ValueError, TypeError):
+        return f"(damaged: {t!r})"[:19]
 
 
 def _num(v) -> bool:

@@ -11,6 +11,24 @@ from pathlib import Path
 from typing import Any
 
 
+def plain_json(v):
+    """v with numpy scalars and arrays made plain, and every non-finite number None: JSON has
+    no NaN or Infinity (json.dumps would write them, and strict readers refuse the file)."""
+    import numpy as np
+
+    if isinstance(v, (np.floating, float)):
+        return float(v) if np.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    if isinstance(v, dict):
+        return {k: plain_json(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple, np.ndarray)):
+        return [plain_json(x) for x in v]
+    return v
+
+
 def _umask() -> int:
     mask = os.umask(0o022)
     os.umask(mask)

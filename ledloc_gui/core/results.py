@@ -18,6 +18,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
+from .files import plain_json
+
 SCHEMA_VERSION = 1
 
 _SCHEMA = """
@@ -103,6 +105,29 @@ def _f(v):
 _CANNOT_OPEN = (getattr(sqlite3, "SQLITE_CANTOPEN", 14), getattr(sqlite3, "SQLITE_READONLY", 8))
 
 
+def _dumps(d) -> str:
+    """JSON of a run's fields; a non-finite number is stored as null (JSON has no NaN)."""
+    return json.dumps(plain_json(d))
+
+
+def _loads(text) -> tuple[dict, bool]:
+    """A stored JSON field, and whether it could be read (a damaged one is an empty dict)."""
+    try:
+        v = json.loads(text)
+    except (TypeError, ValueError):
+        return {}, False
+    return (v, True) if isinstance(v, dict) else ({}, False)
+
+
+def _run_of(r) -> "Run":
+    """A run from its row; a row whose figures are damaged is kept, said to be so: one bad row
+    must not hide the rest of the history."""
+    (params, ok_p), (summary, ok_s) = _loads(r[7]), _loads(r[8])
+    note = r[9] if ok_p and ok_s else ((r[9] + "; ") if r[9] else "") + "its stored figures are damaged"
+    return Run(kind=r[3], recipe=r[4], model=r[5], status=r[6], params=params, summary=summary, note=note,
+               started=r[1], ended=r[2], id=r[0])
+
+
 class ResultsStoreError(ValueError):
     """The results database cannot be opened: says which file, why, and what to do."""
 
@@ -179,12 +204,12 @@ class ResultsStore:
                 cur.execute("INSERT INTO runs (started, ended, kind, recipe, model, status, params, summary, note)"
                             " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                             (run.started, ended, run.kind, run.recipe, run.model, run.status,
-                             json.dumps(run.params), json.dumps(run.summary), run.note))
+                             _dumps(run.params), _dumps(run.summary), run.note))
                 rid = int(cur.lastrowid)
                 cur.executemany(
                     "INSERT INTO chips VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     [(rid, i, c.chip, _f(c.u_px), _f(c.v_px), _f(c.x_um), _f(c.y_um), _f(c.err_x_um),
-                      _f(c.err_y_um), json.dumps(c.extra)) for i, c in enumerate(run.chips)])
+                      _f(c.err_y_um), _dumps(c.extra)) for i, c in enumerate(run.chips)])
                 cur.execute("COMMIT")
             except BaseException:
                 cur.execute("ROLLBACK")
@@ -209,8 +234,7 @@ class ResultsStore:
         args.append(int(limit))
         with self._lock:
             rows = self._db.execute(q, args).fetchall()
-        return [Run(kind=r[3], recipe=r[4], model=r[5], status=r[6], params=json.loads(r[7]),
-                    summary=json.loads(r[8]), note=r[9], started=r[1], ended=r[2], id=r[0]) for r in rows]
+        return [_run_of(r) for r in rows]
 
     def run(self, run_id: int) -> Run:
         with self._lock:
@@ -220,9 +244,9 @@ class ResultsStore:
                 raise KeyError(f"no run with id {run_id}")
             chips = self._db.execute("SELECT chip, u_px, v_px, x_um, y_um, err_x_um, err_y_um, extra FROM chips"
                                      " WHERE run_id = ? ORDER BY seq", (run_id,)).fetchall()
-        return Run(kind=r[3], recipe=r[4], model=r[5], status=r[6], params=json.loads(r[7]),
-                   summary=json.loads(r[8]), note=r[9], started=r[1], ended=r[2], id=r[0],
-                   chips=[ChipRecord(c[0], *c[1:7], extra=json.loads(c[7])) for c in chips])
+        run = _run_of(r)
+        run.chips = [ChipRecord(c[0], *c[1:7], extra=_loads(c[7])[0]) for c in chips]
+        return run
 
     def export_csv(self, run_ids: Iterable[int] | None = None) -> str:
         """Per-chip rows of the given runs (all runs when None) as CSV text."""

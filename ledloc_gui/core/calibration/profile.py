@@ -8,7 +8,7 @@ import os
 
 import numpy as np
 
-from ..files import write_json_atomic
+from ..files import plain_json, write_json_atomic
 from .family import CalibrationMap, model_from_settings
 from .models import CalibrationError
 
@@ -16,33 +16,19 @@ FORMAT = "ledloc-calibration-profile"
 VERSION = 1
 
 
-def _clean(v):
-    if isinstance(v, (np.floating, float)):
-        return float(v) if np.isfinite(v) else None
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, (np.bool_,)):
-        return bool(v)
-    if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple, np.ndarray)):
-        return [_clean(x) for x in v]
-    return v
-
-
 def profile_dict(result_or_map, note: str = "") -> dict:
     """The profile of a fit (CalibrationResult) or of a bare CalibrationMap."""
     cmap = getattr(result_or_map, "map", result_or_map)
     d = {"format": FORMAT, "version": VERSION, "model": cmap.name,
-         "settings": _clean(cmap.model.settings()),
+         "settings": plain_json(cmap.model.settings()),
          "theta": [float(x) for x in cmap.theta],     # repr-exact floats: the same map on load
          "param_names": list(cmap.model.param_names),
-         "params": _clean(cmap.params()),
+         "params": plain_json(cmap.params()),
          "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")}
     if cmap is not result_or_map:
         r = result_or_map
-        d["stderr"] = _clean(r.stderr)
-        d["fit"] = _clean({"n_points": r.n_points, "residual_rms_um": r.residual_rms_um,
+        d["stderr"] = plain_json(r.stderr)
+        d["fit"] = plain_json({"n_points": r.n_points, "residual_rms_um": r.residual_rms_um,
                            "residual_max_um": r.residual_max_um, "loo_rms_um": r.loo_rms_um,
                            "outliers": r.outliers, "warnings": r.warnings})
     if note:

@@ -4,20 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from .profile import _clean
+from ..files import plain_json
 
 
 def result_dict(res, predictions=None) -> dict:
-    d = {"model": res.model, "params": _clean(res.params), "stderr": _clean(res.stderr),
+    d = {"model": res.model, "params": plain_json(res.params), "stderr": plain_json(res.stderr),
          "residual_rms_um": res.residual_rms_um, "residual_max_um": res.residual_max_um,
          "loo_rms_um": res.loo_rms_um, "sigma_um": res.sigma_um, "n_points": res.n_points,
-         "residuals": _clean(np.round(res.residuals, 6)), "outliers": list(res.outliers),
-         "warnings": list(res.warnings), "diagnostics": _clean(res.extra)}
+         "residuals": plain_json(np.round(res.residuals, 6)), "outliers": list(res.outliers),
+         "warnings": list(res.warnings), "diagnostics": plain_json(res.extra)}
     if res.selection is not None:
-        d["selection"] = _clean(res.selection)
+        d["selection"] = plain_json(res.selection)
     if predictions is not None:
-        d["predictions"] = _clean(np.asarray(predictions, float))
-    return _clean(d)
+        d["predictions"] = plain_json(np.asarray(predictions, float))
+    return plain_json(d)
 
 
 def _fmt(v, e=None) -> str:

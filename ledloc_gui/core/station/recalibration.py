@@ -21,7 +21,7 @@ import numpy as np
 
 from ..calibration import CalibrationResult
 from ..calibration.report import edge_effects, result_dict
-from ..calibration.profile import _clean
+from ..files import plain_json
 from ..files import write_atomic, write_json_atomic
 from ..results import ChipRecord, Run
 from .analysis import STILL_FRAMES, ErrorBudget, ImageRepeatability, TableRepeatability
@@ -294,7 +294,7 @@ class Recalibration:
         folder.mkdir(parents=True, exist_ok=True)
         stem = stem or f"recalibration-{self.station.recipe.name}-{time.strftime('%Y%m%d-%H%M%S')}"
         paths = [folder / f"{stem}.json", folder / f"{stem}.csv"]
-        write_json_atomic(paths[0], _clean(self.report()))
+        write_json_atomic(paths[0], plain_json(self.report()))
         write_atomic(paths[1], self.chips_csv().encode("utf-8"))
         if png is not None:
             paths.append(folder / f"{stem}.png")
