@@ -9,6 +9,7 @@ and a non-zero exit, never a traceback.
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import pkgutil
 import sys
@@ -68,6 +69,14 @@ def _main(argv: list[str] | None) -> int:
         return 130
     except BrokenPipeError:
         raise
+    except OSError as exc:
+        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+            # the commands tell their own files' faults: one that gets here is the output's
+            print(f"ledloc {args.command}: the output could not be written: {exc.strerror} "
+                  "(free some space, or send the output elsewhere)", file=sys.stderr)
+            return 1
+        print(f"ledloc {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
     except Exception as exc:  # a device fault or a bug: still one line, never a traceback
         from .hardware.errors import DeviceError
 

@@ -286,3 +286,24 @@ def test_sim_controller_command_end_to_end(capsys):
             rc = proc.wait(5)
     assert rc == 0
     assert b"Traceback" not in proc.stderr.read()
+
+
+def test_a_full_disk_behind_stdout_and_a_speed_not_a_number_are_told_in_words(capsys, monkeypatch):
+    import errno
+
+    from ledloc_gui.cli import main
+
+    with pytest.raises(SystemExit):
+        main(["stage", "move", "0", "0", "--speed", "nan"])
+    assert "'nan' is not a finite number of µm/s" in capsys.readouterr().err
+
+    class Full:
+        def write(self, _):
+            raise OSError(errno.ENOSPC, "No space left on device")
+
+        def flush(self):
+            pass
+    monkeypatch.setattr("sys.stdout", Full())
+    assert main(["stage", "status"]) == 1
+    err = capsys.readouterr().err
+    assert "the output could not be written: No space left on device" in err and "OSError" not in err

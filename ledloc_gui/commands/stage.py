@@ -14,13 +14,13 @@ _HELP = ("Drive the X-Y table through its GRBL 1.1 controller. Without --port an
          "'ledloc sim-controller --pty' and pass its device to --port for that).")
 
 
-def _um(text: str) -> float:
+def _um(text: str, unit: str = "µm") -> float:
     try:
         v = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of µm") from None
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of {unit}") from None
     if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number of µm")
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number of {unit}")
     return v
 
 
@@ -28,7 +28,7 @@ MIN_SPEED_UM_S = 1.0     # GRBL's feed has 3 decimals in mm/min: below this it r
 
 
 def _speed(text: str) -> float:
-    v = _um(text)
+    v = _um(text, "µm/s")
     if not v >= MIN_SPEED_UM_S:
         raise argparse.ArgumentTypeError(f"speed {text} is too slow: give at least {MIN_SPEED_UM_S:g} µm/s")
     return v
