@@ -89,7 +89,8 @@ def test_ok_in_hardware_settings_keeps_the_cameras_exposure_and_gain(window, qtb
     start), not only through a clean close."""
     window.camera_panel.exposure.setValue(7.25)
     window.camera_panel.gain.setValue(2.5)
-    qtbot.waitUntil(lambda: window.devices.camera.settings()["exposure_ms"] == 7.25, timeout=3000)
+    qtbot.waitUntil(lambda: (window.devices.camera.settings()["exposure_ms"], window.devices.camera.settings()["gain"])
+                    == (7.25, 2.5), timeout=3000)
     window.open_hardware_dialog()
     window.hardware_dialog.accept()               # nothing changed: the station stays, its settings kept
     cam = window.devices.camera.settings()

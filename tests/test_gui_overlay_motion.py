@@ -168,7 +168,9 @@ def test_chip_ids_stay_with_their_chips_as_the_table_moves_and_comes_back(window
     window.inspection_dock.show()
     window.inspection_dock.raise_()
     window._refresh_inspection(force=True)
-    assert sorted(r[0] for r in window.inspection.model.rows) == sorted(window.overlay.ids.tolist())
+    ids = window.overlay.ids
+    assert sorted(r[0] for r in window.inspection.model.rows if r[0] is not None) == sorted(ids[ids > 0].tolist())
+    assert sum(r[0] is None for r in window.inspection.model.rows) == int((ids <= 0).sum()), "unnamed: no id"
     hand(window, a, a)
     assert overlay_ids_by_truth(window, res_a, a) == first
 

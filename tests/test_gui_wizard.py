@@ -561,3 +561,25 @@ def test_cancel_puts_back_the_recipe_the_wizard_opened_with(window, qtbot):
     assert "The recipe 25mil it opened with is back in use" in log
     assert "previous calibration profile is still the active one" in log
     assert "NOT calibrated" not in window.calibration_label.text()
+
+
+def test_the_simulated_station_resumes_its_wafer_swaps_after_a_restart(qtbot):
+    win = make_window(qtbot)
+    try:
+        assert win.actions_.simulate_wafer_swap()
+        calibrate_headless(win, qtbot)                  # the swapped wafer's own profile
+        swapped = (sim(win).truth_params(), win.station.profiles.dir)
+    finally:
+        win.shutdown()
+    again = make_window(qtbot)                          # same preset and seed, same settings
+    try:
+        assert sim(again).swaps == 1 and sim(again).truth_params() == swapped[0]
+        assert again.station.profiles.dir == swapped[1] and again.station.calibrated
+        assert "resumes as it was left: after wafer swap 1" in again.log.toPlainText()
+    finally:
+        again.shutdown()
+    other = make_window(qtbot, seed=4)                  # another station: no swap of the first one's
+    try:
+        assert sim(other).swaps == 0 and "resumes" not in other.log.toPlainText()
+    finally:
+        other.shutdown()

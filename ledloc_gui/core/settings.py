@@ -29,6 +29,7 @@ DEFAULTS: dict[str, Any] = {
         "seed": 0,
         "recipe": "",
         "camera_settings": {},      # per camera plugin: the exposure and gain last set in the window
+        "sim_swaps": {},            # the simulated station's wafer swaps: {"preset", "seed", "swaps"}
     },
     "ui": {
         "geometry": "",

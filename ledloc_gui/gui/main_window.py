@@ -97,6 +97,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
     def _attach(self, devices: Devices, reuse_stage: bool = False) -> None:
         """Wire a set of devices into the window: stage worker and panel, frame grabber, view."""
         self.devices = devices
+        if devices.station is not None and not reuse_stage:
+            self._resume_swaps(devices.station)
         w, h = devices.camera.sensor_size
         self.live.set_localization_point((w - 1) / 2, (h - 1) / 2)
         self.overlay.set_image_size(w, h)
@@ -242,12 +244,25 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         dlg.open()
         self.hardware_dialog = dlg
 
+    def _resume_swaps(self, sim) -> None:
+        """The simulated station as it was left: the wafer swaps made on it before (the same
+        preset and seed give the same swaps), so that the profiles made since still apply."""
+        saved = self.settings.data["hardware"]["sim_swaps"]
+        n = saved.get("swaps")
+        if (saved.get("preset") != sim.preset_name or saved.get("seed") != sim.seed or not isinstance(n, int)
+                or isinstance(n, bool) or not sim.swaps < n <= 100):
+            return
+        while sim.swaps < n:
+            sim.wafer_swap()
+        self.report(f"The simulated station resumes as it was left: after wafer swap {n} "
+                    "(Stage → Simulate a wafer swap); its profiles are that wafer's.")
+
     def _keep_settings(self) -> None:
         """OK without a change: the station stays; what the dialog showed is kept for the next start."""
         self._keep_camera_settings()
-        self._save_settings()
+        self.save_settings()
 
-    def _save_settings(self) -> None:
+    def save_settings(self) -> None:
         try:
             self.settings.save()
         except OSError as exc:
@@ -264,7 +279,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             return
         self.switch_devices(devices)
         self.report(f"Hardware settings applied: {self._describe_devices()}.")
-        self._save_settings()
+        self.save_settings()
 
     # ---- construction -------------------------------------------------------------------------
     @staticmethod
