@@ -333,6 +333,7 @@ def test_damaged_profile_files_are_told_and_set_aside_not_overwritten(capsys):
     assert rc == 0 and not pos["calibrated"]
     assert f"{d / 'active.json'} is damaged" in err and f"{d / 'budget.json'} is damaged" in err
     assert "6 µm stands in" in err
+    assert "no calibration profile for this recipe yet" not in err, "a damaged one is no missing one"
     rc, cal, _ = run_json(capsys, "--seed", "4", "calibrate")
     assert rc == 0 and cal["profile"]
     aside = sorted(p.name for p in d.iterdir() if ".damaged-" in p.name)

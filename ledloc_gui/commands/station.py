@@ -290,7 +290,7 @@ def _do(args, station, devices) -> dict[str, Any]:
             out["problems"] = res.problems
     elif args.action == "position":
         k = math.isqrt(args.chips or 25)         # a square: checked before the station was set up
-        if not station.calibrated:
+        if not station.calibrated and not station.profile_damaged:    # a damaged one was told as such
             print("ledloc station: no calibration profile for this recipe yet; positioning with the "
                   "nominal scale (run `ledloc station calibrate` first)", file=sys.stderr)
         run_ = station.position_run(k, _progress(args))

@@ -80,7 +80,8 @@ class SolvePage(WorkPage):
             return
         sol = s.solution
         c = sol.check
-        rows = [f"<b>Alpha = {sol.step1.params['alpha_deg']:.4f}° ± {sol.step1.stderr.get('alpha_deg') or 0:.4f}°, "
+        rows = [f"<b>Step 1, rotation and scale: alpha = {sol.step1.params['alpha_deg']:.4f}° "
+                f"± {sol.step1.stderr.get('alpha_deg') or 0:.4f}°, "
                 f"scale = {sol.step1.params['scale_um_per_px']:.5f} µm/px</b>",
                 _param_table(s.parameter_table(sol.step1)),
                 f"Check on {len(c.errors_um)} other chips: max error {c.max_axis_error_um:.2f} µm along an axis "
@@ -105,7 +106,7 @@ PLAIN_NAMES = {"alpha_deg": "alpha, camera rotation (°)", "scale_um_per_px": "s
 
 def _param_table(rows) -> str:
     cells = "".join(
-        f"<tr><td>{PLAIN_NAMES.get(r['name'], r['name'])}</td><td>{_num(r['value'])}</td><td>± {_num(r['stderr'])}</td>"
+        f"<tr><td>{PLAIN_NAMES.get(r['name'], r['name'])}</td><td>{_num(r['value'])}</td><td>± {_num(r['stderr'], 2)}</td>"
         f"<td>{_um(r['edge_effect_um'])}</td></tr>" for r in rows)
     return ("<table cellspacing='6'><tr><th align='left'>parameter</th><th>value</th><th>uncertainty</th>"
             f"<th>what ±1 uncertainty moves at the field edge</th></tr>{cells}</table>")
@@ -115,8 +116,9 @@ def _um(v) -> str:
     return "—" if v is None else f"{v:.3f} µm"
 
 
-def _num(v) -> str:
-    return "—" if v is None else f"{v:.5g}"
+def _num(v, digits: int = 5) -> str:
+    """A value to 5 significant digits; an uncertainty to 2 (more say nothing)."""
+    return "—" if v is None else f"{v:.{digits}g}"
 
 
 class VerifyPage(WorkPage):
