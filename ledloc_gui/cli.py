@@ -40,13 +40,18 @@ def main(argv: list[str] | None = None) -> int:
         print("ledloc: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:         # the reader went away (`ledloc ... | head`): nothing left to say
-        import os
-
-        try:
-            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        except OSError:
-            pass
+        _drop_stdout()
         return 1
+
+
+def _drop_stdout() -> None:
+    """stdout to the null device: output that can no longer be written is dropped quietly."""
+    import os
+
+    try:
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+    except (OSError, ValueError, AttributeError):    # not a real file (a test's stand-in)
+        pass
 
 
 def _main(argv: list[str] | None) -> int:
@@ -60,7 +65,9 @@ def _main(argv: list[str] | None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()           # here, not at exit: a full disk behind stdout is told below
+        return code
     except UserError as exc:
         print(f"ledloc {args.command}: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -74,6 +81,7 @@ def _main(argv: list[str] | None) -> int:
             # the commands tell their own files' faults: one that gets here is the output's
             print(f"ledloc {args.command}: the output could not be written: {exc.strerror} "
                   "(free some space, or send the output elsewhere)", file=sys.stderr)
+            _drop_stdout()       # what is left in its buffer would fail again at exit, in a traceback
             return 1
         print(f"ledloc {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 1

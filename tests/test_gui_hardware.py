@@ -91,8 +91,11 @@ def test_ok_in_hardware_settings_keeps_the_cameras_exposure_and_gain(window, qtb
     window.camera_panel.gain.setValue(2.5)
     qtbot.waitUntil(lambda: (window.devices.camera.settings()["exposure_ms"], window.devices.camera.settings()["gain"])
                     == (7.25, 2.5), timeout=3000)
+    before = window.devices
     window.open_hardware_dialog()
-    window.hardware_dialog.accept()               # nothing changed: the station stays, its settings kept
+    window.hardware_dialog.seed_spin.setValue(2)  # another station: the devices are opened again
+    window.hardware_dialog.accept()
+    assert window.devices is not before
     cam = window.devices.camera.settings()
     assert (cam["exposure_ms"], cam["gain"]) == (7.25, 2.5)
     assert window.settings.data["hardware"]["camera_settings"]["sim"] == {"exposure_ms": 7.25, "gain": 2.5}
@@ -146,7 +149,7 @@ def test_the_dialog_shows_the_station_in_use_and_ok_unchanged_keeps_it(qtbot):
         dlg.accept()
         assert win.devices is before and not dlg.changed, "nothing re-opened"
         assert "Hardware settings applied" not in win.log.toPlainText()
-        assert Settings.load().get("hardware", "seed") == 3, "what was shown and confirmed is kept"
+        assert Settings.load().get("hardware", "seed") == 0, "a look and OK change no settings"
         win.open_hardware_dialog()                    # a change is applied, and told
         dlg = win.hardware_dialog
         dlg.seed_spin.setValue(4)

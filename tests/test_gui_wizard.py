@@ -118,7 +118,7 @@ def test_wizard_full_pass_after_a_wafer_swap(qtbot, tmp_path, preset, limit_um):
         said = " ".join(s.solution.decisions)
         assert "no systematic error given" not in said, "the budget was measured: step 2 leaves it out, and says why"
         if s.solution.step2 is not None and s.solution.step2.selection["method"] == "aicc":
-            assert "the budget cannot choose among the richer models" in said
+            assert "the budget does not choose among the richer models" in said
         assert np.hypot(*s.before_errors_um(s.verification).T).max() > 10 * s.verification.max_error_um
         # a report folder that cannot be made: the profile is saved all the same, and the window says so
         (tmp_path / "a-file").write_text("")
@@ -581,5 +581,39 @@ def test_the_simulated_station_resumes_its_wafer_swaps_after_a_restart(qtbot):
     other = make_window(qtbot, seed=4)                  # another station: no swap of the first one's
     try:
         assert sim(other).swaps == 0 and "resumes" not in other.log.toPlainText()
+        assert other.actions_.simulate_wafer_swap()    # and its own swap is kept beside the first one's
     finally:
         other.shutdown()
+    first = make_window(qtbot)
+    try:
+        assert sim(first).swaps == 1
+    finally:
+        first.shutdown()
+
+
+def test_closing_the_window_closes_the_wizard_without_a_question_and_puts_the_recipe_back(qtbot):
+    win = make_window(qtbot)
+    wiz = open_wizard(win, qtbot)
+    walk_to(wiz, qtbot, "table")                     # image repeatability measured
+    win.close()                                      # logout, Ctrl-C, the window's close button
+    assert not wiz.isVisible() and wiz.leave_question is None, "closed, nothing asked"
+    win = make_window(qtbot)
+    wiz = open_wizard(win, qtbot)
+    wiz.recipe_page.combo.setCurrentText("35mil")
+    next_page(wiz)
+    assert win.station.recipe.name == "35mil" and Settings.load().data["hardware"]["recipe"] == "35mil"
+    win.close()
+    assert not wiz.isVisible()
+    assert Settings.load().data["hardware"]["recipe"] == "25mil", "the next start is on the recipe it opened with"
+    assert "chosen again for the next start" in win.log.toPlainText()
+
+
+def test_the_leave_question_keeps_the_measurements_by_default(window, qtbot):
+    wiz = open_wizard(window, qtbot)
+    walk_to(wiz, qtbot, "table")
+    wiz.button(Btn.CancelButton).click()
+    box = wiz.leave_question
+    assert box.defaultButton().text() == "Stay" and box.escapeButton().text() == "Stay"
+    box.defaultButton().click()                       # Enter
+    assert wiz.isVisible() and wiz.session.done("image")
+    cancel(wiz)

@@ -102,7 +102,9 @@ def test_one_damaged_run_keeps_the_rest_readable_and_nan_is_stored_as_null(tmp_p
     store.close()
     assert main(["results"]) == 0
     out = capsys.readouterr().out
-    assert "its stored figures are damaged" in out and "(damaged: 1e+300)" in out
+    assert "its stored figures are damaged" in out and "damaged (1e+300)" in out
+    assert main(["results", "--csv", "-"]) == 0, "the per-chip export takes the damaged rows too"
+    assert "damaged (1e+300)" in capsys.readouterr().out
     assert main(["results", "--json"]) == 0
     listed = json.loads(capsys.readouterr().out, parse_constant=lambda c: pytest.fail(f"{c} in the JSON"))
     assert len(listed) == 3

@@ -104,6 +104,11 @@ def test_a_frame_whose_image_cannot_be_written_leaves_no_truth_behind(tmp_path, 
     assert main(["simulate", "--frames", "3", "--out", str(tmp_path)]) == 130     # as Ctrl-C ends it
     assert "interrupted" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["frame_0000.json", "frame_0000.png"]
+    # the same again into that folder: the earlier run's image of the frame cut off goes too, not
+    # left without a truth (the new truth had replaced its own)
+    calls.clear()
+    assert main(["simulate", "--frames", "3", "--out", str(tmp_path)]) == 130
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["frame_0000.json", "frame_0000.png"]
 
 
 def test_a_rerun_with_fewer_frames_says_the_folder_holds_an_earlier_runs(tmp_path, capsys):

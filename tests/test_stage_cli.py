@@ -307,3 +307,16 @@ def test_a_full_disk_behind_stdout_and_a_speed_not_a_number_are_told_in_words(ca
     assert main(["stage", "status"]) == 1
     err = capsys.readouterr().err
     assert "the output could not be written: No space left on device" in err and "OSError" not in err
+
+
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="/dev/full")
+def test_a_full_disk_behind_buffered_stdout_is_told_too():
+    """A file behind stdout is written block-buffered: the short output fails only when flushed,
+    which must happen while the command can still say so (not at the interpreter's exit)."""
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONUNBUFFERED"}
+    with open("/dev/full", "w") as full:
+        p = subprocess.run([sys.executable, "-m", "ledloc_gui.cli", "stage", "status"], stdout=full,
+                           stderr=subprocess.PIPE, text=True, env=env, timeout=120)
+    assert p.returncode == 1, p.stderr
+    assert "the output could not be written: No space left on device" in p.stderr
+    assert "Exception ignored" not in p.stderr

@@ -469,6 +469,18 @@ def test_a_pairs_file_that_cannot_be_written_is_refused_before_the_calibration_r
     assert "--pairs-out is for calibrate" in capsys.readouterr().err
 
 
+def test_the_pairs_check_takes_what_the_writer_takes():
+    """/dev/stdout (or a pipe) is written in place, and a link is followed: the check before the
+    run must not refuse what the write after it does."""
+    import os
+
+    from ledloc_gui.commands._io import check_output_file
+
+    check_output_file("/dev/null", "--pairs-out")
+    if os.path.exists("/dev/stdout"):
+        check_output_file("/dev/stdout", "--pairs-out")
+
+
 def test_record_refuses_a_wait_of_more_than_a_day(capsys, tmp_path):
     with pytest.raises(SystemExit) as exc:
         main(["station", "record", "--frames", "2", "--every", "1e308", "--out", str(tmp_path / "rec")])

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import sqlite3
 import sys
-import time
 
 from . import UserError
 from ._io import output_path, positive_int
@@ -28,7 +27,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..core.files import plain_json, write_atomic
-    from ..core.results import ResultsStore, ResultsStoreError
+    from ..core.results import ResultsStore, ResultsStoreError, local_time
     from ..core.settings import data_dir
 
     path = data_dir() / "results.sqlite"
@@ -62,18 +61,10 @@ def run(args) -> int:
     if runs:
         print(f"{'run':>5}  {'started':<19}  {'kind':<13} {'recipe':<10} {'status':<9} {'model':<11}  figures")
     for r in runs:
-        print(f"{r.id:5d}  {_stamp(r.started):<19}  {r.kind:<13} {r.recipe:<10} {r.status:<9} {r.model or '':<11}  {_figures(r)}")
+        print(f"{r.id:5d}  {local_time(r.started):<19}  {r.kind:<13} {r.recipe:<10} {r.status:<9} {r.model or '':<11}  {_figures(r)}")
     if not runs:
         print("no runs match")
     return 0
-
-
-def _stamp(t) -> str:
-    """The run's start as local date and time; a damaged one as what it is."""
-    try:
-        return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t))
-    except (OverflowError, OSError, ValueError, TypeError):
-        return f"(damaged: {t!r})"[:19]
 
 
 def _num(v) -> bool:

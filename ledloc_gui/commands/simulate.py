@@ -110,7 +110,10 @@ def run(args) -> int:
             try:
                 write_atomic(out / f"{name}.png", png.tobytes())
             except BaseException:
-                (out / f"{name}.json").unlink(missing_ok=True)
+                # neither file of this frame: the truth just written, nor an earlier run's image
+                # of the same name, which that truth replaced
+                for ext in (".json", ".png"):
+                    (out / f"{name}{ext}").unlink(missing_ok=True)
                 raise
         except OSError as exc:
             raise UserError(f"cannot write into {str(out)!r}: {exc.strerror or exc}") from None

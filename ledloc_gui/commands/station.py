@@ -15,6 +15,7 @@ from ._io import (baud_rate, check_output_file, check_port, interval_s, output_p
                   seed_int)
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
+TABLE_JOBS = ("calibrate", "position", "budget")    # the actions that move the table by what the camera sees
 
 
 def register(sub) -> None:
@@ -147,6 +148,11 @@ def _open(args):
         # a headless job asked for hardware must not quietly run on the simulator instead
         devices.close()
         raise UserError(devices.messages[0].split(" Using the simulated")[0])
+    if args.action in TABLE_JOBS and not getattr(devices.camera, "sees_table", True):
+        devices.close()        # before the station is set up (its folders, its results store)
+        raise UserError(f"{args.action} moves the table and watches the chips move with it, but the camera shows "
+                        "recorded frames, which do not follow the table: use a live camera "
+                        "(repeatability and record work on recorded frames)")
     for m in devices.messages:
         print(f"ledloc station: {m}", file=sys.stderr)
     if args.wafer_swap:
@@ -180,19 +186,11 @@ def _progress(args):
     return lambda p: print(f"  {p.step}", file=sys.stderr) if p.done == 0 or p.done == p.total - 1 else None
 
 
-TABLE_JOBS = ("calibrate", "position", "budget")    # the actions that move the table by what the camera sees
-
-
 def run(args) -> int:
     from ..core.calibration import CalibrationError
     from ..core.station.positioning import ChipLost
 
     station, devices = _open(args)
-    if args.action in TABLE_JOBS and not getattr(devices.camera, "sees_table", True):
-        devices.close()
-        raise UserError(f"{args.action} moves the table and watches the chips move with it, but the camera shows "
-                        "recorded frames, which do not follow the table: use a live camera "
-                        "(repeatability and record work on recorded frames)")
     try:
         out = _do(args, station, devices)
     except (ChipLost, CalibrationError, ValueError) as exc:
@@ -290,7 +288,7 @@ def _do(args, station, devices) -> dict[str, Any]:
             out["problems"] = res.problems
     elif args.action == "position":
         k = math.isqrt(args.chips or 25)         # a square: checked before the station was set up
-        if not station.calibrated and not station.profile_damaged:    # a damaged one was told as such
+        if not station.calibrated and not station.profile_unusable:    # a damaged or unfit one was told as such
             print("ledloc station: no calibration profile for this recipe yet; positioning with the "
                   "nominal scale (run `ledloc station calibrate` first)", file=sys.stderr)
         run_ = station.position_run(k, _progress(args))

@@ -105,6 +105,14 @@ def _f(v):
 _CANNOT_OPEN = (getattr(sqlite3, "SQLITE_CANTOPEN", 14), getattr(sqlite3, "SQLITE_READONLY", 8))
 
 
+def local_time(t, fmt: str = "%Y-%m-%d %H:%M:%S") -> str:
+    """A stored moment as local date and time; a damaged one (out of range, not a number) as such."""
+    try:
+        return time.strftime(fmt, time.localtime(t))
+    except (OverflowError, OSError, ValueError, TypeError):
+        return f"damaged ({t!r:.12})"
+
+
 def _dumps(d) -> str:
     """JSON of a run's fields; a non-finite number is stored as null (JSON has no NaN)."""
     return json.dumps(plain_json(d))
@@ -256,7 +264,7 @@ class ResultsStore:
         w.writerow(["run_id", "started", "kind", "recipe", "model", "status", *CHIP_COLUMNS])
         for rid in sorted(ids):
             run = self.run(rid)
-            stamp = time.strftime("%Y-%m-%dT%H:%M:%S", time.localtime(run.started))
+            stamp = local_time(run.started, "%Y-%m-%dT%H:%M:%S")
             for i, c in enumerate(run.chips):
                 w.writerow([rid, stamp, run.kind, run.recipe, run.model or "", run.status, i, c.chip,
                             *("" if v is None else f"{v:.6g}" for v in

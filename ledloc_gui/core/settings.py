@@ -29,7 +29,7 @@ DEFAULTS: dict[str, Any] = {
         "seed": 0,
         "recipe": "",
         "camera_settings": {},      # per camera plugin: the exposure and gain last set in the window
-        "sim_swaps": {},            # the simulated station's wafer swaps: {"preset", "seed", "swaps"}
+        "sim_swaps": {},            # the simulated stations' wafer swaps made so far, by "preset/seed"
     },
     "ui": {
         "geometry": "",

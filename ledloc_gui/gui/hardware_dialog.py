@@ -39,9 +39,7 @@ class HardwareDialog(QtWidgets.QDialog):
 
         self.camera_combo = QtWidgets.QComboBox()
         self.camera_combo.addItems(list(registry.discover("camera")))
-        # a recorded image shown in place of the camera is no plugin to choose: the settings' one
-        self.camera_combo.setCurrentText(hw["camera"] if self.camera_combo.findText(hw["camera"]) >= 0
-                                         else settings.data["hardware"]["camera"])
+        self.camera_combo.setCurrentText(hw["camera"])
         self.camera_options = QtWidgets.QLineEdit(format_options(hw["camera_options"]))
         self.camera_options.setPlaceholderText("e.g. index=0, width=1280")
         form.addRow("Camera", self.camera_combo)
@@ -110,5 +108,6 @@ class HardwareDialog(QtWidgets.QDialog):
         chosen = dict(camera=self.camera_combo.currentText(), camera_options=cam_opts, stage=stage,
                       stage_options=stage_opts, preset=self.preset_combo.currentData(), seed=self.seed_spin.value())
         self.changed = self.in_use is None or any(chosen[k] != self.in_use[k] for k in chosen)
-        self.settings.data["hardware"].update(chosen)
+        if self.changed:       # OK to a look: the settings keep what they hold (a --sim run's hardware too)
+            self.settings.data["hardware"].update(chosen)
         super().accept()

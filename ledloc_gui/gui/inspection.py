@@ -42,7 +42,7 @@ class ChipTableModel(QtCore.QAbstractTableModel):
         if role != QtCore.Qt.ItemDataRole.DisplayRole:
             return None
         v = self.rows[index.row()][index.column()]
-        if v is None:                      # a chip not yet named (cut by the border so far)
+        if v is None:                      # a chip not named yet (cut by the border, touching, ...)
             return "—"
         if isinstance(v, float):
             return "—" if not np.isfinite(v) else (f"{v:.1f}" if index.column() in (3, 4) else f"{v:.3f}")
@@ -76,7 +76,7 @@ class InspectionPanel(QtWidgets.QWidget):
 
     def show_chips(self, res: DetectionResult, ids: np.ndarray, table_um: np.ndarray | None,
                    selected: int | None) -> None:
-        # ids 0 are chips without a name yet (cut by the border): listed last, without an id
+        # ids 0 are chips without a name yet (cut by the border, touching ...): listed last, without an id
         order = np.lexsort((ids, ids <= 0)) if len(ids) else np.zeros(0, int)
         rows = []
         for k in order:

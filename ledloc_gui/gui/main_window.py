@@ -160,9 +160,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         """Stop the table, join the device threads, close the devices (or only the camera's side)."""
         self._timer.stop()
         self._status_timer.stop()
-        wiz = getattr(getattr(self, "calibration", None), "wizard", None)
-        if wiz is not None and wiz.isVisible():
-            wiz.reject()         # it works on the devices about to close
+        self._close_wizard()
         self.actions_.shutdown(1.0)
         self.recording.shutdown()            # every frame written gets its row, from this camera
         if close_stage:
@@ -213,7 +211,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self._detach(close_stage=False)
         d = self.devices
         d.camera.close()
-        self._attach(Devices(cam, d.stage, d.station, [], "image", d.stage_plugin), reuse_stage=True)
+        self._attach(Devices(cam, d.stage, d.station, [], "image", d.stage_plugin, d.fell_back), reuse_stage=True)
         self.stage_panel.set_step_um(step)
         self.stage_panel.speed_spin.setValue(speed / 1000.0)
         self.connection_label.setText(f"image {path}  ·  {self.stage.stage.name}")
@@ -226,8 +224,10 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         plugin failed and gave way to the simulator."""
         hw = self.settings.data["hardware"]
         d = self.devices
-        out = {"camera": d.camera_plugin, "stage": d.stage_plugin,
-               "camera_options": hw["camera_options"] if d.camera_plugin == hw["camera"] else {},
+        # a recorded image shown in place of the camera: the camera it stands in for is the settings' one
+        camera = hw["camera"] if d.camera_plugin == "image" else d.camera_plugin
+        out = {"camera": camera, "stage": d.stage_plugin,
+               "camera_options": hw["camera_options"] if camera == hw["camera"] else {},
                "stage_options": hw["stage_options"] if d.stage_plugin == hw["stage"] else {},
                "preset": hw["preset"], "seed": hw["seed"], "fell_back": d.fell_back}
         if d.station is not None:
@@ -240,27 +240,21 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             return
         dlg = HardwareDialog(self.settings, self, self.hardware_in_use())
         dlg.setModal(True)
-        dlg.accepted.connect(lambda: self.apply_hardware_settings() if dlg.changed else self._keep_settings())
+        # OK without a change: the station stays, and so do the settings
+        dlg.accepted.connect(lambda: self.apply_hardware_settings() if dlg.changed else None)
         dlg.open()
         self.hardware_dialog = dlg
 
     def _resume_swaps(self, sim) -> None:
         """The simulated station as it was left: the wafer swaps made on it before (the same
         preset and seed give the same swaps), so that the profiles made since still apply."""
-        saved = self.settings.data["hardware"]["sim_swaps"]
-        n = saved.get("swaps")
-        if (saved.get("preset") != sim.preset_name or saved.get("seed") != sim.seed or not isinstance(n, int)
-                or isinstance(n, bool) or not sim.swaps < n <= 100):
+        n = self.settings.data["hardware"]["sim_swaps"].get(f"{sim.preset_name}/{sim.seed}")
+        if not isinstance(n, int) or isinstance(n, bool) or not sim.swaps < n <= 100:
             return
         while sim.swaps < n:
             sim.wafer_swap()
         self.report(f"The simulated station resumes as it was left: after wafer swap {n} "
                     "(Stage → Simulate a wafer swap); its profiles are that wafer's.")
-
-    def _keep_settings(self) -> None:
-        """OK without a change: the station stays; what the dialog showed is kept for the next start."""
-        self._keep_camera_settings()
-        self.save_settings()
 
     def save_settings(self) -> None:
         try:
@@ -373,8 +367,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         busy = self.actions_.busy
         self.actions_.cancel()
         self.stage.controller.stop_now()
-        # on record: a stopped move or job is otherwise seen only as the state turning Idle
-        self.report("STOP: the table was halted" + (f" and {self.actions_.job.name} cancelled." if busy else "."))
+        if not busy:    # on record (a job's cancel tells itself): otherwise seen only as the state turning Idle
+            self.report("STOP: the table was halted.")
 
     def show_progress(self, step: str, fraction: float) -> None:
         running = bool(step) and fraction < 1.0
@@ -464,8 +458,15 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             app.removeEventFilter(self.key_jog)
         self._detach()
 
+    def _close_wizard(self) -> None:
+        """The wizard works on the devices about to close: it closes first, asking nothing."""
+        wiz = getattr(getattr(self, "calibration", None), "wizard", None)
+        if wiz is not None and wiz.isVisible():
+            wiz.reject(ask=False)
+
     def closeEvent(self, event) -> None:
         if not self._shut:
+            self._close_wizard()         # before the settings are saved: it may put the recipe back
             self.save_ui()
         self.shutdown()
         super().closeEvent(event)

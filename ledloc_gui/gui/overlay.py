@@ -255,7 +255,7 @@ class ChipOverlay:
         flags = ", ".join(c["flags"]) or "no flags"
         at = "" if c["table_um"] is None else \
             f"centred at X {c['table_um'][0] / 1000:.3f}, Y {c['table_um'][1] / 1000:.3f} mm\n"
-        self.info.setText(f"chip {c['id'] if c['id'] > 0 else '(no id: cut by the border)'}\nx {c['x']:.3f} px, y {c['y']:.3f} px\n{at}angle {c['angle_deg']:.3f}°\n"
+        self.info.setText(f"chip {c['id'] if c['id'] > 0 else '(no id yet)'}\nx {c['x']:.3f} px, y {c['y']:.3f} px\n{at}angle {c['angle_deg']:.3f}°\n"
                           f"{c['width']:.2f} × {c['height']:.2f} px\n{flags}")
         self._place_info()
 

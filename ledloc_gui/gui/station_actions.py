@@ -140,7 +140,7 @@ class StationActions(QtCore.QObject):
             return False
         sim.wafer_swap()
         # the next start resumes this wafer (its profiles are this wafer's, not the first one's)
-        w.settings.data["hardware"]["sim_swaps"] = {"preset": sim.preset_name, "seed": sim.seed, "swaps": sim.swaps}
+        w.settings.data["hardware"]["sim_swaps"][f"{sim.preset_name}/{sim.seed}"] = sim.swaps
         w.save_settings()
         w.calibration.use_recipe(w.station.recipe.name)
         now = ("The profile from before the swap is still in use: an S-order run (Ctrl+R) shows how far it is "

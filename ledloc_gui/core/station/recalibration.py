@@ -21,8 +21,7 @@ import numpy as np
 
 from ..calibration import CalibrationResult
 from ..calibration.report import edge_effects, result_dict
-from ..files import plain_json
-from ..files import write_atomic, write_json_atomic
+from ..files import plain_json, write_atomic, write_json_atomic
 from ..results import ChipRecord, Run
 from .analysis import STILL_FRAMES, ErrorBudget, ImageRepeatability, TableRepeatability
 from .calibration_flow import CalibrationFlow, FlowSettings, Verification
@@ -165,10 +164,10 @@ class Recalibration:
         decisions = [said, said2]
         if step2 is not None:
             sel = step2.selection
-            # step 2 leaves the budget out on purpose (step 1 already missed it, so it cannot
-            # choose among richer models): say so, not "no systematic error given"
-            why = ("" if not sel else " (the lowest AICc: step 1 missed the budget, so the budget cannot choose "
-                   "among the richer models)" if sel["method"] == "aicc" else f" ({sel['reason']})")
+            # step 2 leaves the budget out on purpose (the check already called for more than step 1,
+            # so the budget does not choose among richer models): say so, not "no systematic error given"
+            why = ("" if not sel else " (the lowest AICc: the budget does not choose among the richer models)"
+                   if sel["method"] == "aicc" else f" ({sel['reason']})")
             decisions.append(f"Step 2 chose the {step2.model} model{why}.")
         self.solution = Solution(step1, check, step2, decisions)
         self.checked = len(f.uv)          # the collected chips and the check's

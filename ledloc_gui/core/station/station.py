@@ -71,15 +71,15 @@ class Station:
             self.settings = PositioningSettings(tolerance_um=self.recipe.positioning_tolerance_um)
         self.ctx = StationContext(self.camera, self.stage, self.clock, self.recipe.chip_size_px(),
                                   self.recipe.pitch_px(), settings=self.settings)
-        self.profile_damaged = False
+        self.profile_unusable = False      # an active profile there is, damaged or for another lens (told)
         try:
             self.profile = self.profiles.load_active()
         except Exception as exc:   # a damaged profile is reported; the nominal map stands in
-            self.profile, self.profile_damaged = None, True
+            self.profile, self.profile_unusable = None, True
             self.messages.append(f"The active calibration profile could not be loaded ({exc}); "
                                  "positioning uses the nominal scale until the station is calibrated.")
         if self.profile is not None and not self._profile_fits():
-            self.profile = None
+            self.profile, self.profile_unusable = None, True
         measured = self.profiles.load_budget()
         damaged = self.profiles.budget_problem()
         if damaged:

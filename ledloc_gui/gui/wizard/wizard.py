@@ -81,18 +81,27 @@ class CalibrationWizard(QtWidgets.QWizard):
         """The steps whose results Cancel would drop."""
         return [name for name in STAGES if self.session.done(name)]
 
-    def reject(self) -> None:
+    def kept_words(self) -> str:
+        """What stays in force if nothing is saved, as the pages tell it."""
+        host = self.host
+        if host.station is not None and host.station.recipe.name != self.start_recipe:
+            return (f"Nothing was saved; Cancel goes back to the recipe {self.start_recipe} and its profile "
+                    f"(this one, {host.station.recipe.name}, has none yet).")
+        return kept(host.station)
+
+    def reject(self, ask: bool = True) -> None:
         """Cancel: stop the table at once; then, if anything was measured and not saved, ask
-        before dropping it; leaving puts back the recipe the wizard opened with."""
+        before dropping it (ask=False: the window is closing); leaving puts back the recipe the
+        wizard opened with."""
         page = self.running_page()
         if page is not None:
             page.job.cancel()
             page.job.join(2.0)
         done = self.measured()
-        if done and self.session.saved_any is None:
+        if ask and done and self.session.saved_any is None:
             self._ask_leave(done)
             return
-        self.leave()
+        self.leave(closing=not ask)
 
     def _ask_leave(self, done: list[str]) -> None:
         names = {"image": "image repeatability", "table": "table repeatability", "collect": "the collected chips",
@@ -101,20 +110,31 @@ class CalibrationWizard(QtWidgets.QWizard):
                                     "Leave the wizard? What it measured (" + ", ".join(names[d] for d in done) +
                                     ") is dropped, and nothing is saved.", parent=self)
         leave = box.addButton("Leave", QtWidgets.QMessageBox.ButtonRole.DestructiveRole)
-        box.addButton("Stay", QtWidgets.QMessageBox.ButtonRole.RejectRole)
-        box.setDefaultButton(box.buttons()[-1])
+        stay = box.addButton("Stay", QtWidgets.QMessageBox.ButtonRole.RejectRole)
+        box.setDefaultButton(stay)             # Enter and Esc keep the measurements
+        box.setEscapeButton(stay)
         box.finished.connect(lambda _: self.leave() if box.clickedButton() is leave else None)
         self.leave_question = box
-        box.open()             # not exec(): the window goes on (its live view, its STOP)
+        box.open()             # not exec(): the live view goes on behind it
 
-    def leave(self) -> None:
-        """Close without saving (or after Finish saved and the report failed)."""
+    LEAVE_WAIT_TRIES = 100     # x 20 ms: how long leaving waits for a cancelled step's end to arrive
+
+    def leave(self, closing: bool = False, tries: int = 0) -> None:
+        """Close without saving (or after Finish saved and the report failed). closing: the
+        window closes too (its devices with it): the recipe is put back for the next start only."""
+        if not closing and self.host.actions_.busy and tries < self.LEAVE_WAIT_TRIES:
+            # a cancelled step's end is still on its way to this thread: the station it ran on must
+            # not be rebuilt under it (the table is stopped already)
+            QtCore.QTimer.singleShot(20, lambda: self.leave(closing, tries + 1))
+            return
+        if self.leave_question is not None and self.leave_question.isVisible():
+            self.leave_question.done(0)        # the window closes under it
         self.leave_question = None
         self.focus_page.leave()
         self.session.abandon()
         saved = self.session.saved_any
         if saved is None:
-            self.host.report("Calibration wizard cancelled: the table was stopped. " + self._put_back())
+            self.host.report("Calibration wizard cancelled: the table was stopped. " + self._put_back(closing))
         else:
             # Finish saved the profile, then the report could not be written (and a step may have
             # been redone since): the saved profile stands
@@ -123,17 +143,23 @@ class CalibrationWizard(QtWidgets.QWizard):
             self.host.update_station_status()
         super().reject()
 
-    def _put_back(self) -> str:
+    def _put_back(self, closing: bool) -> str:
         """The recipe the wizard opened with back in use (its first page may have changed it), in words."""
         host = self.host
-        if host.station is not None and host.station.recipe.name != self.start_recipe:
-            try:
-                host.calibration.use_recipe(self.start_recipe)
-            except (ValueError, OSError) as exc:
-                return (f"The recipe {self.start_recipe} it opened with could not be put back ({exc}); "
-                        f"the station uses {host.station.recipe.name}.")
-            return f"The recipe {self.start_recipe} it opened with is back in use. " + kept(host.station)
-        return kept(host.station)
+        if host.station is None or host.station.recipe.name == self.start_recipe:
+            return kept(host.station)
+        if closing:
+            host.settings.data["hardware"]["recipe"] = self.start_recipe
+            return f"The recipe {self.start_recipe} it opened with is chosen again for the next start."
+        if host.actions_.busy:
+            return (f"The station stays on the recipe {host.station.recipe.name}: the cancelled step did not end. "
+                    f"Choose {self.start_recipe} in the wizard to go back to it.")
+        try:
+            host.calibration.use_recipe(self.start_recipe)
+        except (ValueError, OSError) as exc:
+            return (f"The recipe {self.start_recipe} it opened with could not be put back ({exc}); "
+                    f"the station uses {host.station.recipe.name}.")
+        return f"The recipe {self.start_recipe} it opened with is back in use. " + kept(host.station)
 
     def _finished(self) -> None:
         self.focus_page.leave()

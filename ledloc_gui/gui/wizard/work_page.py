@@ -16,7 +16,9 @@ def kept(station) -> str:
     """What stays in force when the wizard saves nothing, for the station in use."""
     if station is not None and station.calibrated:
         return "Nothing was saved: the previous calibration profile is still the active one."
-    return "Nothing was saved: the station stays uncalibrated (this recipe has no calibration profile yet)."
+    why = ("its profile cannot be used; see the messages" if station is not None and station.profile_unusable
+           else "this recipe has no calibration profile yet")
+    return f"Nothing was saved: the station stays uncalibrated ({why})."
 
 
 def advice_for(exc: BaseException | None, msg: str) -> str:
@@ -155,14 +157,14 @@ class WorkPage(QtWidgets.QWizardPage):
         exc = self.job.exception if self.job is not None else None
         self.job = None
         self.step_label.setText("")
-        self.problem.setText(advice_for(exc, msg) + " " + kept(self.host.station))
+        self.problem.setText(advice_for(exc, msg) + " " + self.wiz.kept_words())
         self._set_running(False)
         self.show_result()
 
     def _cancelled(self) -> None:
         self.job = None
         self.step_label.setText("")
-        self.problem.setText("Stopped: the table was halted. " + kept(self.host.station) +
+        self.problem.setText("Stopped: the table was halted. " + self.wiz.kept_words() +
                              " Press Start to do this step again.")
         self._set_running(False)
         self.show_result()
