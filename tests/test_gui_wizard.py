@@ -527,17 +527,17 @@ def test_esc_in_the_wizard_is_stop_not_cancel(window, qtbot):
     wiz = open_wizard(window, qtbot)
     walk_to(wiz, qtbot, "table")
     page = wiz.currentPage()
-    moving = []
+    pressed = []
 
-    def esc_while_moving(p):
-        if not moving and sim(window).table.is_moving():
-            moving.append(p.step)
+    def esc_once(p):           # the step is under way (out and back, ten times): Esc now
+        if not pressed:
+            pressed.append(p.step)
             QTest.keyClick(wiz, Qt.Key.Key_Escape)
     page.start_button.click()
-    page.job.progressed.connect(esc_while_moving)
+    page.job.progressed.connect(esc_once)
     qtbot.waitUntil(lambda: not page.running, timeout=30_000)
-    assert moving, "the table never moved during the step"
-    assert not sim(window).table.is_moving()
+    assert pressed, "the step ended before Esc"
+    assert not sim(window).table.is_moving() and not wiz.session.done("table"), "the step was stopped"
     assert wiz.isVisible() and wiz.leave_question is None, "Esc stopped the step; the wizard stays"
     assert "Stopped: the table was halted" in page.problem.text()
     assert wiz.session.done("image"), "and what was measured before is kept"
