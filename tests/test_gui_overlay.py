@@ -134,6 +134,8 @@ def test_inspection_table_follows_the_overlay_both_ways_and_exports(window, qtbo
     k = window.inspection._index_of_row[row]
     uv = res.centres[k] - window.station.ctx.point
     assert model.rows[row][3] == pytest.approx(st.x_um + window.station.pixel_to_table(uv[None])[0][0], abs=0.5)
+    assert model.headerData(3, QtCore.Qt.Orientation.Horizontal) == "X (mm)"
+    assert model.data(model.index(row, 3)) == f"{model.rows[row][3] / 1000:.4f}", "shown in mm, as the Stage panel"
     out = tmp_path / "chips.csv"
     window.inspection.export_csv(str(out))
     lines = out.read_text().splitlines()

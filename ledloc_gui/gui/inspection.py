@@ -13,7 +13,8 @@ from PySide6 import QtCore, QtWidgets
 from ..core.detection import DetectionResult, flag_names
 from ..core.files import write_atomic
 
-COLUMNS = ("id", "x (px)", "y (px)", "X (µm)", "Y (µm)", "angle (°)", "width (px)", "height (px)", "flags")
+# table positions in mm, as the Stage panel and the chip box give them (the CSV keeps µm)
+COLUMNS = ("id", "x (px)", "y (px)", "X (mm)", "Y (mm)", "angle (°)", "width (px)", "height (px)", "flags")
 CSV_COLUMNS = ("id", "x_px", "y_px", "table_x_um", "table_y_um", "angle_deg", "width_px", "height_px", "flags")
 
 
@@ -45,7 +46,7 @@ class ChipTableModel(QtCore.QAbstractTableModel):
         if v is None:                      # a chip not named yet (cut by the border, touching, ...)
             return "—"
         if isinstance(v, float):
-            return "—" if not np.isfinite(v) else (f"{v:.1f}" if index.column() in (3, 4) else f"{v:.3f}")
+            return "—" if not np.isfinite(v) else (f"{v / 1000:.4f}" if index.column() in (3, 4) else f"{v:.3f}")
         return str(v)
 
 
