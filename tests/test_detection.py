@@ -568,3 +568,23 @@ def test_chips_inside_a_bright_outline_are_found():
     assert len(inside) >= 8 and set(inside) <= set(ti.tolist())
     assert len(ok) == len(ti), "the outline is no chip"
     assert int(res.whole.sum()) >= len(inside) and int(ref.whole.sum()) >= len(inside)
+
+
+def test_a_bright_speck_in_a_dark_spot_on_a_chip_is_no_chip_of_its_own():
+    """Every outer boundary is a blob now, those inside a hole too: a dark spot on a chip (a
+    hole in its blob) with a bright speck in it gives a blob inside the chip, which must be
+    dropped as debris, not measured as a chip nor spoil the chip around it."""
+    import cv2
+
+    W, H = SIZE
+    chips = [(100.0 + 1.3 * W * i, 90.0 + 1.3 * H * j, 0.4, W, H) for i in range(3) for j in range(2)]
+    clean = render((260, 420), chips, noise=1.0)
+    img = clean.copy()
+    cx, cy = int(chips[0][0]), int(chips[0][1])
+    cv2.circle(img, (cx, cy), 12, 50, -1)            # a dark spot, background grey, inside chip 0
+    cv2.circle(img, (cx, cy), 4, 150, -1)            # and a bright speck in it
+    res = detect(img, SIZE)
+    assert int(res.whole.sum()) == len(chips), "no extra chip, none lost"
+    d = np.hypot(res.x - chips[0][0], res.y - chips[0][1])
+    k = int(np.argmin(d))
+    assert d[k] < 0.5 and res.whole[k]
