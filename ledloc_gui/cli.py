@@ -76,16 +76,13 @@ def _main(argv: list[str] | None) -> int:
         return 130
     except BrokenPipeError:
         raise
-    except OSError as exc:
-        if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+    except Exception as exc:  # a device fault or a bug: still one line, never a traceback
+        if isinstance(exc, OSError) and exc.errno in (errno.ENOSPC, errno.EDQUOT):
             # the commands tell their own files' faults: one that gets here is the output's
             print(f"ledloc {args.command}: the output could not be written: {exc.strerror} "
                   "(free some space, or send the output elsewhere)", file=sys.stderr)
             _drop_stdout()       # what is left in its buffer would fail again at exit, in a traceback
             return 1
-        print(f"ledloc {args.command}: {type(exc).__name__}: {exc}", file=sys.stderr)
-        return 1
-    except Exception as exc:  # a device fault or a bug: still one line, never a traceback
         from .hardware.errors import DeviceError
 
         kind = "" if isinstance(exc, DeviceError) else f"{type(exc).__name__}: "

@@ -25,22 +25,14 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
 
 
 def check_output_file(path: str, what: str) -> None:
-    """A file a job writes at its end, checked before the job starts (a calibration that ran
-    for minutes must not end in "cannot write"): not a folder; a device or pipe (/dev/stdout)
-    that takes writing; else its real folder takes a new file (tried with one: permission bits
-    say nothing to root, nor of a read-only disk)."""
-    import tempfile
+    """A file a job writes at its end (write_atomic), checked before the job starts: a
+    calibration that ran for minutes must not end in "cannot write"."""
+    from ..core.files import check_writable
 
-    real = Path(os.path.realpath(path))
-    if real.is_dir():
-        raise UserError(f"{what}: {path} is a folder; give a file name")
-    if real.exists() and not real.is_file():
-        if not os.access(real, os.W_OK):
-            raise UserError(f"{what}: cannot write {path}")
-        return
     try:
-        with tempfile.NamedTemporaryFile(dir=real.parent, prefix=".ledloc-probe-"):
-            pass
+        check_writable(path)
+    except IsADirectoryError:
+        raise UserError(f"{what}: {path} is a folder; give a file name") from None
     except OSError as exc:
         raise UserError(f"{what}: cannot write {path}: {exc.strerror or exc}") from None
 

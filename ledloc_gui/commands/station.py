@@ -148,7 +148,7 @@ def _open(args):
         # a headless job asked for hardware must not quietly run on the simulator instead
         devices.close()
         raise UserError(devices.messages[0].split(" Using the simulated")[0])
-    if args.action in TABLE_JOBS and not getattr(devices.camera, "sees_table", True):
+    if args.action in TABLE_JOBS and not devices.camera.sees_table:
         devices.close()        # before the station is set up (its folders, its results store)
         raise UserError(f"{args.action} moves the table and watches the chips move with it, but the camera shows "
                         "recorded frames, which do not follow the table: use a live camera "

@@ -49,15 +49,8 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> None:
     renaming over it would put a plain file in the device's place, or replace what the shell
     was appending to. A disk device is refused."""
     given = Path(path)
-    try:
-        st = os.stat(given)                 # as given: /dev/stdout is whatever descriptor 1 is now
-    except OSError:
-        st = None
-    if st is not None and stat.S_ISDIR(st.st_mode):
-        raise IsADirectoryError(f"{given} is a folder, not a file")
-    if st is not None and stat.S_ISBLK(st.st_mode):
-        raise OSError(errno.EINVAL, f"{given} is a disk device, not a file")
-    if st is not None and (not stat.S_ISREG(st.st_mode) or str(given).startswith(("/dev/", "/proc/"))):
+    st, in_place = _target(given)
+    if in_place:
         with open(given, "ab") as f:
             f.write(data)
         return
@@ -78,6 +71,36 @@ def write_atomic(path: str | os.PathLike, data: bytes) -> None:
         except OSError:
             pass
         raise
+
+
+def _target(given: Path):
+    """(stat of the path as given or None, whether write_atomic writes it in place); a folder or
+    a disk device is refused as write_atomic refuses it."""
+    try:
+        st = os.stat(given)                 # as given: /dev/stdout is whatever descriptor 1 is now
+    except OSError:
+        st = None
+    if st is not None and stat.S_ISDIR(st.st_mode):
+        raise IsADirectoryError(f"{given} is a folder, not a file")
+    if st is not None and stat.S_ISBLK(st.st_mode):
+        raise OSError(errno.EINVAL, f"{given} is a disk device, not a file")
+    in_place = st is not None and (not stat.S_ISREG(st.st_mode) or str(given).startswith(("/dev/", "/proc/")))
+    return st, in_place
+
+
+def check_writable(path: str | os.PathLike) -> None:
+    """Raise the OSError write_atomic(path) would meet, without writing anything: a target it
+    writes in place must take writing; else its real folder must take a new file (tried with
+    one: permission bits say nothing to root, nor of a read-only disk)."""
+    given = Path(path)
+    _, in_place = _target(given)
+    if in_place:
+        if not os.access(given, os.W_OK):
+            raise PermissionError(errno.EACCES, os.strerror(errno.EACCES), str(given))
+        return
+    fd, tmp = tempfile.mkstemp(dir=Path(os.path.realpath(given)).parent, prefix=".ledloc-probe-")
+    os.close(fd)
+    os.unlink(tmp)
 
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:

@@ -64,10 +64,7 @@ class CalibrationActions(QtCore.QObject):
             w.report(m)
         w.live_detector.chip_size_px = station.ctx.chip_size_px
         w.settings.data["hardware"]["recipe"] = name
-        try:
-            w.settings.save()
-        except OSError as exc:
-            w.report(f"The settings could not be saved to {w.settings.path}: {exc}")
+        w.save_settings()
         w.report(f"Recipe {name}: chip {station.recipe.chip_width_um:g} x {station.recipe.chip_height_um:g} µm.")
         self.apply_lighting(station.recipe)
         w.update_station_status()

@@ -173,9 +173,9 @@ class ErrorComparison(QtWidgets.QWidget):
 
     def set_runs(self, pos_before, err_before, pos_after=None, err_after=None, field_px: float = 1280.0,
                  budget_um: float | None = None, field_size: tuple[float, float] | None = None,
-                 budget_source: str = "") -> None:
-        """budget_source: where the budget comes from, when it is not measured (the recipe's default)."""
-        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um, field_size, budget_source)
+                 budget_measured: bool = True) -> None:
+        """budget_measured: False while the budget is the recipe's default, which the summary says."""
+        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um, field_size, budget_measured)
         if field_size is not None:
             self.set_field(field_size)
         sets = [err_before] + ([err_after] if err_after is not None else [])
@@ -197,7 +197,7 @@ class ErrorComparison(QtWidgets.QWidget):
                          f"over {m.size} chips")
         if budget_um:
             lines.append(f"error budget (systematic error): ±{budget_um:.2f} µm on each axis"
-                         + (f" ({budget_source})" if budget_source else ""))
+                         + ("" if budget_measured else " (the recipe's default, not yet measured on this station)"))
         if same:
             lines.append(f"arrow scale: 1 µm = {scale:.1f} px")
         else:

@@ -257,6 +257,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
                     "(Stage → Simulate a wafer swap); its profiles are that wafer's.")
 
     def save_settings(self) -> None:
+        """The settings to their file; a failure is told (the window goes on with them)."""
         try:
             self.settings.save()
         except OSError as exc:
@@ -357,10 +358,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         ui["jog_step_um"] = self.stage_panel.step_um
         ui["jog_speed_um_s"] = self.stage_panel.jog_speed_um_s
         ui["overlay"] = self.overlay_action.isChecked()
-        try:
-            self.settings.save()
-        except OSError as exc:
-            self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
+        self.save_settings()
 
     def stop_all(self) -> None:
         """STOP: halt the table at once and cancel whatever job is running."""

@@ -160,8 +160,7 @@ class StationActions(QtCore.QObject):
                                None if after is None else after.uv_px + pt,
                                None if after is None else after.errors_um,
                                field_px=float(w), budget_um=self.w.station.systematic_error_um, field_size=(w, h),
-                               budget_source="" if self.w.station.budget_measured
-                               else "the recipe's default, not yet measured on this station")
+                               budget_measured=self.w.station.budget_measured)
         self.w.errors_dock.raise_()
         self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
                       f"over {len(run.results)} chips after the coarse move; "

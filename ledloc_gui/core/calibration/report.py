@@ -8,16 +8,16 @@ from ..files import plain_json
 
 
 def result_dict(res, predictions=None) -> dict:
-    d = {"model": res.model, "params": plain_json(res.params), "stderr": plain_json(res.stderr),
+    d = {"model": res.model, "params": res.params, "stderr": res.stderr,
          "residual_rms_um": res.residual_rms_um, "residual_max_um": res.residual_max_um,
          "loo_rms_um": res.loo_rms_um, "sigma_um": res.sigma_um, "n_points": res.n_points,
-         "residuals": plain_json(np.round(res.residuals, 6)), "outliers": list(res.outliers),
-         "warnings": list(res.warnings), "diagnostics": plain_json(res.extra)}
+         "residuals": np.round(res.residuals, 6), "outliers": list(res.outliers),
+         "warnings": list(res.warnings), "diagnostics": res.extra}
     if res.selection is not None:
-        d["selection"] = plain_json(res.selection)
+        d["selection"] = res.selection
     if predictions is not None:
-        d["predictions"] = plain_json(np.asarray(predictions, float))
-    return plain_json(d)
+        d["predictions"] = np.asarray(predictions, float)
+    return plain_json(d)           # one pass makes it all plain, nested parts too
 
 
 def _fmt(v, e=None) -> str:

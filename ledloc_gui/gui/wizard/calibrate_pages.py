@@ -172,7 +172,7 @@ class VerifyPage(WorkPage):
         self.plots.same_scale.setChecked(bool(ratio < 10))
         self.plots.set_runs(v.uv_px + pt, before, v.uv_px + pt, v.errors_um, field_px=float(w),
                             budget_um=s.budget_um, field_size=(w, h),
-                            budget_source="" if s.budget_source.startswith("measured") else s.budget_source)
+                            budget_measured=s.budget is not None or s.station.budget_measured)
         if s.passed:
             _verdict(self.verdict, True, f"PASS: every chip within ±{v.max_axis_error_um:.2f} µm on each axis "
                                          f"(largest error {v.max_error_um:.2f} µm in length, RMS {v.rms_error_um:.2f} µm), "

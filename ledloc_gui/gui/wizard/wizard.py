@@ -15,9 +15,18 @@ from ..screen import fit_to_screen
 from .calibrate_pages import CollectPage, SavePage, SolvePage, VerifyPage
 from .measure_pages import ImagePage, TablePage
 from .setup_pages import FocusPage, RecipePage
-from .work_page import WorkPage, kept
+from .work_page import WorkPage
 
 PAGES = ("recipe", "focus", "image", "table", "collect", "solve", "verify", "save")
+
+
+def kept(station) -> str:
+    """What stays in force when the wizard saves nothing, for the station in use."""
+    if station is not None and station.calibrated:
+        return "Nothing was saved: the previous calibration profile is still the active one."
+    why = ("its profile cannot be used; see the messages" if station is not None and station.profile_unusable
+           else "this recipe has no calibration profile yet")
+    return f"Nothing was saved: the station stays uncalibrated ({why})."
 
 
 class CalibrationWizard(QtWidgets.QWizard):

@@ -11,16 +11,6 @@ from ...core.station.positioning import ChipLost
 from ...hardware.errors import DeviceError, StageAlarm
 
 
-
-def kept(station) -> str:
-    """What stays in force when the wizard saves nothing, for the station in use."""
-    if station is not None and station.calibrated:
-        return "Nothing was saved: the previous calibration profile is still the active one."
-    why = ("its profile cannot be used; see the messages" if station is not None and station.profile_unusable
-           else "this recipe has no calibration profile yet")
-    return f"Nothing was saved: the station stays uncalibrated ({why})."
-
-
 def advice_for(exc: BaseException | None, msg: str) -> str:
     """What went wrong and what to do, in the words an operator needs."""
     if isinstance(exc, StageAlarm):

@@ -208,7 +208,7 @@ def record_sequence(source, folder: str | Path, count: int, *, stage=None, inter
         if "table_um" in frame.meta:
             where = frame.meta["table_um"]
         else:
-            where = _position(stage) if getattr(cam, "sees_table", True) else None
+            where = _position(stage) if cam.sees_table else None
         rec.add(frame, where)
         if progress:
             progress(len(rec.paths), frame)
