@@ -9,7 +9,8 @@ prints bias and RMS per axis beside the Cramér–Rao bound of DESIGN.md section
 radial RMS and maximum error, and the angle error beside its own bound (for the whole
 blurred chip, corners included: limits.crb_angle_exact_deg). The last row is
 the plain OpenCV baseline (blur, Otsu, findContours, minAreaRect centre) on the nominal
-condition, for scale.
+condition, for scale. "notch" is the chipped flag against the truth: notched chips flagged of
+notched chips found, and after "+" the chips flagged chipped without a notch (dust on an edge).
 
 Targets (issue 4): recall 100 %, no false chips; |bias| ≤ 0.005 px; RMS ≤ 1.5 x CRB per
 axis; radial RMS ≤ 0.015 px and max ≤ 0.05 px at contrast-to-noise ≥ 40; angle RMS ≤ 0.01°
@@ -27,7 +28,7 @@ import time
 import cv2
 import numpy as np
 
-from ledloc_gui.core.detection import crb_angle_exact_deg, crb_centre, detect
+from ledloc_gui.core.detection import CHIPPED, crb_angle_exact_deg, crb_centre, detect
 from ledloc_gui.hardware.sim.scenes import DETECTION_SCALE_UM_PER_PX, detection_station
 from ledloc_gui.hardware.sim.station import SimStation
 
@@ -118,6 +119,7 @@ def run_condition(cam, wafer, frames, seed, width, height, baseline=False):
     st = station(seed, width, height, wafer, **cam)
     rng = np.random.default_rng(seed)
     ex, ey, ea, flagged = [], [], [], 0
+    notched = notched_flagged = false_chipped = 0
     n_true = missed = false = 0
     t_det = 0.0
     for img, truth in sim_frames(st, frames, rng):
@@ -145,13 +147,20 @@ def run_condition(cam, wafer, frames, seed, width, height, baseline=False):
         d = r.angle_deg[dj] - ta[ti]
         ea += list((d + 90) % 180 - 90)
         flagged += int((r.flags[dj] != 0).sum())
+        # the chipped flag against the truth: notched chips flagged, and flags on chips without a notch
+        tn = np.array([c["notched"] for c in truth["chips"]], bool)[ti]
+        fc = (r.flags[dj] & CHIPPED) != 0
+        notched += int(tn.sum())
+        notched_flagged += int((tn & fc).sum())
+        false_chipped += int((~tn & fc).sum())
     cam_p = st.camera
     # the noise where the edge is, halfway between background and chip (shot noise grows with
     # the level; quantization is added by the bound itself)
     mid = 0.5 * (cam_p.chip_level + cam_p.background)
     shot = cam_p.gain * mid / cam_p.electrons_per_level if cam_p.electrons_per_level > 0 else 0.0
     return dict(ex=np.array(ex), ey=np.array(ey), ea=np.array(ea), n_true=n_true, missed=missed, false=false,
-                flagged=flagged, contrast=cam_p.chip_level - cam_p.background,
+                flagged=flagged, notched=notched, notched_flagged=notched_flagged, false_chipped=false_chipped,
+                contrast=cam_p.chip_level - cam_p.background,
                 noise=float(np.sqrt(cam_p.read_noise ** 2 + shot)),
                 read_noise=cam_p.read_noise, blur=cam_p.blur_px, bits=cam_p.bit_depth,
                 angle=st.config.wafer.rotation_deg, t=t_det / max(frames, 1))
@@ -185,7 +194,8 @@ def row(name, r, baseline=False):
     verdict = "-" if baseline else ("pass" if ok else "FAIL " + ",".join(failed))
     if beyond and not baseline:
         verdict += f" (angle: its bound {ba:.4f}° is above 0.01°)"
-    print(f"{name:<26} {n:>5} {recall:6.1f} {r['false']:>3} {r['flagged']:>4} {ex.mean():+8.4f} {ey.mean():+8.4f} "
+    notch = "-" if baseline else f"{r['notched_flagged']}/{r['notched']} +{r['false_chipped']}"
+    print(f"{name:<26} {n:>5} {recall:6.1f} {r['false']:>3} {r['flagged']:>4} {notch:>9} {ex.mean():+8.4f} {ey.mean():+8.4f} "
           f"{rx:7.4f} {ry:7.4f} {bx:7.4f} {by:7.4f} {max(rx / bx, ry / by):6.2f} {rad:7.4f} {mx:7.4f} {ang} "
           f"{r['t'] * 1e3:6.1f}  {verdict}")
     return ok
@@ -201,7 +211,7 @@ def main(argv=None):
     frames = args.frames or (2 if args.quick else 24)
     w, h = (int(v) for v in args.size.lower().split("x"))
     print(f"{frames} frames of {w}x{h} px per condition; chips {W_PX:.1f} x {H_PX:.1f} px; errors in px, angles in °")
-    print(f"{'condition':<26} {'chips':>5} {'recall':>6} {'fal':>3} {'flag':>4} {'bias x':>8} {'bias y':>8} "
+    print(f"{'condition':<26} {'chips':>5} {'recall':>6} {'fal':>3} {'flag':>4} {'notch':>9} {'bias x':>8} {'bias y':>8} "
           f"{'rms x':>7} {'rms y':>7} {'CRB x':>7} {'CRB y':>7} {'/CRB':>6} {'radial':>7} {'max':>7} "
           f"{'ang rms':>8} {'ang CRB':>7} {'ms/fr':>6}  target")
     passed = 0

@@ -450,6 +450,26 @@ def test_notched_chips_are_flagged_and_still_accurate():
     assert np.hypot(res.x[ri] - tx[ti], res.y[ri] - ty[ti]).max() < 0.05
 
 
+def speck(img, x, y, radius, amplitude, blur=0.9):
+    """img with a blurred disc added (dust: darker or brighter than what it lies on)."""
+    H, W = img.shape
+    Y, X = np.mgrid[0:H, 0:W]
+    out = img + amplitude * ndtr((radius - np.hypot(X - x, Y - y)) / np.sqrt(blur ** 2 + 1 / 12))
+    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("x, y", [(110, 70), (80, 54), (50, 90)])
+def test_a_bright_speck_on_an_edge_is_no_chipping_a_dark_one_is(x, y):
+    # chipping takes material away: the edge moves in. A bright speck moves it out; the fit
+    # leaves it out either way, and the chip is measured as without it
+    img = render((160, 220), [(80, 80, 0.4, 60, 52), (150, 80, -0.3, 60, 52)], noise=1.0, seed=3).astype(float)
+    for amplitude, chipped in ((60, False), (-60, True)):
+        res = detect(speck(img, x, y, 1.5, amplitude), (60, 52))
+        assert len(res) == 2 and res.whole.all()
+        assert ((res.flags & CHIPPED) != 0).tolist() == [chipped, False]
+        assert abs(res.x[0] - 80) < 0.01 and abs(res.y[0] - 80) < 0.01
+
+
 def test_dust_makes_no_false_chips():
     img, truth = sim_frame(6, (0.0, 0.0), wafer=dict(dust_per_mm2=8.0))
     res = detect(img, SIZE)

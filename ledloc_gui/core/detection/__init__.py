@@ -29,7 +29,7 @@ __all__ = ["detect", "detect_near", "roi_around", "DetectionResult", "ImageError
            "RepeatabilityResult", "crb_centre", "crb_angle_deg", "crb_angle_exact_deg", "effective_edge_width", "flag_names",
            "FLAG_NAMES", "PARTIAL", "CHIPPED", "MISSHAPEN", "LOW_CONTRAST", "TOUCHING"]
 
-CHIPPED_MIN_POINTS = 3        # profiles rejected on one side (by their groups) that make a chip "chipped"
+CHIPPED_MIN_POINTS = 3        # profiles rejected inward on one side (by their groups) that make a chip "chipped"
 LOW_CONTRAST_CNR = 8.0        # edge contrast over noise below which a fit is not trusted
 LOW_CONTRAST_FRACTION = 0.7   # ... or below this fraction of the frame's typical chip contrast
 WHOLE_MARGIN_PX = 1.5         # a chip whose corner comes closer to the frame edge than this is partial
@@ -235,7 +235,11 @@ def _refine(gray, geom, p1, iterations: int) -> dict:
     accf = acc.astype(np.float32)
     # per chip over its four sides: each side's sum first (short rows: products with ones)
     r2 = row_sum(resid * resid * accf).reshape(n, 4).sum(1)
-    rejected = row_sum(p2.n * ((p2.info > 0) & ~acc)).reshape(n, 4)
+    # chipping takes material away: a point rejected inward of its side's line. One rejected
+    # outward is something on the edge (a bright speck, debris), which the fit has left out
+    # and which says nothing about the chip
+    rej = (p2.info > 0) & ~acc & (resid * pr2.dirq[:, None] > 0)
+    rejected = row_sum(p2.n * rej).reshape(n, 4)
     return {"x": gx, "y": gy, "theta": gt, "hw": ghw, "hh": ghh, "ok": ok,
             "sigma_x": rect["sigma_x"], "sigma_y": rect["sigma_y"],
             "residual": np.sqrt(r2 / np.maximum(row_sum(accf).reshape(n, 4).sum(1), 1)),

@@ -9,7 +9,8 @@ import numpy as np
 
 # quality flags (bits of DetectionResult.flags)
 PARTIAL = 1          # touches the frame (or the region of interest): never used for positioning
-CHIPPED = 2          # part of an edge is missing (a notch) or covered (dust on the edge)
+CHIPPED = 2          # part of an edge is missing (a notch) or hidden by something dark on it (dust);
+                     # something bright on an edge takes no chip material away and is no flag
 MISSHAPEN = 4        # sides not parallel or square, or size off the recipe
 LOW_CONTRAST = 8     # edge contrast too low for a trustworthy sub-pixel fit
 TOUCHING = 16        # one blob holding more than one chip: not split, not positioned
