@@ -52,7 +52,8 @@ def test_record_while_jogging_then_stop(window, qtbot, tmp_path):
                     timeout=15_000)
     qtbot.waitUntil(lambda: "REC" in window.recording.status_label.text(), timeout=3000)
     window.recording.action.trigger()                           # Stop recording
-    assert window.recording.recording is None and not window.recording.action.isChecked()
+    qtbot.waitUntil(lambda: window.recording.recording is None, timeout=5000)
+    assert not window.recording.action.isChecked() and window.recording.action.isEnabled()
     assert window.recording.status_label.text() == ""
     got = rows(tmp_path / "rec")
     files = sorted(p.name for p in (tmp_path / "rec").glob("frame_*.png"))
@@ -62,6 +63,33 @@ def test_record_while_jogging_then_stop(window, qtbot, tmp_path):
     assert f"Recording ended: {len(files)} frames in {tmp_path / 'rec'}" in window.log.toPlainText()
     window.save_ui()
     assert Settings.load().data["ui"]["record_folder"] == str(tmp_path), "new recordings go beside it"
+
+
+def test_stop_leaves_the_window_free_while_the_last_rows_wait_for_the_table(window, qtbot, tmp_path, monkeypatch):
+    """The last frames' rows wait for the table's next readout (or the disk): Stop does not hold
+    the window meanwhile, says the recording is ending, and the rows all come."""
+    import threading
+
+    from ledloc_gui.hardware.cameras import recording
+
+    readout = threading.Event()
+    ready = recording.TrackPosition.ready
+    monkeypatch.setattr(recording.TrackPosition, "ready", lambda self, f: readout.is_set() and ready(self, f))
+    assert window.recording.start(str(tmp_path / "rec")) == ""
+    qtbot.waitUntil(lambda: window.recording.recording.frames >= 3, timeout=15_000)
+    window.recording.action.trigger()                           # Stop recording
+    rec = window.recording.recording
+    assert rec is not None and rec.stopping                     # back at once, the rows still to come
+    assert "Stopping the recording" in window.recording.label.text()
+    assert "stopping" in window.recording.status_label.text()
+    assert not window.recording.action.isEnabled()
+    assert "still ending" in window.recording.start(str(tmp_path / "other"))
+    readout.set()
+    qtbot.waitUntil(lambda: window.recording.recording is None, timeout=5000)
+    got = rows(tmp_path / "rec")
+    assert len(got) == rec.frames and all(r["table_x_um"] for r in got)
+    assert window.recording.action.isEnabled() and not window.recording.action.isChecked()
+    assert f"Recording ended: {rec.frames} frames in {tmp_path / 'rec'}" in window.log.toPlainText()
 
 
 def test_a_folder_that_holds_a_recording_is_refused_in_the_dialog(window, qtbot, tmp_path):

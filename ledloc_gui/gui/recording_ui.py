@@ -124,6 +124,8 @@ class RecordingControl(QtCore.QObject):
     def start(self, folder: str, interval_s: float = 0.0, count: int = 0) -> str:
         """Start recording; '' when it runs, else why not (in words)."""
         if self.recording is not None and self.recording.running:
+            if self.recording.stopping:
+                return f"The recording into {self.recording.folder} is still ending; try again in a moment."
             return f"A recording into {self.recording.folder} is running; stop it first."
         folder = str(Path(folder).expanduser().absolute())     # not the launch folder's, later
         # a recorded image does not follow the table: where the table is says nothing of its frames
@@ -145,13 +147,17 @@ class RecordingControl(QtCore.QObject):
         self.refresh()
         return ""
 
-    def stop(self, why: str = "") -> None:
+    def stop(self, why: str = "", wait: bool = False) -> None:
+        """Stop the recording. This returns at once: the frames already saved get their rows in
+        the recording's own thread (a row waits for the table's next readout, a frame being saved
+        for the disk), and refresh() tells the end. wait: until then (at most 5 s), for a camera
+        that is going away."""
         rec = self.recording
         if rec is None:
             self.action.setChecked(False)
             return
         self._why_ended = why
-        rec.stop(5.0)
+        rec.stop(5.0 if wait else 0.0)
         self.refresh()
 
     def refresh(self) -> None:
@@ -161,6 +167,11 @@ class RecordingControl(QtCore.QObject):
         frames = plural(rec.frames, "frame")
         skipped = f"; {plural(rec.skipped, 'frame')} came while one was being saved (not kept)" \
             if rec.skipped else ""
+        if rec.stopping:
+            self.action.setEnabled(False)      # until it has ended: a second stop is no new one
+            self.label.setText(f"Stopping the recording: {frames}; the last of them get their rows…\n{rec.folder}")
+            self.status_label.setText(f"● REC {rec.frames} stopping")
+            return
         if rec.running:
             # a station job takes the camera: the recording waits, and says so
             paused = " (paused: a station job has the camera)" if self.w.grabber.paused else ""
@@ -171,6 +182,7 @@ class RecordingControl(QtCore.QObject):
             return
         self._timer.stop()
         self.recording = None
+        self.action.setEnabled(True)
         self.action.setChecked(False)
         self.action.setText("&Record frames…")
         self.status_label.setText("")
@@ -189,4 +201,4 @@ class RecordingControl(QtCore.QObject):
     def shutdown(self) -> None:
         """Before the camera goes (a device change, closing the window)."""
         if self.recording is not None:
-            self.stop("the camera was closed")
+            self.stop("the camera was closed", wait=True)

@@ -302,8 +302,14 @@ class LiveRecording:
         self._thread.start()
         return self
 
+    @property
+    def stopping(self) -> bool:
+        """Told to stop, and still giving the frames already written their rows."""
+        return self._stop.is_set() and self._thread.is_alive()
+
     def stop(self, timeout_s: float = 5.0) -> bool:
-        """Stop and finish the rows of frames already written; True once the thread has ended."""
+        """Stop and finish the rows of frames already written, waiting at most timeout_s for
+        that (0: not at all); True once the thread has ended."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout_s)
