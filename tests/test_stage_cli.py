@@ -154,6 +154,22 @@ def test_unknown_port(capsys):
     one_clean_line(err)
 
 
+def test_a_network_address_is_told_in_network_terms(capsys):
+    import socket
+
+    with socket.socket() as s:          # a port nothing listens on once this is closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    rc, _, err = run(capsys, "stage", "--port", f"socket://127.0.0.1:{port}", "status")
+    assert rc == 1 and f"Cannot connect to 'socket://127.0.0.1:{port}': the connection was refused" in err
+    assert "Errno" not in err and "serial port" not in err and "network bridge" in err
+    one_clean_line(err)
+    for bad in ("socket://127.0.0.1", "socket://127.0.0.1:99999", "socket://:23"):
+        rc, _, err = run(capsys, "stage", "--port", bad, "status")
+        assert rc == 1 and "a network address is socket://HOST:PORT" in err, bad
+        one_clean_line(err)
+
+
 def test_port_that_is_not_a_grbl_controller(capsys):
     master, slave = os.openpty()      # a terminal nobody answers on
     try:

@@ -14,6 +14,8 @@ from __future__ import annotations
 import errno
 import math
 import os
+import re
+import socket
 import threading
 import time
 
@@ -66,11 +68,36 @@ def _open_port(url: str, **kw):
     return serial.serial_for_url(url, **kw)
 
 
+# a network address's failures, which pyserial passes on only inside its message
+_CONNECT_ERRORS = {errno.ECONNREFUSED: "the connection was refused (nothing listens at that address and port)",
+                   errno.ETIMEDOUT: "no answer from that address", errno.EHOSTUNREACH: "that address cannot be reached",
+                   errno.ENETUNREACH: "that network cannot be reached",
+                   socket.EAI_NONAME: "there is no host of that name",
+                   socket.EAI_AGAIN: "the host name could not be looked up (no name server answers)"}
+NETWORK_SCHEMES = ("socket", "rfc2217")
+_NETWORK_URL = re.compile(r"(socket|rfc2217)://[^:/?]+:(\d{1,5})(?:[/?].*)?")
+
+
+def _network_url_problem(url: str) -> str | None:
+    """What is wrong with a socket:// or rfc2217:// address, in words, before pyserial's parser
+    says it in its own terms; None when it has a host and a TCP port or is no such address."""
+    scheme = url.split("://", 1)[0].lower() if "://" in url else ""
+    if scheme not in NETWORK_SCHEMES:
+        return None
+    m = _NETWORK_URL.fullmatch(url)
+    if m is None or not 1 <= int(m.group(2)) <= 65535:
+        return f"a network address is {scheme}://HOST:PORT, with a TCP port from 1 to 65535"
+    return None
+
+
 def _why_not_open(exc: BaseException) -> str:
     """pyserial's own text repeats the port and the errno twice; the cause, once, in words."""
     code = getattr(exc, "errno", None)
     if code in _OPEN_ERRORS:
         return _OPEN_ERRORS[code]
+    m = re.search(r"\[Errno (-?\d+)\] (.*)$", str(exc))
+    if code is None and m:                    # a network address: the errno is in the text
+        return _CONNECT_ERRORS.get(int(m.group(1)), m.group(2)).rstrip(".")
     return str(getattr(exc, "strerror", None) or exc).rstrip(".")
 
 
@@ -127,9 +154,16 @@ class GrblStage(JoggingMixin, Stage):
                 return
             self.close()  # reconnect after a disconnect: a fresh link and poller
         _register_url_handlers()
+        network = self.port.split("://", 1)[0].lower() in NETWORK_SCHEMES
         try:
+            bad = _network_url_problem(self.port)
+            if bad:
+                raise ValueError(bad)
             ser = _open_port(self.port, baudrate=self.baud, timeout=0.05, write_timeout=2.0)
         except (serial.SerialException, ValueError, OSError) as exc:
+            if network:
+                raise DeviceNotFound(f"Cannot connect to {self.port!r}: {_why_not_open(exc)}.",
+                                     hint="Check the address and that the controller's network bridge is on.") from None
             raise DeviceNotFound(f"Cannot open the serial port {self.port!r}: {_why_not_open(exc)}.",
                                  hint="Check the port name (e.g. /dev/ttyUSB0, COM3) and that no other program holds it.") from None
         self.clock = self._clock_opt or getattr(ser, "clock", None) or RealClock()
