@@ -73,6 +73,16 @@ def test_every_model_from_the_command_line(capsys, pairs, model):
         assert d["selection"]["method"] == "loo-budget"
 
 
+def test_options_the_model_does_not_use_are_told_as_ignored(capsys, pairs):
+    code, out, err = run(capsys, pairs, "--model", "affine", "--radial", "--working-distance-um", "50000", "--json")
+    assert code == 0 and json.loads(out)["model"] == "affine"
+    assert "--radial is for the physical and auto models; the affine model does not use it (ignored)" in err
+    assert "--working-distance-um is for the homography, physical and auto models" in err
+    assert err.count("\n") == 2
+    code, out, err = run(capsys, pairs, "--model", "physical", "--radial", "--json")
+    assert code == 0 and err == ""
+
+
 def test_text_output_and_profile(capsys, tmp_path, pairs):
     prof = tmp_path / "cal.json"
     code, out, err = run(capsys, pairs, "--model", "physical", "--working-distance-um", "50000",

@@ -133,6 +133,13 @@ def test_bad_counts_and_scales(frame_files, capsys, args, words):
     assert code == 2 and words in err and err.count("\n") == 1
 
 
+def test_a_scale_without_repeatability_is_told_as_ignored(frame_files, capsys):
+    paths, _ = frame_files
+    code, out, err = run(capsys, paths["grey"], "--scale-um-per-px", "6", "--json")
+    assert code == 0 and json.loads(out)["chips"]
+    assert err.count("\n") == 1 and "--scale-um-per-px is for --repeatability" in err and "ignored" in err
+
+
 def test_wrong_chip_size_is_explained(frame_files, capsys):
     paths, _ = frame_files
     code, out, err = run(capsys, paths["grey"], "--chip-size-px", "150x130", "--json")

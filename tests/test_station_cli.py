@@ -45,7 +45,8 @@ def test_position_prints_the_error_map(capsys):
     (["--port", "", "position"], "--port is empty"),
     (["--sim", "--port", "/dev/ttyLEDLOC-NONE", "position"], "contradict"),
     (["record", "--frames", "3"], "record needs --out DIR"),
-    (["budget", "--every", "2"], "--out and --every are for record"),
+    (["budget", "--every", "2"], "--every is for record; budget does not use it"),
+    (["position", "--pairs-out", "p.csv"], "--pairs-out is for calibrate; position does not use it"),
     (["--camera", "folder", "--camera-options", "bogus=1", "--port", "/dev/ttyLEDLOC-NONE", "position"],
      "the folder camera has no option 'bogus'"),
     (["--camera", "folder", "--camera-options", "rate=fast", "--port", "/dev/ttyLEDLOC-NONE", "position"],
@@ -60,6 +61,18 @@ def test_bad_input_gets_one_clear_line(capsys, args, needle):
     rc = main(["station", *args])
     err = capsys.readouterr().err
     assert rc == 2 and needle in err and "Traceback" not in err
+
+
+def test_options_the_action_does_not_use_are_told_as_ignored(capsys):
+    # one set of options for every action is a script's way: they are not refused, but told
+    rc = main(["station", "repeatability", "--frames", "2", "--chips", "9", "--returns", "3", "--model", "affine"])
+    err = capsys.readouterr().err
+    assert rc == 0 and "Traceback" not in err
+    for words in ("--chips is for calibrate and position; repeatability does not use it (ignored)",
+                  "--returns is for budget; repeatability does not use it (ignored)",
+                  "--model is for calibrate; repeatability does not use it (ignored)"):
+        assert f"ledloc station: warning: {words}" in err
+    assert "--frames" not in err
 
 
 @pytest.mark.parametrize("baud,needle", [("99999999999", "too large"), ("0", "too small")])

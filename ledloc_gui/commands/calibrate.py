@@ -10,6 +10,7 @@ import argparse
 import csv
 import json
 import math
+import sys
 
 import numpy as np
 
@@ -103,10 +104,20 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
+# options of some models only (auto may choose any of them): given to another, told as ignored
+FOR_MODELS = {"scale_um_per_px": ("common", "paper", "auto"), "working_distance_um": ("homography", "physical", "auto"),
+              "radial": ("physical", "auto")}
+
+
 def run(args) -> int:
     from ..core.calibration import CalibrationError, fit, result_dict, save_profile
     from ..core.calibration.report import result_text
+    from ..core.words import listing
 
+    for dest, models in FOR_MODELS.items():
+        if getattr(args, dest) not in (None, False) and args.model not in models:
+            print(f"ledloc calibrate: warning: --{dest.replace('_', '-')} is for the {listing(models)} models; "
+                  f"the {args.model} model does not use it (ignored)", file=sys.stderr)
     data = read_table(args.pairs, PAIR_COLUMNS, "PAIRS.csv")
     query = read_table(args.predict, QUERY_COLUMNS, "QUERY.csv") if args.predict else None
     if args.model in ("common", "paper") and args.scale_um_per_px is None:

@@ -114,6 +114,9 @@ def _measure(path: str, args):
 def run(args) -> int:
     from ..core.detection import repeatability
 
+    if args.scale_um_per_px is not None and not args.repeatability:
+        print("ledloc detect: warning: --scale-um-per-px is for --repeatability (the spread in µm); ignored",
+              file=sys.stderr)
     out, results, failed = [], [], 0
     # several images: one that cannot be read is told and the others are measured all the same;
     # frames for --repeatability are one still scene, where a missing one spoils the whole

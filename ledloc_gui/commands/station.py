@@ -9,13 +9,20 @@ from typing import Any
 
 import numpy as np
 
-from ..core.words import plural
+from ..core.words import listing, plural
 from . import UserError
 from ._io import (baud_rate, check_output_file, check_port, interval_s, output_path, positive_float, positive_int,
                   seed_int)
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
 TABLE_JOBS = ("calibrate", "position", "budget")    # the actions that move the table by what the camera sees
+# options of some actions only: given to another one they are told as ignored (a script may pass
+# one set of options to every action), and the ones about files are refused
+REFUSED_ELSEWHERE = ("pairs_out", "out", "every")
+FOR_ACTIONS = {"chips": ("calibrate", "position"), "method": ("calibrate",), "model": ("calibrate",),
+               "no_save": ("calibrate",), "pairs_out": ("calibrate",), "returns": ("budget",),
+               "frames": ("repeatability", "budget", "record"), "tolerance_um": TABLE_JOBS,
+               "out": ("record",), "every": ("record",)}
 
 
 def register(sub) -> None:
@@ -73,7 +80,21 @@ def register(sub) -> None:
     p.add_argument("--every", type=interval_s, default=0.0, metavar="S",
                    help="record: one frame every S seconds (default 0: every frame)")
     p.add_argument("--json", action="store_true", help="print JSON")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, option_defaults={d: p.get_default(d) for d in FOR_ACTIONS})
+
+
+def _not_for_this_action(args) -> tuple[str | None, list[str]]:
+    """Options given that the action does not use: the first of them to refuse (or None), and
+    the ones to tell as ignored."""
+    refuse, ignored = None, []
+    for dest, actions in FOR_ACTIONS.items():
+        if args.action not in actions and getattr(args, dest) != args.option_defaults[dest]:
+            text = f"--{dest.replace('_', '-')} is for {listing(actions)}; {args.action} does not use it"
+            if dest in REFUSED_ELSEWHERE:
+                refuse = refuse or text
+            else:
+                ignored.append(text)
+    return refuse, ignored
 
 
 def _open(args):
@@ -86,6 +107,11 @@ def _open(args):
     check_port(args.port)
     # the arguments first: a refusal must not come after the station has been set up (and its
     # folders written)
+    why, ignored = _not_for_this_action(args)
+    if why:
+        raise UserError(why)
+    for text in ignored:
+        print(f"ledloc station: warning: {text} (ignored)", file=sys.stderr)
     if args.action == "position" and args.chips and math.isqrt(args.chips) ** 2 != args.chips:
         raise UserError(f"--chips {args.chips}: the S-order run takes a square number of chips (k x k, e.g. 25)")
     if args.action == "calibrate" and args.chips is not None:
@@ -103,11 +129,7 @@ def _open(args):
         why = folder_problem(args.out)
         if why:
             raise UserError(f"--out: {why} Choose a new or empty folder.")
-    elif args.out or args.every:
-        raise UserError("--out and --every are for record")
     if args.pairs_out:
-        if args.action != "calibrate":
-            raise UserError("--pairs-out is for calibrate: the correspondences its flow measures")
         check_output_file(args.pairs_out, "--pairs-out")
     if args.action in ("repeatability", "budget") and args.frames < 2:
         raise UserError(f"--frames {args.frames}: a spread needs at least 2 still frames")
