@@ -90,3 +90,38 @@ def test_exposure_and_gain_scale_the_image():
     assert st.frame("accurate")[0][:20, :20].mean() == pytest.approx(2 * base, rel=0.02)
     st.set_camera(exposure_ms=st.camera.nominal_exposure_ms, gain=1.5)
     assert st.frame("accurate")[0][:20, :20].mean() == pytest.approx(1.5 * base, rel=0.02)
+
+
+def test_dust_lies_on_what_is_under_it_in_both_render_modes():
+    """A speck adds its own contrast to the chip, pad or street under it, in the live view's
+    fast frames as in the accurate ones: a bright speck on a chip is brighter than the chip."""
+    from dataclasses import replace
+
+    from ledloc_gui.hardware.sim.layout import dust_layout
+    from ledloc_gui.hardware.sim.presets import preset
+    from ledloc_gui.hardware.sim.station import SimStation
+
+    cfg = preset("ideal")       # no noise: the same frame twice but for the dust
+    cfg = cfg.with_(wafer=cfg.wafer.with_(dust_per_mm2=5.0), camera=cfg.camera.with_(vibration_um=0.0))
+    seen = {"bright": 0, "dark": 0}
+    for mode in ("accurate", "fast"):
+        st = SimStation(cfg, seed=2)
+        img, truth = st.frame(mode)
+        dust = dust_layout(st.wafer, st.projector, np.array(truth["view_centre_um"]))
+        st.wafer = replace(st.wafer, dust=np.zeros((0, 4)))
+        st._fast = None
+        clean, _ = st.frame(mode)
+        for x, y, r, k in dust:
+            xi, yi = int(round(x)), int(round(y))
+            if r < 0.9 or not (0 <= xi < st.camera.width and 0 <= yi < st.camera.height):
+                continue
+            if np.count_nonzero(np.hypot(dust[:, 0] - x, dust[:, 1] - y) < 6) > 1:
+                continue                                   # another speck on it
+            under, v = float(clean[yi, xi]), float(img[yi, xi])
+            if not 0 < under + k * 80.0 < 255:
+                continue                                   # clipped
+            # at least 40 % of its strength at its middle (a pixel's speck is blurred in the
+            # accurate frames), to the side its sign says
+            assert 0.4 < (v - under) / (k * 80.0) < 1.2, (mode, x, y, k, under, v)
+            seen["bright" if k > 0 else "dark"] += under > 100
+    assert seen["bright"] >= 4 and seen["dark"] >= 4        # on chips, not only on the street

@@ -106,6 +106,19 @@ def _add_dust(img: np.ndarray, dust: np.ndarray, sig: float) -> None:
         img[y0:y1, x0:x1] += k * DUST_CONTRAST * ndtr((r - np.hypot(X, Y)) / sig)
 
 
+def _add_speck(f: np.ndarray, x: float, y: float, r: float, level: np.float32) -> None:
+    """A hard-edged disc of dust added to what it lies on, as the accurate scene adds its
+    blurred one: a bright speck on a chip is brighter than the chip, not a fixed grey."""
+    H, W = f.shape
+    rr, xi, yi = max(int(round(r)), 1), int(round(x)), int(round(y))
+    x0, y0, x1, y1 = max(xi - rr, 0), max(yi - rr, 0), min(xi + rr + 1, W), min(yi + rr + 1, H)
+    if x0 >= x1 or y0 >= y1:
+        return
+    disc = np.zeros((y1 - y0, x1 - x0), np.float32)
+    cv2.circle(disc, (xi - x0, yi - y0), rr, 1.0, -1, cv2.LINE_8)
+    f[y0:y1, x0:x1] += level * disc
+
+
 def lighting_field(p: CameraParams) -> np.ndarray:
     """Relative illumination (H, W) float32: gradient and vignetting."""
     gx, gy = p.lighting_gradient
@@ -246,8 +259,7 @@ class FastRenderer:
                 roi += cv2.warpAffine(tpl, Ms[i], (roi.shape[1], roi.shape[0]), flags=cv2.INTER_LINEAR)
             self._notches(layout, f)
         for x, y, r, k in dust:
-            cv2.circle(f, (int(round(x)), int(round(y))), max(int(round(r)), 1),
-                       float(p.background + k * DUST_CONTRAST), -1, cv2.LINE_8)
+            _add_speck(f, x, y, r, np.float32(k * DUST_CONTRAST))
         return f
 
     def _notches(self, layout: ChipLayout, f: np.ndarray) -> None:
