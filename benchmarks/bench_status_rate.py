@@ -24,8 +24,15 @@ from ledloc_gui.hardware.sim.station import SimStation  # noqa: E402
 from ledloc_gui.hardware.stage_worker import StageController  # noqa: E402
 
 
-def rate(queries, t0: float, t1: float) -> float:
-    return sum(t0 <= q <= t1 for q in list(queries)) / (t1 - t0)
+def rate(queries, t0: float, t1: float) -> tuple[float, float, int]:
+    """Queries per second between the first and the last one in [t0, t1] (a count over the
+    window would add one query's worth at its edges), the shortest gap (s), and the gaps under
+    90 ms: only a reader that needs a report of a command just sent may ask that soon."""
+    q = sorted(x for x in list(queries) if t0 <= x <= t1)
+    if len(q) < 2:
+        return 0.0, float("nan"), 0
+    gaps = [b - a for a, b in zip(q, q[1:])]
+    return (len(q) - 1) / (q[-1] - q[0]), min(gaps), sum(g < 0.09 for g in gaps)
 
 
 def main() -> int:
@@ -56,8 +63,9 @@ def main() -> int:
         stage.close()
         protocol_simgrbl.release(url)
     print("status queries ('?') per second, GRBL driver with the window's readout; DESIGN: 5-10 Hz")
-    for name, hz in rows:
-        print(f"{name:<40} {hz:6.1f} Hz")
+    print(f"{'':<40} {'rate':>9} {'shortest gap':>13} {'gaps < 90 ms':>13}")
+    for name, (hz, gap, short) in rows:
+        print(f"{name:<40} {hz:6.1f} Hz {gap * 1e3:10.0f} ms {short:>13}")
     return 0
 
 
