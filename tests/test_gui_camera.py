@@ -55,6 +55,30 @@ def test_a_recorded_image_opens_in_place_of_the_camera(window, qtbot, tmp_path):
     assert all(np.isnan(r[3]) and np.isnan(r[4]) for r in window.inspection.model.rows)
 
 
+def test_back_to_the_live_camera_from_an_image_keeps_the_station(window, qtbot, tmp_path):
+    """File → Back to the live camera, or OK in the hardware settings, leaves the image for the
+    camera it stood in for: the same simulated station, its table and wafer, not a new one."""
+    station, stage = window.devices.station, window.devices.stage
+    img, _ = station.frame("accurate")
+    cv2.imwrite(str(tmp_path / "wafer.png"), img)
+    assert not window.back_action.isEnabled()
+    for back in (window.back_action.trigger, lambda: (window.open_hardware_dialog(), window.hardware_dialog.accept())):
+        assert window.open_image(str(tmp_path / "wafer.png"))
+        assert window.back_action.isEnabled() and not window.camera_sees_table
+        assert "File → Back to the live camera" in window.log.toPlainText()
+        back()
+        assert window.devices.camera_plugin == "sim" and window.camera_sees_table
+        assert window.devices.station is station and window.devices.stage is stage
+        assert not window.back_action.isEnabled()
+        assert window.connection_label.text() == "Simulated station (default, seed 2)"
+        assert "Back to the live camera: Simulated station (default, seed 2)." in window.log.toPlainText()
+        n = window.frames_shown
+        qtbot.waitUntil(lambda: window.frames_shown > n + 2, timeout=10000)     # live frames again
+    assert window.actions_.s_order_run(4)                  # the table's jobs work again
+    window.actions_.cancel()
+    qtbot.waitUntil(lambda: not window.actions_.busy, timeout=10000)
+
+
 def test_an_image_of_chips_of_another_size_says_so_once(window, qtbot, tmp_path):
     """Frames of another lens (chips 0.6 times the recipe's): the overlay is empty, and the
     messages say why, once, not on every frame; a right image takes the warning away."""

@@ -180,6 +180,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self._attach(devices)
         self.stage_panel.set_step_um(step)
         self.stage_panel.speed_spin.setValue(speed / 1000.0)
+        self.back_action.setEnabled(False)
 
     def _open_image_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Open image", "",
@@ -206,17 +207,53 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         except Exception as exc:
             self.report(f"Cannot open {path}: {exc}")
             return False
+        if self.devices.camera_plugin != "image":
+            self._live_camera = self.devices.camera_plugin      # what File → Back to the camera reopens
+        self._swap_camera(cam, "image")
+        self.connection_label.setText(f"image {path}  ·  {self._describe_devices()}")
+        self.report(f"Showing {path}. File → Back to the live camera returns to the camera.")
+        return True
+
+    def back_to_camera(self) -> bool:
+        """Leave a recorded image for the live camera it stood in for; the table, and on the
+        simulated station its wafer, stay as they are."""
+        from ..hardware import registry
+
+        d = self.devices
+        if d.camera_plugin != "image":
+            return False
+        if self.actions_.busy:
+            self.report("Finish or stop what is running before going back to the camera.")
+            return False
+        name = getattr(self, "_live_camera", "sim")
+        hw = self.settings.data["hardware"]
+        sim_options = {"station": d.station, "mode": "fast"} if d.station is not None else None
+        try:
+            if name == "sim" and sim_options is not None:
+                got = registry.open_device("camera", "sim", sim_options, sim_options)
+            else:
+                got = registry.open_device("camera", name, hw["camera_options"] if name == hw["camera"] else {},
+                                           sim_options)
+        except Exception as exc:          # no simulated station to fall back on
+            self.report(f"The camera could not be opened again: {exc}")
+            return False
+        self._swap_camera(got.device, got.name)
+        for m in got.messages:
+            self.report(m)
+        self.report(f"Back to the live camera: {self._describe_devices()}.")
+        return True
+
+    def _swap_camera(self, cam, plugin: str) -> None:
+        """The window on another camera, the stage (and the jog settings) kept."""
         step, speed = self.stage_panel.step_um, self.stage_panel.jog_speed_um_s
         self._keep_camera_settings()
         self._detach(close_stage=False)
         d = self.devices
         d.camera.close()
-        self._attach(Devices(cam, d.stage, d.station, [], "image", d.stage_plugin, d.fell_back), reuse_stage=True)
+        self._attach(Devices(cam, d.stage, d.station, [], plugin, d.stage_plugin, d.fell_back), reuse_stage=True)
         self.stage_panel.set_step_um(step)
         self.stage_panel.speed_spin.setValue(speed / 1000.0)
-        self.connection_label.setText(f"image {path}  ·  {self.stage.stage.name}")
-        self.report(f"Showing {path}. Hardware settings… returns to a camera.")
-        return True
+        self.back_action.setEnabled(plugin == "image")
 
     def hardware_in_use(self) -> dict:
         """The hardware this window runs on, in the settings' terms (the command line's --sim,
@@ -240,8 +277,9 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             return
         dlg = HardwareDialog(self.settings, self, self.hardware_in_use())
         dlg.setModal(True)
-        # OK without a change: the station stays, and so do the settings
-        dlg.accepted.connect(lambda: self.apply_hardware_settings() if dlg.changed else None)
+        # OK without a change: the station stays, and so do the settings (from a recorded image,
+        # the camera it stood in for comes back)
+        dlg.accepted.connect(lambda: self.apply_hardware_settings() if dlg.changed else self.back_to_camera())
         dlg.open()
         self.hardware_dialog = dlg
 

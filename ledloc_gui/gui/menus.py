@@ -17,6 +17,10 @@ def build_menus(win) -> None:
     open_rec.setToolTip("Replay a folder of recorded frames in place of the camera (their times and "
                         "table positions are shown in the status bar)")
     open_rec.triggered.connect(win._open_recording_dialog)
+    win.back_action = file_menu.addAction("&Back to the live camera")
+    win.back_action.setToolTip("Leave the recorded image or recording for the camera it stands in for")
+    win.back_action.setEnabled(False)
+    win.back_action.triggered.connect(win.back_to_camera)
     file_menu.addAction(win.recording.action)
     file_menu.addSeparator()
     quit_act = file_menu.addAction("&Quit")

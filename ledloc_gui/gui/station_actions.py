@@ -40,7 +40,7 @@ class StationActions(QtCore.QObject):
         if not self.w.camera_sees_table:
             # the table would move and the picture would not: every correction would be wrong
             self.w.report(f"{name} needs the live camera: a recorded image does not follow the table. "
-                          "Stage → Hardware settings… returns to a camera.")
+                          "File → Back to the live camera returns to it.")
             return None
         self.w.grabber.pause()
         job = Job(name, fn, self)
