@@ -74,10 +74,18 @@ def test_a_chip_not_centred_is_told_with_the_tolerance_and_why(window, qtbot):
 
 
 def test_an_s_order_run_fills_the_error_plots(window, qtbot):
+    assert "No positioning run yet: Stage → S-order positioning run (Ctrl+R)" in window.errors.summary.text()
     assert window.actions_.s_order_run(3)
     qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
     assert len(window.errors.before.arrows.getData()[0]) == 9 * 6
-    assert "over 9 chips" in window.errors.summary.text()
+    assert "over 9 chips" in window.errors.summary.text() and "<b>latest</b>" in window.errors.summary.text()
+    # the runs as they came, with their times and calibration: not "before" and "after" a calibration
+    title = window.errors.before.getPlotItem().titleLabel.text
+    assert title.startswith("Latest run (") and title.endswith(", uncalibrated)")
+    # the histogram's ticks in µm (no ×0.001 prefix) and in whole chips
+    hist = window.errors.hist
+    assert not hist.getAxis("bottom").autoSIPrefix and not hist.getAxis("left").autoSIPrefix
+    assert float(hist.getAxis("left")._tickSpacing[0][0]).is_integer()
     # no budget measured on this station yet: the figure quoted is said to be the recipe's default
     assert "(the recipe's default, not yet measured on this station)" in window.errors.summary.text()
     assert "S-order run: max error" in window.log.toPlainText() and "fine positioning:" in window.log.toPlainText()

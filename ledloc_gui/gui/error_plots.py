@@ -99,6 +99,9 @@ class ErrorHistogram(pg.PlotWidget):
         self.setTitle("Error magnitude", color="#212121")
         self.setLabel("bottom", "|error| (µm)")
         self.setLabel("left", "chips")
+        # ticks in µm and whole chips: pyqtgraph's own prefix (×0.001) read as 800 µm errors
+        for side in ("bottom", "left"):
+            self.getAxis(side).enableAutoSIPrefix(False)
         self.addLegend(offset=(-10, 10))
         self._bars: list[pg.BarGraphItem] = []
 
@@ -110,11 +113,15 @@ class ErrorHistogram(pg.PlotWidget):
         top = max((float(m.max()) for m in mags if m.size), default=1.0)
         edges = np.linspace(0, top * 1.0001, bins + 1)
         w = (edges[1] - edges[0]) / (len(runs) + 0.5)
+        most = 1
         for k, ((name, _, colour), m) in enumerate(zip(runs, mags)):
             counts, _ = np.histogram(m, edges)
+            most = max(most, int(counts.max(initial=0)))
             bar = pg.BarGraphItem(x=edges[:-1] + w * (k + 0.75), height=counts, width=w, brush=colour, name=name)
             self.addItem(bar)
             self._bars.append(bar)
+        step = max(1, int(np.ceil(most / 5)))          # whole chips on the count axis
+        self.getAxis("left").setTickSpacing(step, step)
 
 
 class ErrorComparison(QtWidgets.QWidget):
@@ -173,9 +180,11 @@ class ErrorComparison(QtWidgets.QWidget):
 
     def set_runs(self, pos_before, err_before, pos_after=None, err_after=None, field_px: float = 1280.0,
                  budget_um: float | None = None, field_size: tuple[float, float] | None = None,
-                 budget_measured: bool = True) -> None:
-        """budget_measured: False while the budget is the recipe's default, which the summary says."""
-        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um, field_size, budget_measured)
+                 budget_measured: bool = True, names: tuple[str, str] = ("before", "after")) -> None:
+        """budget_measured: False while the budget is the recipe's default, which the summary says.
+        names: what the histogram and the summary call the two runs."""
+        self._last = (pos_before, err_before, pos_after, err_after, field_px, budget_um, field_size, budget_measured,
+                      names)
         if field_size is not None:
             self.set_field(field_size)
         sets = [err_before] + ([err_after] if err_after is not None else [])
@@ -184,11 +193,11 @@ class ErrorComparison(QtWidgets.QWidget):
         vmax = max(float(np.hypot(*np.asarray(e, float).reshape(-1, 2).T).max()) for e in sets if len(e))
         self.before.set_errors(pos_before, err_before, scale if same else auto_scale([err_before], field_px),
                                vmax if same else None)
-        runs = [("before", err_before, "#ef6c00")]
+        runs = [(names[0], err_before, "#ef6c00")]
         if err_after is not None:
             self.after.set_errors(pos_after, err_after, scale if same else auto_scale([err_after], field_px),
                                   vmax if same else None)
-            runs.append(("after", err_after, "#1565c0"))
+            runs.append((names[1], err_after, "#1565c0"))
         self.hist.set_runs(runs)
         lines = []
         for name, e, _ in runs:
@@ -201,5 +210,6 @@ class ErrorComparison(QtWidgets.QWidget):
         if same:
             lines.append(f"arrow scale: 1 µm = {scale:.1f} px")
         else:
-            lines.append(f"arrow scales: before 1 µm = {self.before.scale:.1f} px, after 1 µm = {self.after.scale:.1f} px")
+            lines.append(f"arrow scales: {names[0]} 1 µm = {self.before.scale:.1f} px, "
+                         f"{names[1]} 1 µm = {self.after.scale:.1f} px")
         self.summary.setText("<br>".join(lines))

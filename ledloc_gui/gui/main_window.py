@@ -60,6 +60,10 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.log.setMaximumBlockCount(2000)
         self.log_dock = self._dock("Messages", "messagesDock", self.log, QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
         self.errors = ErrorComparison()
+        self.errors.summary.setText("No positioning run yet: Stage → S-order positioning run (Ctrl+R) makes one "
+                                    "and shows its errors here, beside the run before it.")
+        self.errors.before.setTitle("Latest run")
+        self.errors.after.setTitle("The next run comes here")
         self.errors_dock = self._dock("Error plots", "errorPlotsDock", self.scrolled(self.errors),
                                       QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
         self.inspection = InspectionPanel()

@@ -4,6 +4,8 @@ has the camera (and its region of interest) to itself."""
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from PySide6 import QtCore
 
@@ -18,6 +20,7 @@ class StationActions(QtCore.QObject):
         self._active = False
         self.last_centring = None
         self.runs: list = []            # S-order runs, newest last
+        self._stamps: list[str] = []    # ... when each was made, and on what calibration
 
     @property
     def busy(self) -> bool:
@@ -152,15 +155,27 @@ class StationActions(QtCore.QObject):
 
     def _ran(self, run) -> None:
         self.runs.append(run)
+        st = self.w.station
+        self._stamps.append(f"{time.strftime('%H:%M')}, " + ("calibrated" if st.calibrated else "uncalibrated"))
         before = self.runs[-2] if len(self.runs) > 1 else run
         after = run if len(self.runs) > 1 else None
+        plots = self.w.errors
+        # the runs as they came, not before and after a calibration: the dock shows the last two
+        if after is None:
+            plots.before.setTitle(f"Latest run ({self._stamps[-1]})")
+            plots.after.setTitle("The next run comes here")
+            names = ("latest", "")
+        else:
+            plots.before.setTitle(f"Previous run ({self._stamps[-2]})")
+            plots.after.setTitle(f"Latest run ({self._stamps[-1]})")
+            names = ("previous", "latest")
         w, h = self.w.devices.camera.sensor_size
-        pt = self.w.station.ctx.point
-        self.w.errors.set_runs(before.uv_px + pt, before.errors_um,
-                               None if after is None else after.uv_px + pt,
-                               None if after is None else after.errors_um,
-                               field_px=float(w), budget_um=self.w.station.systematic_error_um, field_size=(w, h),
-                               budget_measured=self.w.station.budget_measured)
+        pt = st.ctx.point
+        plots.set_runs(before.uv_px + pt, before.errors_um,
+                       None if after is None else after.uv_px + pt,
+                       None if after is None else after.errors_um,
+                       field_px=float(w), budget_um=st.systematic_error_um, field_size=(w, h),
+                       budget_measured=st.budget_measured, names=names)
         self.w.errors_dock.raise_()
         self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
                       f"over {len(run.results)} chips after the coarse move; "
