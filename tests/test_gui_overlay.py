@@ -144,11 +144,36 @@ def test_inspection_table_follows_the_overlay_both_ways_and_exports(window, qtbo
     assert model.rows[row][3] == pytest.approx(st.x_um + window.station.pixel_to_table(uv[None])[0][0], abs=0.5)
     assert model.headerData(3, QtCore.Qt.Orientation.Horizontal) == "X (mm)"
     assert model.data(model.index(row, 3)) == f"{model.rows[row][3] / 1000:.4f}", "shown in mm, as the Stage panel"
+    assert window.inspection.export_to(str(tmp_path / "chips"))          # .csv added, and told
     out = tmp_path / "chips.csv"
-    window.inspection.export_csv(str(out))
     lines = out.read_text().splitlines()
     assert lines[0].startswith("id,x_px,y_px,table_x_um") and len(lines) == model.rowCount() + 1
     assert lines[-1].startswith(",") and not any(ln.startswith("0,") for ln in lines)
+    assert f"Exported {model.rowCount()} chips to {out}." in window.log.toPlainText()
+
+
+def test_turning_the_overlay_off_leaves_no_old_chips_in_the_table(window, qtbot, monkeypatch):
+    """Live detection stops with the overlay: its last chips are not left to pass for what is in
+    view after the table moves (in the table, its export, or for Enter to centre)."""
+    from PySide6 import QtWidgets
+
+    window.inspection_dock.raise_()
+    qtbot.waitUntil(lambda: window.inspection.model.rowCount() > 50, timeout=10000)
+    window.overlay.select_index(3)
+    window.overlay_action.setChecked(False)
+    assert window.inspection.model.rowCount() == 0 and window.overlay.result is None
+    assert window.overlay.selected is None
+    assert "detection is off" in window.inspection.count_label.text()
+    assert window.detect_label.text() == "detection off"
+    qtbot.wait(600)                                         # frames go by: nothing comes back
+    assert window.inspection.model.rowCount() == 0
+    window.overlay_action.setChecked(True)
+    qtbot.waitUntil(lambda: window.inspection.model.rowCount() > 50, timeout=10000)
+    # a failed export names the file chosen, not a temporary one beside it
+    said = []
+    monkeypatch.setattr(QtWidgets.QMessageBox, "warning", staticmethod(lambda p, t, text: said.append(text)))
+    assert not window.inspection.export_to("/proc/no-such-dir/chips.csv")
+    assert said == ["Could not write /proc/no-such-dir/chips.csv: No such file or directory."]
 
 
 def test_chip_ids_are_laid_out_once_per_detection_not_per_frame(window, qtbot):

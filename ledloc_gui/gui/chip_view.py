@@ -114,6 +114,13 @@ class ChipViewMixin:
         self.overlay.set_visible(on)
         if self.live_detector is not None:
             self.live_detector.set_enabled(on)
+        if not on:
+            # live detection stops with the overlay: its last chips would pass, in the table and
+            # its export, for what is in view after the next move (and Enter would centre one)
+            self.overlay.clear()
+            self._last_det = None
+            self.inspection.clear("detection is off (View → Chip overlay turns it on)")
+            self.detect_label.setText("detection off")
 
     def _chip_clicked(self, x: float, y: float, double: bool) -> None:
         k = self.overlay.select_at(x, y)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import io
+import os
 
 import numpy as np
 from PySide6 import QtCore, QtWidgets
@@ -52,6 +53,7 @@ class ChipTableModel(QtCore.QAbstractTableModel):
 
 class InspectionPanel(QtWidgets.QWidget):
     chipSelected = QtCore.Signal(int)      # detection index chosen in the table
+    exported = QtCore.Signal(str)          # what an export wrote, for the messages
 
     def __init__(self, parent: QtWidgets.QWidget | None = None):
         super().__init__(parent)
@@ -74,6 +76,7 @@ class InspectionPanel(QtWidgets.QWidget):
         lay.addLayout(row)
         self._index_of_row: list[int] = []
         self._syncing = False
+        self.export_folder = os.path.expanduser("~")    # where the next export is offered
 
     def show_chips(self, res: DetectionResult, ids: np.ndarray, table_um: np.ndarray | None,
                    selected: int | None) -> None:
@@ -94,10 +97,10 @@ class InspectionPanel(QtWidgets.QWidget):
         n_ok = int((res.flags == 0).sum())
         self.count_label.setText(f"{len(rows)} chips in view, {n_ok} without flags")
 
-    def clear(self) -> None:
+    def clear(self, why: str = "no chips") -> None:
         self._index_of_row = []
         self.model.set_rows([])
-        self.count_label.setText("no chips")
+        self.count_label.setText(why)
 
     def select_index(self, k: int | None) -> None:
         if k is None or k not in self._index_of_row:
@@ -126,9 +129,22 @@ class InspectionPanel(QtWidgets.QWidget):
         write_atomic(path, self.csv_text().encode("utf-8"))
 
     def _export_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export chips", "chips.csv", "CSV files (*.csv)")
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export chips", self.export_folder + "/chips.csv",
+                                                        "CSV files (*.csv)")
         if path:
-            try:
-                self.export_csv(path)
-            except OSError as exc:
-                QtWidgets.QMessageBox.warning(self, "Export failed", f"Could not write {path}: {exc}")
+            self.export_to(path)
+
+    def export_to(self, path: str) -> bool:
+        """Write the table as CSV (.csv added to a name without it) and say so in the messages;
+        a failure is told in words, with the file the operator chose."""
+        if not os.path.splitext(path)[1]:
+            path += ".csv"
+        try:
+            self.export_csv(path)
+        except OSError as exc:
+            QtWidgets.QMessageBox.warning(self, "Export failed",
+                                          f"Could not write {path}: {exc.strerror or exc}.")
+            return False
+        self.export_folder = os.path.dirname(os.path.abspath(path))
+        self.exported.emit(f"Exported {len(self.model.rows)} chips to {path}.")
+        return True

@@ -70,6 +70,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.inspection_dock = self._dock("Inspection", "inspectionDock", self.inspection,
                                           QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
         self.inspection.chipSelected.connect(self._chip_chosen_in_table)
+        self.inspection.exported.connect(self.report)
         self.tabifyDockWidget(self.log_dock, self.errors_dock)
         self.tabifyDockWidget(self.log_dock, self.inspection_dock)
         self.log_dock.raise_()
