@@ -216,7 +216,7 @@ def test_wizard_lost_chip_mid_collection_is_told_and_can_be_redone(window, qtbot
     page.start_button.click()
     page.job.progressed.connect(vanish)
     qtbot.waitUntil(lambda: not page.running, timeout=30_000)
-    assert "chip" in page.problem.text() and "Nothing was saved" in page.problem.text()
+    assert "chip" in page.problem.text() and "No calibration was saved" in page.problem.text()
     assert not page.isComplete() and not wiz.button(Btn.NextButton).isEnabled()
     assert active_profile(window) is None
     sim(window).wafer.missing[:] = kept
@@ -239,7 +239,7 @@ def test_wizard_table_alarm_mid_collection_is_told_in_plain_words(window, qtbot)
     page.job.progressed.connect(alarm)
     qtbot.waitUntil(lambda: not page.running, timeout=30_000)
     text = page.problem.text()
-    assert "alarm" in text and "Home" in text and "Nothing was saved" in text
+    assert "alarm" in text and "Home" in text and "No calibration was saved" in text
     assert not page.isComplete()
     assert active_profile(window) == before
     assert window.station.results.runs(kind="calibration")[0].status == "failed"
@@ -304,6 +304,11 @@ def test_wizard_edits_the_recipe_in_use_and_the_station_takes_it(window, qtbot):
     assert wiz.session.station is window.station
     assert "within 2 µm" in page.details.text()
     cancel(wiz)
+    # leaving does not take the saved change back, and says so (not "nothing was saved")
+    log = window.log.toPlainText().splitlines()[-1]
+    assert f"Recipes made or changed here stay as saved: {name}." in log
+    assert "the table was stopped" not in log                  # no step was running
+    assert RecipeStore().get(name).positioning_tolerance_um == 2.0
 
 
 def test_wizard_damaged_recipe_file_is_reported_and_left_alone(window, qtbot, tmp_path):
@@ -508,7 +513,7 @@ def test_cancel_asks_before_it_drops_what_was_measured(window, qtbot):
     wiz.button(Btn.CancelButton).click()
     box = wiz.leave_question
     assert box is not None and box.isVisible() and wiz.isVisible()
-    assert "image repeatability" in box.text() and "nothing is saved" in box.text()
+    assert "image repeatability" in box.text() and "no calibration is saved" in box.text()
     leave_if_asked(wiz, "Stay")
     assert wiz.isVisible() and wiz.session.done("image"), "Stay keeps the wizard and its measurement"
     assert "cancelled" not in window.log.toPlainText()

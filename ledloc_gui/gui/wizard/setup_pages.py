@@ -139,6 +139,7 @@ class RecipePage(QtWidgets.QWizardPage):
         except OSError as exc:
             self.problem.setText(f"The recipe could not be saved: {exc}")
             return False
+        self.wiz.recipes_saved.append(recipe.name)
         self.problem.setText("")
         self.reload(recipe.name)
         return True

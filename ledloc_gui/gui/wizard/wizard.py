@@ -3,7 +3,8 @@
 Eight pages over one Recalibration session; the work of each runs in a worker as the
 window's job, so STOP in the main window halts it too. Esc is STOP here as there. Cancel
 stops the table, asks before it drops what was measured, and leaves everything as it was:
-the recipe in use when the wizard opened and its profile; nothing is saved before Finish.
+the recipe in use when the wizard opened and its profile; no calibration is saved before
+Finish (a recipe made or changed on the first page is saved at once, and said to be).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from __future__ import annotations
 from PySide6 import QtCore, QtWidgets
 
 from ...core.station.recalibration import STAGES, Recalibration
+from ...core.words import listing
 from ..screen import fit_to_screen
 from .calibrate_pages import CollectPage, SavePage, SolvePage, VerifyPage
 from .measure_pages import ImagePage, TablePage
@@ -23,10 +25,10 @@ PAGES = ("recipe", "focus", "image", "table", "collect", "solve", "verify", "sav
 def kept(station) -> str:
     """What stays in force when the wizard saves nothing, for the station in use."""
     if station is not None and station.calibrated:
-        return "Nothing was saved: the previous calibration profile is still the active one."
+        return "No calibration was saved: the previous calibration profile is still the active one."
     why = ("its profile cannot be used; see the messages" if station is not None and station.profile_unusable
            else "this recipe has no calibration profile yet")
-    return f"Nothing was saved: the station stays uncalibrated ({why})."
+    return f"No calibration was saved: the station stays uncalibrated ({why})."
 
 
 class CalibrationWizard(QtWidgets.QWizard):
@@ -35,6 +37,7 @@ class CalibrationWizard(QtWidgets.QWizard):
         self.host = host
         self.session = Recalibration(host.station)
         self.start_recipe = host.station.recipe.name     # what Cancel goes back to
+        self.recipes_saved: list[str] = []               # recipes page 1 created or edited (saved at once)
         self.leave_question: QtWidgets.QMessageBox | None = None
         self.setWindowTitle("Calibration wizard")
         self.setWizardStyle(QtWidgets.QWizard.WizardStyle.ClassicStyle)
@@ -94,15 +97,23 @@ class CalibrationWizard(QtWidgets.QWizard):
         """What stays in force if nothing is saved, as the pages tell it."""
         host = self.host
         if host.station is not None and host.station.recipe.name != self.start_recipe:
-            return (f"Nothing was saved; Cancel goes back to the recipe {self.start_recipe} and its profile "
-                    f"(this one, {host.station.recipe.name}, has none yet).")
-        return kept(host.station)
+            return (f"No calibration was saved; Cancel goes back to the recipe {self.start_recipe} and its profile "
+                    f"(this one, {host.station.recipe.name}, has none yet)." + self.recipes_note())
+        return kept(host.station) + self.recipes_note()
+
+    def recipes_note(self) -> str:
+        """The recipes page 1 saved (as it does at once), which leaving does not take back."""
+        if not self.recipes_saved:
+            return ""
+        names = list(dict.fromkeys(self.recipes_saved))
+        return f" Recipes made or changed here stay as saved: {listing(names)}."
 
     def reject(self, ask: bool = True) -> None:
         """Cancel: stop the table at once; then, if anything was measured and not saved, ask
         before dropping it (ask=False: the window is closing); leaving puts back the recipe the
         wizard opened with."""
         page = self.running_page()
+        self._stopped_a_step = page is not None
         if page is not None:
             page.job.cancel()
             page.job.join(2.0)
@@ -117,7 +128,7 @@ class CalibrationWizard(QtWidgets.QWizard):
                  "solve": "the solution", "verify": "the verification"}
         box = QtWidgets.QMessageBox(QtWidgets.QMessageBox.Icon.Question, "Leave the calibration wizard?",
                                     "Leave the wizard? What it measured (" + ", ".join(names[d] for d in done) +
-                                    ") is dropped, and nothing is saved.", parent=self)
+                                    ") is dropped, and no calibration is saved.", parent=self)
         leave = box.addButton("Leave", QtWidgets.QMessageBox.ButtonRole.DestructiveRole)
         stay = box.addButton("Stay", QtWidgets.QMessageBox.ButtonRole.RejectRole)
         box.setDefaultButton(stay)             # Enter and Esc keep the measurements
@@ -143,7 +154,8 @@ class CalibrationWizard(QtWidgets.QWizard):
         self.session.abandon()
         saved = self.session.saved_any
         if saved is None:
-            self.host.report("Calibration wizard cancelled: the table was stopped. " + self._put_back(closing))
+            stopped = ": the table was stopped" if getattr(self, "_stopped_a_step", False) else ""
+            self.host.report(f"Calibration wizard cancelled{stopped}. " + self._put_back(closing) + self.recipes_note())
         else:
             # Finish saved the profile, then the report could not be written (and a step may have
             # been redone since): the saved profile stands
