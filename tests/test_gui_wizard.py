@@ -622,3 +622,28 @@ def test_the_leave_question_keeps_the_measurements_by_default(window, qtbot):
     box.defaultButton().click()                       # Enter
     assert wiz.isVisible() and wiz.session.done("image")
     cancel(wiz)
+
+
+def test_the_recipe_menu_takes_up_another_recipe_with_its_own_profile_without_the_wizard(window, qtbot):
+    """An operator changing wafer types: Calibration → Recipe puts the station on a recipe with
+    the profile it was calibrated with before, or says it has none; no wizard walk needed."""
+    first = window.station.recipe.name
+    calibrate_headless(window, qtbot)
+    cal = window.calibration
+    cal._list_recipes()
+    names = [a.text() for a in cal.recipe_menu.actions()]
+    assert first in names and "35mil" in names
+    assert [a.text() for a in cal.recipe_menu.actions() if a.isChecked()] == [first]
+    next(a for a in cal.recipe_menu.actions() if a.text() == "35mil").trigger()
+    assert window.station.recipe.name == "35mil" and not window.station.calibrated
+    assert "The station uses 35mil, uncalibrated" in window.log.toPlainText()
+    assert Settings.load().data["hardware"]["recipe"] == "35mil"           # the next start too
+    assert cal.choose_recipe(first)
+    assert window.station.recipe.name == first and window.station.calibrated
+    assert f"The station uses {first} with its calibration profile" in window.log.toPlainText()
+    # not under a running job
+    assert window.actions_.s_order_run(3)
+    assert not cal.choose_recipe("35mil") and window.station.recipe.name == first
+    assert "before choosing another" in window.log.toPlainText()
+    window.actions_.cancel()
+    qtbot.waitUntil(lambda: not window.actions_.busy, timeout=10000)

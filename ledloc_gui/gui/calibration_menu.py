@@ -22,6 +22,10 @@ class CalibrationActions(QtCore.QObject):
         self.compare_action = menu.addAction("&Compare models on the last calibration…")
         self.compare_action.setEnabled(False)
         self.compare_action.triggered.connect(self.compare_last)
+        menu.addSeparator()
+        # another wafer type with a profile of its own: no wizard needed to take it up again
+        self.recipe_menu = menu.addMenu("&Recipe")
+        self.recipe_menu.aboutToShow.connect(self._list_recipes)
         self.drift_button = QtWidgets.QPushButton("RECALIBRATE…")
         self.drift_button.setStyleSheet("color: #c62828; font-weight: bold;")
         self.drift_button.setToolTip("The calibration has drifted: open the wizard where the drift calls for")
@@ -44,6 +48,45 @@ class CalibrationActions(QtCore.QObject):
         self.wizard = CalibrationWizard(self.w, start, reason)
         self.wizard.open()
         return self.wizard
+
+    def _list_recipes(self) -> None:
+        from ..core.recipe_store import RecipeStore
+
+        self.recipe_menu.clear()
+        current = self.w.station.recipe.name if self.w.station is not None else None
+        group = QtGui.QActionGroup(self.recipe_menu)
+        for name in RecipeStore().names():
+            act = self.recipe_menu.addAction(name)
+            act.setCheckable(True)
+            act.setChecked(name == current)
+            group.addAction(act)
+            act.triggered.connect(lambda _=False, n=name: self.choose_recipe(n))
+
+    def choose_recipe(self, name: str) -> bool:
+        """Put the station on another recipe, with that recipe's active calibration profile (or
+        none yet, which is said); a running job or a wizard keeps the one it has."""
+        w = self.w
+        if w.station is not None and name == w.station.recipe.name:
+            return True
+        if w.actions_.busy:
+            w.report(f"{w.actions_.job.name} is running on the recipe {w.station.recipe.name}; "
+                     "wait for it or press STOP before choosing another.")
+            return False
+        if self.wizard is not None and self.wizard.isVisible():
+            w.report("The calibration wizard is open: choose the recipe on its first page.")
+            return False
+        try:
+            self.use_recipe(name)
+        except (KeyError, ValueError, OSError) as exc:
+            w.report(f"The recipe {name} cannot be used: {exc}. The station stays on {w.station.recipe.name}.")
+            return False
+        st = w.station
+        if st.calibrated:
+            w.report(f"The station uses {st.recipe.name} with its calibration profile {st.profile.name}.")
+        else:
+            w.report(f"The station uses {st.recipe.name}, uncalibrated: this recipe has no usable calibration "
+                     "profile yet; the calibration wizard (Ctrl+K) makes one.")
+        return st.recipe.name == name
 
     def open_for_drift(self):
         step, why = where_to_recalibrate(self.w.station.drift_status(), self.w.station.systematic_error_um)
