@@ -239,6 +239,7 @@ def test_manual_moves_are_refused_while_a_job_moves_the_table(window, qtbot):
     window.stop_all()                                   # STOP ends the job; manual moves are back
     qtbot.waitUntil(lambda: not window.actions_.busy, timeout=3000)
     assert panel.jog_buttons["+X"].isEnabled() and panel.go_button.isEnabled()
+    assert "is moving the table" not in panel.message.text(), "the refusal went with its job"
     panel.go_x.setValue(before[0] / 1000 + 5)
     qtbot.mouseClick(panel.go_button, QtCore.Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: table_xy(window)[0] == pytest.approx(before[0] + 5000, abs=0.01), timeout=5000)

@@ -164,6 +164,8 @@ class StagePanel(QtWidgets.QWidget):
         """A job moves the table from now (name) or no longer (None): jogs, go-to, homing and
         unlock are refused meanwhile (queued, they would run into the job's moves or after it);
         Hold, Resume and STOP stay."""
+        if name is None and self.job is not None and self.message.text().startswith(f"{self.job} is moving"):
+            self.message.setText("")          # the job that refused a jog has ended: the table is free
         self.job = name
         for b in (*self.jog_buttons.values(), self.home_button, self.unlock_button):
             b.setEnabled(name is None)
