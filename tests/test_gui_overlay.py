@@ -38,6 +38,19 @@ def test_overlay_outlines_every_chip_in_view(window):
     assert (ids > 0).all() and len(set(ids.tolist())) == len(ids)
 
 
+def test_the_chip_box_stays_inside_the_image_for_chips_at_its_edges(window, qtbot):
+    """The box beside a selected chip goes toward the middle of the image: beside a chip at
+    the right or bottom edge it ran out of the view."""
+    res = window.overlay.result
+    W, H = window.devices.camera.sensor_size
+    ok = np.flatnonzero(res.flags == 0)
+    for k in (ok[np.argmax(res.x[ok] + res.y[ok])], ok[np.argmin(res.x[ok] + res.y[ok])]):
+        window.overlay.select_index(int(k))
+        box = window.overlay.info.mapRectToView(window.overlay.info.boundingRect())
+        assert box.left() >= -0.5 and box.top() >= -0.5 and box.right() <= W - 0.5 and box.bottom() <= H - 0.5
+        assert not box.contains(QtCore.QPointF(float(res.x[k]), float(res.y[k]))), "beside its chip, not on it"
+
+
 def test_click_selects_and_double_click_centres_the_chip(window, qtbot):
     res = window.overlay.result
     p = window.station.ctx.point

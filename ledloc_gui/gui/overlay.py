@@ -260,6 +260,13 @@ class ChipOverlay:
         self._place_info()
 
     def _place_info(self) -> None:
+        """The chip box beside its chip, on the side toward the middle of the image: beside a
+        chip near the right or bottom edge it would run out of the view."""
         c = self.selected_chip()
-        if c is not None:
-            self.info.setPos(c["x"] + c["width"] / 2 + 6 + self.offset[0], c["y"] - c["height"] / 2 + self.offset[1])
+        if c is None:
+            return
+        x0, y0, x1, y1 = self.labels.bounds or (0.0, 0.0, 2 * c["x"], 2 * c["y"])
+        left, up = c["x"] > 0.5 * (x0 + x1), c["y"] > 0.5 * (y0 + y1)
+        dx, dy = c["width"] / 2 + 6, c["height"] / 2
+        self.info.setAnchor((1 if left else 0, 1 if up else 0))
+        self.info.setPos(c["x"] + (-dx if left else dx) + self.offset[0], c["y"] + (dy if up else -dy) + self.offset[1])
