@@ -95,6 +95,9 @@ def build_menus(win) -> None:
     tb.addSeparator()
     tb.addWidget(win.progress_label)
     tb.addWidget(win.progress_bar)
-    cancel = QtGui.QAction("Cancel job", win)
+    cancel = win.cancel_action = QtGui.QAction("Cancel job", win)
+    cancel.setToolTip("End the running job (S-order run, centring, a wizard step) and stop the table; "
+                      "STOP stops every motion, a go-to or homing too")
+    cancel.setEnabled(False)                  # only while a job runs: it said nothing otherwise
     cancel.triggered.connect(lambda: win.actions_.cancel())
     tb.addAction(cancel)

@@ -67,6 +67,7 @@ class StationActions(QtCore.QObject):
         self.job = job
         self._active = True
         self.w.stage_panel.set_job(name)
+        self.w.cancel_action.setEnabled(True)
         self.w.show_progress(name, 0.0)
         job.start()
         return job
@@ -80,6 +81,7 @@ class StationActions(QtCore.QObject):
             for m in self.w.station.take_problems():    # e.g. a results store that could not be written
                 self.w.report(m)
         self.w.stage_panel.set_job(None)
+        self.w.cancel_action.setEnabled(False)
         self.w.show_progress("", 1.0)
         # the results are painted first: a resumed camera and live detection compete for the
         # interpreter, and every Qt call of the GUI thread would wait for it
