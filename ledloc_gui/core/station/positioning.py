@@ -66,15 +66,15 @@ class PositioningSettings:
             why.append(f"the tolerance is below what the table repeats (σ {table:.2f} µm a move): raise the "
                        f"recipe's positioning tolerance to {TABLE_SIGMAS * table:.1f} µm or more")
         if not calibrated:
-            why.append("positioning uses the nominal scale, so every correction misses by that map's error: "
-                       "calibrate the station")
+            why.append("the station is not calibrated, so it moves by the nominal scale and every correction "
+                       "misses by that scale's error; calibrate the station")
         elif drifted:
-            why.append("the calibration has drifted, so every correction misses by its error: recalibrate")
+            why.append("the calibration has drifted, so every correction misses by its error; recalibrate")
         if below:
             return "; ".join(why)
         if not self.image_sigma_um:
-            why.append("the image noise is not measured, so each check reads one frame: measure the error "
-                       "budget (fine positioning then averages as many frames as the noise calls for)")
+            why.append("the image noise is not measured yet, so each check looks at one frame only; measure the "
+                       "error budget, and each check then averages as many frames as the noise needs")
             return "; ".join(why)
         n = self.frames()
         left = self.image_sigma_um / math.sqrt(n)

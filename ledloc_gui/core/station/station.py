@@ -43,7 +43,7 @@ class PositionRun(ErrorSummary):
             return f"fine positioning: all {n} chips centred within {tolerance_um:g} µm"
         worst = max(r.final_residual_um for r in self.results if not r.success)
         return (f"fine positioning: {ok} of {n} chips centred within {tolerance_um:g} µm; the other {n - ok} "
-                f"ran out of corrections (residual up to {worst:.2f} µm): {why}")
+                f"stopped short, up to {worst:.2f} µm off after the last correction. Why: {why}")
 
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
