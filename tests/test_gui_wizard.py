@@ -353,6 +353,13 @@ def test_wizard_opens_at_the_step_a_drift_warning_calls_for(window, qtbot, rot, 
     cancel(wiz)
 
 
+def test_a_drift_is_told_once_not_after_every_run(window, qtbot):
+    _drifted(window, 0.5, 0.0)
+    _drifted(window, 0.5, 0.0)                        # the next runs: still drifted
+    assert window.log.toPlainText().count("Press RECALIBRATE…") == 1
+    assert window.calibration.drift_button.isVisible()  # it stays in sight
+
+
 def test_wizard_focus_page_reads_focus_and_lighting(window, qtbot):
     wiz = open_wizard(window, qtbot)
     next_page(wiz)

@@ -452,8 +452,11 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.drift_label.setText("calibration drifted" if drifted else "")
         self.drift_label.setStyleSheet("color: #c62828; font-weight: bold;" if drifted else "")
         self.calibration.show_drift(d.recalibrate)
-        if d.recalibrate:
+        # told once for the profile in use, not again after every run (the button stays in sight)
+        told = (st.recipe.name, st.profile.name if st.calibrated else None)
+        if d.recalibrate and getattr(self, "_drift_told", None) != told:
             self.report(d.message + " Press RECALIBRATE… in the status bar to open the wizard.")
+        self._drift_told = told if d.recalibrate else None
 
     def _update_status(self) -> None:
         text = f"camera {self.grabber.fps():.0f} fps"
