@@ -88,8 +88,10 @@ def test_a_chip_not_centred_is_told_with_the_tolerance_and_why(window, qtbot):
 
 def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     assert "No positioning run yet: Stage → S-order positioning run (Ctrl+R)" in window.errors.summary.text()
+    low = window.errors_dock.height()
     assert window.actions_.s_order_run(3)
     qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
+    qtbot.waitUntil(lambda: window.errors_dock.height() >= min(window.ERROR_PLOTS_MIN_HEIGHT, low + 100), timeout=3000)
     assert len(window.errors.before.arrows.getData()[0]) == 9 * 6
     assert "over 9 chips" in window.errors.summary.text() and "<b>latest</b>" in window.errors.summary.text()
     # the runs as they came, with their times and calibration: not "before" and "after" a calibration

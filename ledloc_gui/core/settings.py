@@ -36,7 +36,6 @@ DEFAULTS: dict[str, Any] = {
         "window_state": "",
         "jog_step_um": 100.0,
         "jog_speed_um_s": 10_000.0,
-        "move_speed_um_s": 100_000.0,
         "report_folder": "",
         "record_folder": "",        # where new recordings go (each in a folder of its own)
         "record_interval_s": 0.0,   # 0: every frame

@@ -360,6 +360,16 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             lab.setContentsMargins(6, 0, 6, 0)
             sb.addPermanentWidget(lab)
 
+    ERROR_PLOTS_MIN_HEIGHT = 330      # px the dock needs to show its maps whole (it shares its row)
+
+    def show_error_plots(self) -> None:
+        """The error plots in front, tall enough to read: under the live view they share a low
+        row with the messages, where only a strip of each map showed."""
+        d = self.errors_dock
+        d.raise_()
+        if not d.isFloating() and d.height() < self.ERROR_PLOTS_MIN_HEIGHT:
+            self.resizeDocks([d], [self.ERROR_PLOTS_MIN_HEIGHT], QtCore.Qt.Orientation.Vertical)
+
     def _describe_devices(self) -> str:
         d = self.devices
         if d.station is not None:

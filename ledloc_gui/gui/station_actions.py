@@ -178,7 +178,7 @@ class StationActions(QtCore.QObject):
                        None if after is None else after.errors_um,
                        field_px=float(w), budget_um=st.systematic_error_um, field_size=(w, h),
                        budget_measured=st.budget_measured, names=names)
-        self.w.errors_dock.raise_()
+        self.w.show_error_plots()
         self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
                       f"over {len(run.results)} chips after the coarse move; "
                       f"{run.centring_line(self.w.station.settings.tolerance_um, self.w.station.shortfall())}.")

@@ -67,7 +67,7 @@ class FolderCamera(Camera):
         self.loop = as_bool(loop)
         self.grey = as_bool(grey)
         self.exposure_ms = float(exposure_ms)
-        self.name = f"image folder {self.path.name}"
+        self.name = f"image {self.path.name}" if self.path.is_file() else f"folder of frames {self.path.name}"
         self._files: list[Path] = []
         self._index_meta: dict[str, dict[str, Any]] = {}
         self._times: np.ndarray | None = None
