@@ -61,6 +61,16 @@ def test_several_images_deep_and_colour_agree(frame_files, capsys):
     assert all(d["seconds_per_frame"] > 0 for d in docs)
 
 
+def test_without_a_size_the_json_gives_the_size_measured_beside_the_rough_one(frame_files, capsys):
+    paths, truth = frame_files
+    code, out, _ = run(capsys, paths["grey"], "--json")
+    doc = json.loads(out)
+    tw, th = truth["chips"][0]["width"], truth["chips"][0]["height"]
+    # the blobs' rough size filtered them; the chips' own median is what the detector measured
+    assert doc["chip_size_measured_px"] == pytest.approx([tw, th], abs=0.05)
+    assert abs(doc["chip_size_px"][0] - tw) > abs(doc["chip_size_measured_px"][0] - tw)
+
+
 def test_table_output_without_size(frame_files, capsys):
     paths, truth = frame_files
     code, out, _ = run(capsys, paths["grey"])

@@ -86,8 +86,18 @@ def _result_dict(path, img, res, seconds) -> dict:
     return {"image": path, "width": int(img.shape[1]), "height": int(img.shape[0]),
             "seconds_per_frame": round(seconds, 6),
             "chip_size_px": [round(v, 3) for v in res.chip_size_px] if res.chip_size_px else None,
+            "chip_size_measured_px": _measured_size(res),
             "noise_sigma": _f(res.noise_sigma), "blur_px": _f(res.blur_px),
             "warnings": list(res.warnings), "chips": res.chips()}
+
+
+def _measured_size(res) -> list[float] | None:
+    """The median width and height of the chips fit for positioning, as measured (chip_size_px
+    is the size the blobs were filtered by: the recipe's, or a rough one from the blobs)."""
+    ok = res.usable
+    if not ok.any():
+        return None
+    return [round(float(np.median(res.width[ok])), 3), round(float(np.median(res.height[ok])), 3)]
 
 
 def _f(v):
