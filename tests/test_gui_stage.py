@@ -162,8 +162,13 @@ def test_an_alarm_is_shown_in_plain_words_and_cleared_by_homing(window, qtbot):
     qtbot.waitUntil(lambda: "alarm" in window.stage_panel.message.text().lower()
                     and "Jog" in window.stage_panel.message.text(), timeout=3000)
     qtbot.mouseClick(window.stage_panel.home_button, QtCore.Qt.MouseButton.LeftButton)
-    qtbot.waitUntil(lambda: "Idle" in window.stage_panel.state_label.text(), timeout=10000)
-    assert window.stage_panel.alarm_label.text() == ""
+    # while homing the controller reports nothing: the figures are greyed and the panel says why
+    panel = window.stage_panel
+    qtbot.waitUntil(lambda: "Homing" in panel.state_label.text(), timeout=5000)
+    assert "reports no position until it is done" in panel.alarm_label.text()
+    assert "9e9e9e" in panel.x_label.styleSheet() and "homing began" in panel.x_label.toolTip()
+    qtbot.waitUntil(lambda: "Idle" in panel.state_label.text(), timeout=10000)
+    assert panel.alarm_label.text() == "" and panel.x_label.styleSheet() == ""
 
 
 def test_unlocking_after_a_limit_alarm_shows_the_position_is_doubtful_until_homed(window, qtbot):

@@ -243,6 +243,12 @@ class StagePanel(QtWidgets.QWidget):
             self.go_y.setValue(st.y_um / 1000)
         self.x_label.setText(f"X {st.x_um / 1000:10.3f} mm")
         self.y_label.setText(f"Y {st.y_um / 1000:10.3f} mm")
+        # GRBL reports nothing while it homes: the figures are where the table was when it began
+        homing = st.state is StageState.HOMING
+        for lab in (self.x_label, self.y_label):
+            lab.setStyleSheet("color: #9e9e9e;" if homing else "")
+            lab.setToolTip("Where the table was when homing began: the controller reports no position "
+                           "until homing ends." if homing else "")
         text, colour = STATE_TEXT.get(st.state, (st.state.value, "#757575"))
         self.state_label.setText(text)
         self.state_label.setStyleSheet(f"background: {colour}; color: white; font-weight: bold;"
@@ -250,6 +256,9 @@ class StagePanel(QtWidgets.QWidget):
         if st.state is StageState.ALARM:
             detail = f" ({st.message})" if st.message else ""
             self.alarm_label.setText(f"Alarm{detail}. {ALARM_HELP}")
+        elif homing:
+            self.alarm_label.setText("Homing: the table seeks its limit switches; the controller reports "
+                                     "no position until it is done (STOP ends it).")
         else:
             # what the controller still says out of alarm: a doubtful position after an unlock,
             # a manual tool change waiting
