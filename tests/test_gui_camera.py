@@ -38,6 +38,9 @@ def test_a_recorded_image_opens_in_place_of_the_camera(window, qtbot, tmp_path):
     assert window.open_image(str(path))
     qtbot.waitUntil(lambda: window.overlay.result is not None and len(window.overlay.result) > 100, timeout=15000)
     assert "wafer.png" in window.connection_label.text()
+    # ids in reading order for the whole chips only: those cut by the border get none, as live
+    res, ids = window.overlay.result, window.overlay.ids
+    assert (ids[~res.whole] == 0).all() and sorted(ids[res.whole].tolist()) == list(range(1, res.whole.sum() + 1))
     assert not window.open_image(str(tmp_path / "missing.png"))
     assert "Cannot open" in window.log.toPlainText()
     # the table's jobs need the live camera: the image would not follow the moves

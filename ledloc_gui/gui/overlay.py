@@ -178,8 +178,12 @@ class ChipOverlay:
         self.result = res
         self.table_um = None if table_um is None else np.asarray(table_um, float).reshape(-1, 2)
         if ids is None:
-            self.ids = np.empty(len(res), int)
-            self.ids[reading_order(res)] = np.arange(1, len(res) + 1)
+            # reading order of the whole chips; those cut by the border (or touching) get no id,
+            # as where a ChipRegister names them
+            order = reading_order(res)
+            whole = ((res.flags & (PARTIAL | TOUCHING)) == 0)[order]
+            self.ids = np.zeros(len(res), int)
+            self.ids[order[whole]] = np.arange(1, int(whole.sum()) + 1)
             self.stable_ids = False
         else:
             self.ids = np.asarray(ids, int).reshape(-1)
