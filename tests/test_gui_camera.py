@@ -65,6 +65,11 @@ def test_back_to_the_live_camera_from_an_image_keeps_the_station(window, qtbot, 
     img, _ = station.frame("accurate")
     cv2.imwrite(str(tmp_path / "wafer.png"), img)
     assert not window.back_action.isEnabled()
+    window.settings.data["hardware"]["camera"] = "folder"     # the settings name another camera than the one in use
+    assert window.open_image(str(tmp_path / "wafer.png"))
+    assert window.hardware_in_use()["camera"] == "sim", "the dialog names the camera OK brings back"
+    assert window.back_to_camera()
+    window.settings.data["hardware"]["camera"] = "sim"
     for back in (window.back_action.trigger, lambda: (window.open_hardware_dialog(), window.hardware_dialog.accept())):
         assert window.open_image(str(tmp_path / "wafer.png"))
         assert window.back_action.isEnabled() and not window.camera_sees_table

@@ -53,6 +53,8 @@ def test_separate_scales_show_the_pattern_of_small_errors(qtbot):
     w.same_scale.setChecked(False)
     assert w.after.scale == pytest.approx(40 * w.before.scale)
     assert "arrow scales" in w.summary.text()
+    w.set_runs(pos, np.array([[20.0, 0], [0, 10.0]]), names=("latest", ""))    # one run: one scale
+    assert "arrow scale: 1 µm" in w.summary.text() and "arrow scales" not in w.summary.text()
 
 
 @pytest.mark.parametrize("grid", [False, True])

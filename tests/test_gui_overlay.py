@@ -177,6 +177,7 @@ def test_turning_the_overlay_off_leaves_no_old_chips_in_the_table(window, qtbot,
     window.inspection_dock.raise_()
     qtbot.waitUntil(lambda: window.inspection.model.rowCount() > 50, timeout=10000)
     window.overlay.select_index(3)
+    before = window.live_detector.latest()
     window.overlay_action.setChecked(False)
     assert window.inspection.model.rowCount() == 0 and window.overlay.result is None
     assert window.overlay.selected is None
@@ -185,7 +186,10 @@ def test_turning_the_overlay_off_leaves_no_old_chips_in_the_table(window, qtbot,
     qtbot.wait(600)                                         # frames go by: nothing comes back
     assert window.inspection.model.rowCount() == 0
     window.overlay_action.setChecked(True)
+    window._pull_frame()                                    # the first frame after: not the old chips again
+    assert window.overlay.result is None or window.overlay.result is not before.result
     qtbot.waitUntil(lambda: window.inspection.model.rowCount() > 50, timeout=10000)
+    assert window.overlay.result is not before.result
     # a failed export names the file chosen, not a temporary one beside it
     said = []
     monkeypatch.setattr(QtWidgets.QMessageBox, "warning", staticmethod(lambda p, t, text: said.append(text)))

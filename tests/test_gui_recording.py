@@ -84,12 +84,14 @@ def test_stop_leaves_the_window_free_while_the_last_rows_wait_for_the_table(wind
     assert "stopping" in window.recording.status_label.text()
     assert not window.recording.action.isEnabled()
     assert "still ending" in window.recording.start(str(tmp_path / "other"))
+    window.recording.stop("the camera was closed")              # a second stop meanwhile keeps the first's reason
     readout.set()
     qtbot.waitUntil(lambda: window.recording.recording is None, timeout=5000)
     got = rows(tmp_path / "rec")
     assert len(got) == rec.frames and all(r["table_x_um"] for r in got)
     assert window.recording.action.isEnabled() and not window.recording.action.isChecked()
     assert f"Recording ended: {rec.frames} frames in {tmp_path / 'rec'}" in window.log.toPlainText()
+    assert "camera was closed" not in window.log.toPlainText()
 
 
 def test_a_folder_that_holds_a_recording_is_refused_in_the_dialog(window, qtbot, tmp_path):

@@ -303,10 +303,17 @@ def test_wizard_edits_the_recipe_in_use_and_the_station_takes_it(window, qtbot):
     assert window.station.settings.tolerance_um == 2.0, "the station in use took the change"
     assert wiz.session.station is window.station
     assert "within 2 µm" in page.details.text()
+    page.new_recipe()
+    page.dialog.name.setText("temp")
+    page.dialog.accept()
+    assert "temp" in RecipeStore().names()
+    page.delete_recipe()                                       # made, then deleted: not "kept as saved"
+    assert "temp" not in RecipeStore().names()
     cancel(wiz)
     # leaving does not take the saved change back, and says so (not "nothing was saved")
     log = window.log.toPlainText().splitlines()[-1]
     assert f"Recipes made or changed here stay as saved: {name}." in log
+    assert "Recipes deleted here stay deleted: temp." in log
     assert "the table was stopped" not in log                  # no step was running
     assert RecipeStore().get(name).positioning_tolerance_um == 2.0
 
@@ -358,6 +365,8 @@ def test_a_drift_is_told_once_not_after_every_run(window, qtbot):
     _drifted(window, 0.5, 0.0)                        # the next runs: still drifted
     assert window.log.toPlainText().count("Press RECALIBRATE…") == 1
     assert window.calibration.drift_button.isVisible()  # it stays in sight
+    _drifted(window, 2.0, 0.0)                        # much worse: told again
+    assert window.log.toPlainText().count("Press RECALIBRATE…") == 2
 
 
 def test_wizard_focus_page_reads_focus_and_lighting(window, qtbot):
@@ -654,3 +663,9 @@ def test_the_recipe_menu_takes_up_another_recipe_with_its_own_profile_without_th
     assert "before choosing another" in window.log.toPlainText()
     window.actions_.cancel()
     qtbot.waitUntil(lambda: not window.actions_.busy, timeout=10000)
+    # no station to put on another recipe: said, not a traceback
+    station, window.station = window.station, None
+    try:
+        assert not cal.choose_recipe("35mil") and "The station is not ready" in window.log.toPlainText()
+    finally:
+        window.station = station

@@ -168,6 +168,12 @@ def test_a_network_address_is_told_in_network_terms(capsys):
         rc, _, err = run(capsys, "stage", "--port", bad, "status")
         assert rc == 1 and "a network address is socket://HOST:PORT" in err, bad
         one_clean_line(err)
+    # what pyserial takes is taken: a scheme in capitals, an IPv6 host
+    rc, _, err = run(capsys, "stage", "--port", f"SOCKET://127.0.0.1:{port}", "status")
+    assert rc == 1 and "the connection was refused" in err
+    from ledloc_gui.hardware.grbl.driver import _network_url_problem
+
+    assert _network_url_problem("socket://[::1]:2000") is None and _network_url_problem("rfc2217://h:1") is None
 
 
 def test_port_that_is_not_a_grbl_controller(capsys):

@@ -26,6 +26,7 @@ class CalibrationActions(QtCore.QObject):
         # another wafer type with a profile of its own: no wizard needed to take it up again
         self.recipe_menu = menu.addMenu("&Recipe")
         self.recipe_menu.aboutToShow.connect(self._list_recipes)
+        self._recipe_group = QtGui.QActionGroup(self)
         self.drift_button = QtWidgets.QPushButton("RECALIBRATE…")
         self.drift_button.setStyleSheet("color: #c62828; font-weight: bold;")
         self.drift_button.setToolTip("The calibration has drifted: open the wizard where the drift calls for")
@@ -52,21 +53,25 @@ class CalibrationActions(QtCore.QObject):
     def _list_recipes(self) -> None:
         from ..core.recipe_store import RecipeStore
 
+        for act in self._recipe_group.actions():
+            self._recipe_group.removeAction(act)
         self.recipe_menu.clear()
         current = self.w.station.recipe.name if self.w.station is not None else None
-        group = QtGui.QActionGroup(self.recipe_menu)
         for name in RecipeStore().names():
             act = self.recipe_menu.addAction(name)
             act.setCheckable(True)
             act.setChecked(name == current)
-            group.addAction(act)
+            self._recipe_group.addAction(act)
             act.triggered.connect(lambda _=False, n=name: self.choose_recipe(n))
 
     def choose_recipe(self, name: str) -> bool:
         """Put the station on another recipe, with that recipe's active calibration profile (or
         none yet, which is said); a running job or a wizard keeps the one it has."""
         w = self.w
-        if w.station is not None and name == w.station.recipe.name:
+        if w.station is None:
+            w.report("The station is not ready (see the messages); no recipe can be taken up.")
+            return False
+        if name == w.station.recipe.name:
             return True
         if w.actions_.busy:
             w.report(f"{w.actions_.job.name} is running on the recipe {w.station.recipe.name}; "

@@ -59,8 +59,8 @@ class ChipViewMixin:
             return
         self._det_warning = warn
         if warn:
-            self.report(f"Live detection: {warn}. The recipe's chip size is chosen in "
-                        "Calibration → Calibration wizard.")
+            self.report(f"Live detection: {warn}. Calibration → Recipe takes up the recipe of these chips "
+                        "(the calibration wizard's first page edits a recipe's chip size).")
         self.detect_label.setToolTip(warn)
         self.detect_label.setStyleSheet("color: #ef6c00;" if warn else "")
 

@@ -209,6 +209,8 @@ class ErrorComparison(QtWidgets.QWidget):
                          + ("" if budget_measured else " (the recipe's default, not yet measured on this station)"))
         if same:
             lines.append(f"arrow scale: 1 µm = {scale:.1f} px")
+        elif err_after is None:                 # one run: one scale, the other plot is empty
+            lines.append(f"arrow scale: 1 µm = {self.before.scale:.1f} px")
         else:
             lines.append(f"arrow scales: {names[0]} 1 µm = {self.before.scale:.1f} px, "
                          f"{names[1]} 1 µm = {self.after.scale:.1f} px")

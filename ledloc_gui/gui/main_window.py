@@ -8,6 +8,7 @@ from .. import __version__
 from ..core.settings import Settings
 from ..hardware.acquisition import FrameGrabber
 from ..core.station.calibration_flow import verified_text
+from ..core.station.drift import where_to_recalibrate
 from ..core.station.live import LiveDetector, OverlayPlacement
 from ..hardware.devices import Devices, open_devices
 from ..hardware.sim.camera import SimCamera
@@ -54,6 +55,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
                                       QtCore.Qt.DockWidgetArea.RightDockWidgetArea)
         self.camera_panel.failed.connect(self.report)
         self.recording = RecordingControl(self)
+        self._live_camera = devices.camera_plugin     # the camera a recorded image stands in for
+        self._drift_told: tuple | None = None         # the drift last told: (recipe, profile, step, error)
         self.camera_panel.add_recording(self.recording.action, self.recording.label)
         self.log = QtWidgets.QPlainTextEdit()
         self.log.setReadOnly(True)
@@ -157,7 +160,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             # the recipe chosen last is gone (deleted, or its file damaged): the wafer's own
             # recipe keeps the station usable, and the wizard is where another is chosen
             self.report(f"The recipe {hw['recipe']!r} chosen last cannot be used ({exc}); using the wafer's "
-                        f"recipe instead. Choose another in Calibration → Calibration wizard.")
+                        f"recipe instead. Choose another in Calibration → Recipe.")
             hw["recipe"] = ""
             return build_station(devices, None)
 
@@ -230,7 +233,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         if self.actions_.busy:
             self.report("Finish or stop what is running before going back to the camera.")
             return False
-        name = getattr(self, "_live_camera", "sim")
+        name = self._live_camera
         hw = self.settings.data["hardware"]
         sim_options = {"station": d.station, "mode": "fast"} if d.station is not None else None
         try:
@@ -266,8 +269,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         plugin failed and gave way to the simulator."""
         hw = self.settings.data["hardware"]
         d = self.devices
-        # a recorded image shown in place of the camera: the camera it stands in for is the settings' one
-        camera = hw["camera"] if d.camera_plugin == "image" else d.camera_plugin
+        # a recorded image shown in place of the camera: the camera it stands in for (which OK reopens)
+        camera = self._live_camera if d.camera_plugin == "image" else d.camera_plugin
         out = {"camera": camera, "stage": d.stage_plugin,
                "camera_options": hw["camera_options"] if camera == hw["camera"] else {},
                "stage_options": hw["stage_options"] if d.stage_plugin == hw["stage"] else {},
@@ -374,6 +377,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         d = self.devices
         if d.station is not None:
             return f"Simulated station ({d.station.preset_name}, seed {d.station.seed})"
+        if d.camera_plugin == "image":         # the image is named beside this already
+            return d.stage.name
         return f"{d.camera.name} · {d.stage.name}"
 
     # ---- settings -----------------------------------------------------------------------------
@@ -462,11 +467,17 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.drift_label.setText("calibration drifted" if drifted else "")
         self.drift_label.setStyleSheet("color: #c62828; font-weight: bold;" if drifted else "")
         self.calibration.show_drift(d.recalibrate)
-        # told once for the profile in use, not again after every run (the button stays in sight)
-        told = (st.recipe.name, st.profile.name if st.calibrated else None)
-        if d.recalibrate and getattr(self, "_drift_told", None) != told:
-            self.report(d.message + " Press RECALIBRATE… in the status bar to open the wizard.")
-        self._drift_told = told if d.recalibrate else None
+        # told once for the profile in use, not again after every run (the button stays in sight),
+        # unless it has come to call for another wizard step or grown by half
+        if d.recalibrate:
+            key = (st.recipe.name, st.profile.name if st.calibrated else None,
+                   where_to_recalibrate(d, st.systematic_error_um)[0])
+            last = self._drift_told
+            if last is None or last[:3] != key or (d.edge_error_um or 0.0) > 1.5 * last[3]:
+                self.report(d.message + " Press RECALIBRATE… in the status bar to open the wizard.")
+                self._drift_told = (*key, d.edge_error_um or 0.0)
+        else:
+            self._drift_told = None
 
     def _update_status(self) -> None:
         text = f"camera {self.grabber.fps():.0f} fps"

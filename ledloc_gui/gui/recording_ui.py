@@ -156,7 +156,8 @@ class RecordingControl(QtCore.QObject):
         if rec is None:
             self.action.setChecked(False)
             return
-        self._why_ended = why
+        if not rec.stopping:                   # a stop already asked for keeps its reason
+            self._why_ended = why
         rec.stop(5.0 if wait else 0.0)
         self.refresh()
 

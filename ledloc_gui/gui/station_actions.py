@@ -158,7 +158,8 @@ class StationActions(QtCore.QObject):
     def _ran(self, run) -> None:
         self.runs.append(run)
         st = self.w.station
-        self._stamps.append(f"{time.strftime('%H:%M')}, " + ("calibrated" if st.calibrated else "uncalibrated"))
+        self._stamps.append(f"{time.strftime('%H:%M')}, {st.recipe.name}, "
+                            + ("calibrated" if st.calibrated else "uncalibrated"))
         before = self.runs[-2] if len(self.runs) > 1 else run
         after = run if len(self.runs) > 1 else None
         plots = self.w.errors

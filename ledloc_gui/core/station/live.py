@@ -31,6 +31,7 @@ class LiveDetector:
         self.chip_size_px = chip_size_px
         self.min_interval_s = 1.0 / max_rate_hz if max_rate_hz > 0 else 0.0
         self._latest: LiveResult | None = None
+        self._generation = 0          # turned off since a detection began: its result is dropped
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._enabled = threading.Event()
@@ -43,6 +44,12 @@ class LiveDetector:
             self._thread.start()
 
     def set_enabled(self, on: bool) -> None:
+        if not on:
+            # what was detected before, or is being detected now, is no answer for the frames
+            # after it is turned on again (the table may have moved meanwhile)
+            with self._lock:
+                self._latest = None
+                self._generation += 1
         (self._enabled.set if on else self._enabled.clear)()
 
     @property
@@ -59,6 +66,8 @@ class LiveDetector:
                 self._stop.wait(0.005)
                 continue
             last = f.index
+            with self._lock:
+                generation = self._generation
             t0 = time.perf_counter()
             self._next = t0 + self.min_interval_s
             try:
@@ -68,7 +77,8 @@ class LiveDetector:
                 self.error = f"{type(exc).__name__}: {exc}"
                 continue
             with self._lock:
-                self._latest = LiveResult(f.index, res, time.perf_counter() - t0, getattr(f, "host_time_s", None))
+                if generation == self._generation:
+                    self._latest = LiveResult(f.index, res, time.perf_counter() - t0, getattr(f, "host_time_s", None))
             wait = self._next - time.perf_counter()
             if wait > 0:
                 self._stop.wait(wait)

@@ -67,13 +67,13 @@ class PositioningSettings:
                        f"recipe's positioning tolerance to {TABLE_SIGMAS * table:.1f} µm or more")
         if not calibrated:
             why.append("the station is not calibrated, so it moves by the nominal scale and every correction "
-                       "misses by that scale's error; calibrate the station")
+                       "misses by that scale's error: calibrate the station")
         elif drifted:
-            why.append("the calibration has drifted, so every correction misses by its error; recalibrate")
+            why.append("the calibration has drifted, so every correction misses by its error: recalibrate")
         if below:
             return "; ".join(why)
         if not self.image_sigma_um:
-            why.append("the image noise is not measured yet, so each check looks at one frame only; measure the "
+            why.append("the image noise is not measured yet, so each check looks at one frame only: measure the "
                        "error budget, and each check then averages as many frames as the noise needs")
             return "; ".join(why)
         n = self.frames()

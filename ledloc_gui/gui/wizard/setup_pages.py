@@ -139,7 +139,7 @@ class RecipePage(QtWidgets.QWizardPage):
         except OSError as exc:
             self.problem.setText(f"The recipe could not be saved: {exc}")
             return False
-        self.wiz.recipes_saved.append(recipe.name)
+        self.wiz.recipe_changes[recipe.name] = "saved"
         self.problem.setText("")
         self.reload(recipe.name)
         return True
@@ -165,6 +165,7 @@ class RecipePage(QtWidgets.QWizardPage):
         except (ValueError, OSError) as exc:
             self.problem.setText(f"Not imported: {exc}")
             return False
+        self.wiz.recipe_changes[r.name] = "saved"
         self.problem.setText("")
         self.reload(r.name)
         return True
@@ -205,6 +206,7 @@ class RecipePage(QtWidgets.QWizardPage):
         except (ValueError, KeyError, OSError) as exc:
             self.problem.setText(str(exc))
             return
+        self.wiz.recipe_changes[name] = "reset" if name in SHIPPED else "deleted"
         self.reload(name if name in SHIPPED else None)
         if not self.problem.text():
             self.problem.setText(f"Deleted your changes to {name}: the shipped one is back." if name in SHIPPED

@@ -37,7 +37,9 @@ class CalibrationWizard(QtWidgets.QWizard):
         self.host = host
         self.session = Recalibration(host.station)
         self.start_recipe = host.station.recipe.name     # what Cancel goes back to
-        self.recipes_saved: list[str] = []               # recipes page 1 created or edited (saved at once)
+        # what page 1 did to recipe files, which it does at once: name -> saved, deleted or reset
+        self.recipe_changes: dict[str, str] = {}
+        self._stopped_a_step = False                     # Cancel stopped a running step
         self.leave_question: QtWidgets.QMessageBox | None = None
         self.setWindowTitle("Calibration wizard")
         self.setWizardStyle(QtWidgets.QWizard.WizardStyle.ClassicStyle)
@@ -102,11 +104,14 @@ class CalibrationWizard(QtWidgets.QWizard):
         return kept(host.station) + self.recipes_note()
 
     def recipes_note(self) -> str:
-        """The recipes page 1 saved (as it does at once), which leaving does not take back."""
-        if not self.recipes_saved:
-            return ""
-        names = list(dict.fromkeys(self.recipes_saved))
-        return f" Recipes made or changed here stay as saved: {listing(names)}."
+        """What page 1 did to recipe files (at once, as it does), which leaving does not take back."""
+        parts = []
+        for what, words in (("saved", "made or changed here stay as saved"), ("deleted", "deleted here stay deleted"),
+                            ("reset", "put back to the shipped ones here stay so")):
+            names = [n for n, w in self.recipe_changes.items() if w == what]
+            if names:
+                parts.append(f"Recipes {words}: {listing(names)}.")
+        return "".join(" " + p for p in parts)
 
     def reject(self, ask: bool = True) -> None:
         """Cancel: stop the table at once; then, if anything was measured and not saved, ask
@@ -154,7 +159,7 @@ class CalibrationWizard(QtWidgets.QWizard):
         self.session.abandon()
         saved = self.session.saved_any
         if saved is None:
-            stopped = ": the table was stopped" if getattr(self, "_stopped_a_step", False) else ""
+            stopped = ": the table was stopped" if self._stopped_a_step else ""
             self.host.report(f"Calibration wizard cancelled{stopped}. " + self._put_back(closing) + self.recipes_note())
         else:
             # Finish saved the profile, then the report could not be written (and a step may have
@@ -174,7 +179,7 @@ class CalibrationWizard(QtWidgets.QWizard):
             return f"The recipe {self.start_recipe} it opened with is chosen again for the next start."
         if host.actions_.busy:
             return (f"The station stays on the recipe {host.station.recipe.name}: the cancelled step did not end. "
-                    f"Choose {self.start_recipe} in the wizard to go back to it.")
+                    f"Calibration → Recipe takes {self.start_recipe} up again once it has.")
         try:
             host.calibration.use_recipe(self.start_recipe)
         except (ValueError, OSError) as exc:

@@ -18,6 +18,7 @@ import re
 import socket
 import threading
 import time
+from urllib.parse import urlsplit
 
 import serial
 
@@ -75,17 +76,20 @@ _CONNECT_ERRORS = {errno.ECONNREFUSED: "the connection was refused (nothing list
                    socket.EAI_NONAME: "there is no host of that name",
                    socket.EAI_AGAIN: "the host name could not be looked up (no name server answers)"}
 NETWORK_SCHEMES = ("socket", "rfc2217")
-_NETWORK_URL = re.compile(r"(socket|rfc2217)://[^:/?]+:(\d{1,5})(?:[/?].*)?")
 
 
 def _network_url_problem(url: str) -> str | None:
     """What is wrong with a socket:// or rfc2217:// address, in words, before pyserial's parser
-    says it in its own terms; None when it has a host and a TCP port or is no such address."""
-    scheme = url.split("://", 1)[0].lower() if "://" in url else ""
+    says it in its own terms (it splits them as urlsplit does, [::1] and upper case included);
+    None when it has a host and a TCP port, or is no such address."""
+    try:
+        p = urlsplit(url)
+        scheme, host, port = p.scheme.lower(), p.hostname, p.port
+    except ValueError:          # a port that is no number, or out of range
+        scheme, host, port = url.split("://", 1)[0].lower() if "://" in url else "", None, None
     if scheme not in NETWORK_SCHEMES:
         return None
-    m = _NETWORK_URL.fullmatch(url)
-    if m is None or not 1 <= int(m.group(2)) <= 65535:
+    if not host or not port:
         return f"a network address is {scheme}://HOST:PORT, with a TCP port from 1 to 65535"
     return None
 
@@ -154,7 +158,7 @@ class GrblStage(JoggingMixin, Stage):
                 return
             self.close()  # reconnect after a disconnect: a fresh link and poller
         _register_url_handlers()
-        network = self.port.split("://", 1)[0].lower() in NETWORK_SCHEMES
+        network = "://" in self.port and self.port.split("://", 1)[0].lower() in NETWORK_SCHEMES
         try:
             bad = _network_url_problem(self.port)
             if bad:
