@@ -73,6 +73,9 @@ def test_options_the_action_does_not_use_are_told_as_ignored(capsys):
                   "--model is for calibrate; repeatability does not use it (ignored)"):
         assert f"ledloc station: warning: {words}" in err
     assert "--frames" not in err
+    # ignored, so not refused either, whatever its value
+    rc = main(["station", "repeatability", "--frames", "2", "--tolerance-um", "1e6"])
+    assert rc == 0 and "--tolerance-um is for calibrate, position and budget" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("baud,needle", [("99999999999", "too large"), ("0", "too small")])

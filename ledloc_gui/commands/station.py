@@ -135,7 +135,8 @@ def _open(args):
         raise UserError(f"--frames {args.frames}: a spread needs at least 2 still frames")
     if args.action == "budget" and args.returns < 2:
         raise UserError(f"--returns {args.returns}: a spread needs at least 2 out-and-back moves")
-    if args.tolerance_um is not None and args.tolerance_um > MAX_TOLERANCE_UM:
+    if args.tolerance_um is not None and args.action in FOR_ACTIONS["tolerance_um"] \
+            and args.tolerance_um > MAX_TOLERANCE_UM:            # (told as ignored elsewhere)
         raise UserError(f"--tolerance-um {args.tolerance_um:g}: at most {MAX_TOLERANCE_UM:g} µm")
     if args.sim and args.port:
         raise UserError("--sim and --port contradict each other: the simulated station has its own controller")
