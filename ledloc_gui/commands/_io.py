@@ -6,6 +6,7 @@ import argparse
 import math
 import os
 import stat
+import sys
 from pathlib import Path
 
 from . import UserError
@@ -22,6 +23,17 @@ def ensure_writable_dir(path: str | os.PathLike) -> Path:
     if not os.access(d, os.W_OK | os.X_OK):
         raise UserError(f"the output folder {str(d)!r} is not writable")
     return d
+
+
+def not_used(option: str, users: str, this: str) -> str:
+    """'--option is for users; this does not use it' (option: an argparse dest)."""
+    return f"--{option.replace('_', '-')} is for {users}; {this} does not use it"
+
+
+def warn_ignored(command: str, text: str) -> None:
+    """An option given where it does not apply: told, and the command goes on (one set of
+    options for several runs is a script's way)."""
+    print(f"ledloc {command}: warning: {text} (ignored)", file=sys.stderr)
 
 
 def check_output_file(path: str, what: str) -> None:

@@ -10,13 +10,12 @@ import argparse
 import csv
 import json
 import math
-import sys
 
 import numpy as np
 
 from ..core.model_names import MODEL_NAMES
 from . import UserError
-from ._io import check_input_file, output_path, positive_float, scale_um_per_px
+from ._io import check_input_file, not_used, output_path, positive_float, scale_um_per_px, warn_ignored
 
 PAIR_COLUMNS = ("u_px", "v_px", "x_um", "y_um")
 QUERY_COLUMNS = ("u_px", "v_px")
@@ -116,8 +115,7 @@ def run(args) -> int:
 
     for dest, models in FOR_MODELS.items():
         if getattr(args, dest) not in (None, False) and args.model not in models:
-            print(f"ledloc calibrate: warning: --{dest.replace('_', '-')} is for the {listing(models)} models; "
-                  f"the {args.model} model does not use it (ignored)", file=sys.stderr)
+            warn_ignored("calibrate", not_used(dest, f"the {listing(models)} models", f"the {args.model} model"))
     data = read_table(args.pairs, PAIR_COLUMNS, "PAIRS.csv")
     query = read_table(args.predict, QUERY_COLUMNS, "QUERY.csv") if args.predict else None
     if args.model in ("common", "paper") and args.scale_um_per_px is None:

@@ -13,7 +13,7 @@ import time
 import numpy as np
 
 from . import UserError
-from ._io import check_input_file, positive_int, scale_um_per_px
+from ._io import check_input_file, not_used, positive_int, scale_um_per_px, warn_ignored
 
 
 def chip_size(text: str) -> tuple[float, float]:
@@ -125,8 +125,7 @@ def run(args) -> int:
     from ..core.detection import repeatability
 
     if args.scale_um_per_px is not None and not args.repeatability:
-        print("ledloc detect: warning: --scale-um-per-px is for --repeatability (the spread in µm); ignored",
-              file=sys.stderr)
+        warn_ignored("detect", not_used("scale_um_per_px", "--repeatability (the spread in µm)", "a detection"))
     out, results, failed = [], [], 0
     # several images: one that cannot be read is told and the others are measured all the same;
     # frames for --repeatability are one still scene, where a missing one spoils the whole

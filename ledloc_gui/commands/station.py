@@ -11,8 +11,8 @@ import numpy as np
 
 from ..core.words import listing, plural
 from . import UserError
-from ._io import (baud_rate, check_output_file, check_port, interval_s, output_path, positive_float, positive_int,
-                  seed_int)
+from ._io import (baud_rate, check_output_file, check_port, interval_s, not_used, output_path, positive_float,
+                  positive_int, seed_int, warn_ignored)
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
 TABLE_JOBS = ("calibrate", "position", "budget")    # the actions that move the table by what the camera sees
@@ -89,7 +89,7 @@ def _not_for_this_action(args) -> tuple[str | None, list[str]]:
     refuse, ignored = None, []
     for dest, actions in FOR_ACTIONS.items():
         if args.action not in actions and getattr(args, dest) != args.option_defaults[dest]:
-            text = f"--{dest.replace('_', '-')} is for {listing(actions)}; {args.action} does not use it"
+            text = not_used(dest, listing(actions), args.action)
             if dest in REFUSED_ELSEWHERE:
                 refuse = refuse or text
             else:
@@ -111,7 +111,7 @@ def _open(args):
     if why:
         raise UserError(why)
     for text in ignored:
-        print(f"ledloc station: warning: {text} (ignored)", file=sys.stderr)
+        warn_ignored("station", text)
     if args.action == "position" and args.chips and math.isqrt(args.chips) ** 2 != args.chips:
         raise UserError(f"--chips {args.chips}: the S-order run takes a square number of chips (k x k, e.g. 25)")
     if args.action == "calibrate" and args.chips is not None:

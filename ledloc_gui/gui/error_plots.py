@@ -66,6 +66,18 @@ class ErrorMap(pg.PlotWidget):
         # field, so the whole field is shown again whenever it is resized
         self.getViewBox().sigResized.connect(self._show_field)
 
+    def title_runs(self, latest: str = "", previous: str | None = None) -> tuple[str, str]:
+        """Title the maps as the window's runs came, the previous one and the latest (each with
+        what it was made on), not before and after a calibration; returns the names set_runs
+        gives them."""
+        if previous is None:
+            self.before.setTitle("Latest run" + (f" ({latest})" if latest else ""))
+            self.after.setTitle("The next run comes here")
+            return ("latest", "")
+        self.before.setTitle(f"Previous run ({previous})")
+        self.after.setTitle(f"Latest run ({latest})")
+        return ("previous", "latest")
+
     def set_field(self, size: tuple[float, float]) -> None:
         """Show the whole camera field, fixed: the axes then stay as they are from run to run
         (re-laying their ticks is most of a plot's repaint)."""
@@ -168,6 +180,18 @@ class ErrorComparison(QtWidgets.QWidget):
             lay.addLayout(side, 0, 3)
             lay.setColumnStretch(3, 2)
         self._last: tuple | None = None
+
+    def title_runs(self, latest: str = "", previous: str | None = None) -> tuple[str, str]:
+        """Title the maps as the window's runs came, the previous one and the latest (each with
+        what it was made on), not before and after a calibration; returns the names set_runs
+        gives them."""
+        if previous is None:
+            self.before.setTitle("Latest run" + (f" ({latest})" if latest else ""))
+            self.after.setTitle("The next run comes here")
+            return ("latest", "")
+        self.before.setTitle(f"Previous run ({previous})")
+        self.after.setTitle(f"Latest run ({latest})")
+        return ("previous", "latest")
 
     def set_field(self, size: tuple[float, float]) -> None:
         """Both maps on the whole camera field (see ErrorMap.set_field)."""

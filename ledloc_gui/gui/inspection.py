@@ -129,7 +129,7 @@ class InspectionPanel(QtWidgets.QWidget):
         write_atomic(path, self.csv_text().encode("utf-8"))
 
     def _export_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export chips", self.export_folder + "/chips.csv",
+        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export chips", os.path.join(self.export_folder, "chips.csv"),
                                                         "CSV files (*.csv)")
         if path:
             self.export_to(path)

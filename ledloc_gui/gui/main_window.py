@@ -10,7 +10,7 @@ from ..hardware.acquisition import FrameGrabber
 from ..core.station.calibration_flow import verified_text
 from ..core.station.drift import where_to_recalibrate
 from ..core.station.live import LiveDetector, OverlayPlacement
-from ..hardware.devices import Devices, open_devices
+from ..hardware.devices import Devices, open_camera, open_devices
 from ..hardware.sim.camera import SimCamera
 from ..station_setup import build_station
 from .keyjog import KeyJogFilter
@@ -65,8 +65,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.errors = ErrorComparison()
         self.errors.summary.setText("No positioning run yet: Stage → S-order positioning run (Ctrl+R) makes one "
                                     "and shows its errors here, beside the run before it.")
-        self.errors.before.setTitle("Latest run")
-        self.errors.after.setTitle("The next run comes here")
+        self.errors.title_runs()
         self.errors_dock = self._dock("Error plots", "errorPlotsDock", self.scrolled(self.errors),
                                       QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
         self.inspection = InspectionPanel()
@@ -225,23 +224,15 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
     def back_to_camera(self) -> bool:
         """Leave a recorded image for the live camera it stood in for; the table, and on the
         simulated station its wafer, stay as they are."""
-        from ..hardware import registry
-
         d = self.devices
         if d.camera_plugin != "image":
             return False
         if self.actions_.busy:
             self.report("Finish or stop what is running before going back to the camera.")
             return False
-        name = self._live_camera
-        hw = self.settings.data["hardware"]
-        sim_options = {"station": d.station, "mode": "fast"} if d.station is not None else None
+        name, hw = self._live_camera, self.settings.data["hardware"]
         try:
-            if name == "sim" and sim_options is not None:
-                got = registry.open_device("camera", "sim", sim_options, sim_options)
-            else:
-                got = registry.open_device("camera", name, hw["camera_options"] if name == hw["camera"] else {},
-                                           sim_options)
+            got = open_camera(name, hw["camera_options"] if name == hw["camera"] else {}, d.station)
         except Exception as exc:          # no simulated station to fall back on
             self.report(f"The camera could not be opened again: {exc}")
             return False

@@ -142,6 +142,7 @@ class StagePanel(QtWidgets.QWidget):
 
         self._seeded_target = False
         self.job: str | None = None      # a station job moving the table: manual moves wait for it
+        self._greyed = False               # the position shown greyed (homing: no reports)
         adapter.status.connect(self.show_status)
         adapter.error.connect(self.show_error)
         self._check_target()
@@ -244,11 +245,14 @@ class StagePanel(QtWidgets.QWidget):
         self.x_label.setText(f"X {st.x_um / 1000:10.3f} mm")
         self.y_label.setText(f"Y {st.y_um / 1000:10.3f} mm")
         # GRBL reports nothing while it homes: the figures are where the table was when it began
+        # (restyled only when that changes: a style sheet set at every readout re-polishes the label)
         homing = st.state is StageState.HOMING
-        for lab in (self.x_label, self.y_label):
-            lab.setStyleSheet("color: #9e9e9e;" if homing else "")
-            lab.setToolTip("Where the table was when homing began: the controller reports no position "
-                           "until homing ends." if homing else "")
+        if homing != self._greyed:
+            self._greyed = homing
+            for lab in (self.x_label, self.y_label):
+                lab.setStyleSheet("color: #9e9e9e;" if homing else "")
+                lab.setToolTip("Where the table was when homing began: the controller reports no position "
+                               "until homing ends." if homing else "")
         text, colour = STATE_TEXT.get(st.state, (st.state.value, "#757575"))
         self.state_label.setText(text)
         self.state_label.setStyleSheet(f"background: {colour}; color: white; font-weight: bold;"

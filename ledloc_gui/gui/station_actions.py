@@ -163,15 +163,7 @@ class StationActions(QtCore.QObject):
         before = self.runs[-2] if len(self.runs) > 1 else run
         after = run if len(self.runs) > 1 else None
         plots = self.w.errors
-        # the runs as they came, not before and after a calibration: the dock shows the last two
-        if after is None:
-            plots.before.setTitle(f"Latest run ({self._stamps[-1]})")
-            plots.after.setTitle("The next run comes here")
-            names = ("latest", "")
-        else:
-            plots.before.setTitle(f"Previous run ({self._stamps[-2]})")
-            plots.after.setTitle(f"Latest run ({self._stamps[-1]})")
-            names = ("previous", "latest")
+        names = plots.title_runs(self._stamps[-1], self._stamps[-2] if after is not None else None)
         w, h = self.w.devices.camera.sensor_size
         pt = st.ctx.point
         plots.set_runs(before.uv_px + pt, before.errors_um,

@@ -35,6 +35,14 @@ class Devices:
                 pass
 
 
+def open_camera(name: str, options: dict[str, Any] | None, station: SimStation | None,
+                render_mode: str = "fast") -> registry.OpenResult:
+    """The camera plugin name with its options; the simulated one sees the station, and stands
+    in for a camera that fails (when there is a station to show)."""
+    sim = {"station": station, "mode": render_mode} if station is not None else None
+    return registry.open_device("camera", name, sim if name == "sim" else options, sim)
+
+
 def open_devices(camera: str = "sim", stage: str = "sim", camera_options: dict[str, Any] | None = None,
                  stage_options: dict[str, Any] | None = None, preset: str = "default", seed: int = 0,
                  clock: Clock | None = None, render_mode: str = "fast", chip: str | None = None) -> Devices:
@@ -50,9 +58,8 @@ def open_devices(camera: str = "sim", stage: str = "sim", camera_options: dict[s
 
         station = SimStation(with_chip(preset_config(preset), chip), seed=seed, clock=clock, preset_name=preset)
     set_shared_station(station)
-    sim_cam = {"station": station, "mode": render_mode}
     sim_stage = {"station": station}
-    cam = registry.open_device("camera", camera, sim_cam if camera == "sim" else camera_options, sim_cam)
+    cam = open_camera(camera, camera_options, station, render_mode)
     if stage == "sim":
         stg = _simulated_controller(station)
     else:

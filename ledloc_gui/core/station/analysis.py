@@ -105,18 +105,19 @@ def image_repeatability(pos: Positioner, scale_um_per_px: float, frames: int = S
     """N frames of a still scene; each chip's spread (the paper's Fig. 5)."""
     if frames < 2:
         raise ValueError("image repeatability needs at least 2 frames")
-    # a recorded image can come again and again (a live camera's never do: no frame compared there)
-    recorded = not pos.ctx.camera.sees_table
-    results, images = [], []
+    # a recorded image can come again and again (a live camera's never do: no frame compared
+    # there); same: every frame so far is the first one
+    results, first, same = [], None, not pos.ctx.camera.sees_table
     for k in range(frames):
         if cancel:
             cancel.check()
         progress(Progress(f"Still frame {k + 1} of {frames}", k, frames))
         f, res = pos.full_frame()
-        if recorded and (not images or np.array_equal(f.image, images[0])):
-            images.append(f.image)
+        if same:
+            first = f.image if first is None else first
+            same = f.image is first or bool(np.array_equal(f.image, first))
         results.append(res)
-    if recorded and len(images) == frames:
+    if same:
         # one recorded image shown again and again: a spread of exactly 0 would pass for a perfect camera
         raise ValueError(f"The {frames} still frames are one and the same recorded image: it shows no "
                          "repeatability. Measure it on the camera, or on a recording of still frames.")

@@ -78,20 +78,25 @@ _CONNECT_ERRORS = {errno.ECONNREFUSED: "the connection was refused (nothing list
 NETWORK_SCHEMES = ("socket", "rfc2217")
 
 
+def _network_scheme(url: str) -> str | None:
+    """socket or rfc2217 for a network address (any case, as pyserial takes it), else None."""
+    scheme = url.split("://", 1)[0].lower() if "://" in url else ""
+    return scheme if scheme in NETWORK_SCHEMES else None
+
+
 def _network_url_problem(url: str) -> str | None:
     """What is wrong with a socket:// or rfc2217:// address, in words, before pyserial's parser
-    says it in its own terms (it splits them as urlsplit does, [::1] and upper case included);
-    None when it has a host and a TCP port, or is no such address."""
+    says it in its own terms (it splits them as urlsplit does, [::1] included); None when it
+    has a host and a TCP port, or is no network address."""
+    scheme = _network_scheme(url)
+    if scheme is None:
+        return None
     try:
         p = urlsplit(url)
-        scheme, host, port = p.scheme.lower(), p.hostname, p.port
+        ok = bool(p.hostname and p.port)
     except ValueError:          # a port that is no number, or out of range
-        scheme, host, port = url.split("://", 1)[0].lower() if "://" in url else "", None, None
-    if scheme not in NETWORK_SCHEMES:
-        return None
-    if not host or not port:
-        return f"a network address is {scheme}://HOST:PORT, with a TCP port from 1 to 65535"
-    return None
+        ok = False
+    return None if ok else f"a network address is {scheme}://HOST:PORT, with a TCP port from 1 to 65535"
 
 
 def _why_not_open(exc: BaseException) -> str:
@@ -158,7 +163,7 @@ class GrblStage(JoggingMixin, Stage):
                 return
             self.close()  # reconnect after a disconnect: a fresh link and poller
         _register_url_handlers()
-        network = "://" in self.port and self.port.split("://", 1)[0].lower() in NETWORK_SCHEMES
+        network = _network_scheme(self.port) is not None
         try:
             bad = _network_url_problem(self.port)
             if bad:

@@ -111,7 +111,7 @@ def _add_speck(f: np.ndarray, x: float, y: float, r: float, level: np.float32) -
     blurred one: a bright speck on a chip is brighter than the chip, not a fixed grey."""
     H, W = f.shape
     rr, xi, yi = max(int(round(r)), 1), int(round(x)), int(round(y))
-    x0, y0, x1, y1 = max(xi - rr, 0), max(yi - rr, 0), min(xi + rr + 1, W), min(yi + rr + 1, H)
+    x0, x1, y0, y1 = _window(xi, yi, rr, W, H)
     if x0 >= x1 or y0 >= y1:
         return
     disc = np.zeros((y1 - y0, x1 - x0), np.float32)
