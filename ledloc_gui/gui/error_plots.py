@@ -66,18 +66,6 @@ class ErrorMap(pg.PlotWidget):
         # field, so the whole field is shown again whenever it is resized
         self.getViewBox().sigResized.connect(self._show_field)
 
-    def title_runs(self, latest: str = "", previous: str | None = None) -> tuple[str, str]:
-        """Title the maps as the window's runs came, the previous one and the latest (each with
-        what it was made on), not before and after a calibration; returns the names set_runs
-        gives them."""
-        if previous is None:
-            self.before.setTitle("Latest run" + (f" ({latest})" if latest else ""))
-            self.after.setTitle("The next run comes here")
-            return ("latest", "")
-        self.before.setTitle(f"Previous run ({previous})")
-        self.after.setTitle(f"Latest run ({latest})")
-        return ("previous", "latest")
-
     def set_field(self, size: tuple[float, float]) -> None:
         """Show the whole camera field, fixed: the axes then stay as they are from run to run
         (re-laying their ticks is most of a plot's repaint)."""
