@@ -15,16 +15,16 @@ import pkgutil
 import sys
 
 from . import __version__, commands
-from .commands import UserError
+from .commands import EXIT_BAD_INPUT, EXIT_CODES_HELP, EXIT_FAULT, EXIT_INTERRUPTED, UserError
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, not the usage dump, then exit 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = _Parser(prog="ledloc", description="ledloc: LED-chip visual localization, headless.")
+    p = _Parser(prog="ledloc", description="ledloc: LED-chip visual localization, headless.", epilog=EXIT_CODES_HELP)
     p.add_argument("--version", action="version", version=f"ledloc {__version__}")
     sub = p.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for mod in sorted(m.name for m in pkgutil.iter_modules(commands.__path__)):
@@ -38,10 +38,10 @@ def main(argv: list[str] | None = None) -> int:
         return _main(argv)
     except KeyboardInterrupt:       # before a command started (its own handler says which)
         print("ledloc: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:         # the reader went away (`ledloc ... | head`): nothing left to say
         _drop_stdout()
-        return 1
+        return EXIT_FAULT
 
 
 def _drop_stdout() -> None:
@@ -63,7 +63,7 @@ def _main(argv: list[str] | None) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
-        return 2
+        return EXIT_BAD_INPUT
     try:
         code = int(args.func(args) or 0)
         sys.stdout.flush()           # here, not at exit: a full disk behind stdout is told below
@@ -73,7 +73,7 @@ def _main(argv: list[str] | None) -> int:
         return exc.exit_code
     except KeyboardInterrupt:
         print(f"ledloc {args.command}: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     except BrokenPipeError:
         raise
     except Exception as exc:  # a device fault or a bug: still one line, never a traceback
@@ -82,12 +82,12 @@ def _main(argv: list[str] | None) -> int:
             print(f"ledloc {args.command}: the output could not be written: {exc.strerror} "
                   "(free some space, or send the output elsewhere)", file=sys.stderr)
             _drop_stdout()       # what is left in its buffer would fail again at exit, in a traceback
-            return 1
+            return EXIT_FAULT
         from .hardware.errors import DeviceError
 
         kind = "" if isinstance(exc, DeviceError) else f"{type(exc).__name__}: "
         print(f"ledloc {args.command}: {kind}{exc}", file=sys.stderr)
-        return 1
+        return EXIT_FAULT
 
 
 if __name__ == "__main__":

@@ -197,12 +197,38 @@ def test_a_budget_that_cannot_be_saved_is_still_reported(capsys, monkeypatch):
 
 def test_position_says_how_many_chips_fine_positioning_centred(capsys):
     rc, pos, _ = run_json(capsys, "--preset", "paper", "position", "--chips", "9")
-    assert rc == 0 and pos["centred"] == sum(1 for c in pos["chips"] if c["success"])
+    assert pos["centred"] == sum(1 for c in pos["chips"] if c["success"])
+    assert rc == (0 if pos["centred"] == 9 else 3)
     assert pos["tolerance_um"] == 1.0 and pos["frames_per_check"] == 1, "no budget measured: one frame a check"
-    assert main(["station", "--preset", "paper", "position", "--chips", "9"]) == 0
+    assert main(["station", "--preset", "paper", "position", "--chips", "9"]) == rc
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines() if ln.startswith("fine positioning:"))
     assert ("all 9 chips centred" in line) if pos["centred"] == 9 else (f"{pos['centred']} of 9 chips" in line)
+
+
+def test_chips_not_centred_exit_3_with_the_results_printed(capsys):
+    """A script must tell "ran, but missed" from "done" (0) and from bad input (2)."""
+    rc, pos, err = run_json(capsys, "--seed", "7", "--tolerance-um", "0.01", "position", "--chips", "1")
+    assert rc == 3 and pos["centred"] == 0 and len(pos["errors"]) == 1
+    assert "Traceback" not in err
+    rc, pos, _ = run_json(capsys, "--seed", "7", "--tolerance-um", "2.5", "position", "--chips", "1")
+    assert rc == 0 and pos["centred"] == 1
+
+
+def test_a_calibration_that_fails_its_verification_exits_3_and_saves_nothing(capsys, monkeypatch):
+    from ledloc_gui.core.station import calibration_flow
+
+    monkeypatch.setattr(calibration_flow.FlowResult, "passed", property(lambda self: False))
+    rc, cal, _ = run_json(capsys, "--seed", "2", "calibrate")
+    assert rc == 3 and not cal["passed"] and not cal["profile"]
+    assert main(["station", "--seed", "2", "calibrate"]) == 3
+    assert "FAIL: the verification misses the error budget" in capsys.readouterr().out
+
+
+def test_the_exit_codes_are_in_the_help(capsys):
+    with pytest.raises(SystemExit):
+        main(["station", "--help"])
+    assert "3 ran but missed its goal" in " ".join(capsys.readouterr().out.split())
 
 
 def test_a_swapped_wafer_keeps_profiles_of_its_own(capsys):
@@ -213,7 +239,8 @@ def test_a_swapped_wafer_keeps_profiles_of_its_own(capsys):
     rc, cal, _ = run_json(capsys, *base, "calibrate")
     assert rc == 0 and cal["passed"]
     rc, pos, _ = run_json(capsys, *base, "--wafer-swap", "position")
-    assert rc == 0 and pos["calibrated"] and "drifted" in pos["drift"]
+    assert pos["calibrated"] and "drifted" in pos["drift"]
+    assert rc == (0 if pos["centred"] == len(pos["chips"]) else 3), "a drifted profile may leave chips short"
     assert main(["results", "--kind", "positioning", "--json"]) == 0
     runs = json.loads(capsys.readouterr().out)
     assert runs[0]["status"] == "ok" and "drifted" in runs[0]["note"], "the listing says it, not a bare ok"

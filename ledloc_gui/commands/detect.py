@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from . import UserError
+from . import EXIT_BAD_INPUT, EXIT_OK, UserError
 from ._io import check_input_file, not_used, positive_int, scale_um_per_px, warn_ignored
 
 
@@ -156,7 +156,7 @@ def run(args) -> int:
         if rep is not None:
             doc = {"images": out, "repeatability": rep}
         print(json.dumps(doc, indent=1))
-        return 2 if failed else 0
+        return EXIT_BAD_INPUT if failed else EXIT_OK
     for d in out:
         chips = d["chips"]
         n_part = sum(c["partial"] for c in chips)
@@ -177,4 +177,4 @@ def run(args) -> int:
         if "std_x_um" in s:
             line += f" (σx {s['std_x_um']:.3f} µm, σy {s['std_y_um']:.3f} µm)"
         print(line)
-    return 2 if failed else 0
+    return EXIT_BAD_INPUT if failed else EXIT_OK

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..core.words import listing, plural
-from . import UserError
+from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_OK, EXIT_SHORT, UserError
 from ._io import (baud_rate, check_output_file, check_port, interval_s, not_used, output_path, positive_float,
                   positive_int, seed_int, warn_ignored)
 
@@ -42,7 +42,8 @@ def register(sub) -> None:
                     "the table position of each, for the image-folder camera to replay. "
                     "Every calibrate, position, repeatability and budget run is recorded in the results store. "
                     "Each call is a fresh process: on the simulated station the same seed gives the "
-                    "same station, and profiles saved by calibrate are used by later calls.")
+                    "same station, and profiles saved by calibrate are used by later calls.",
+        epilog=EXIT_CODES_HELP)
     p.add_argument("action", choices=ACTIONS)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--sim", action="store_true", help="use the simulated station (default)")
@@ -236,7 +237,19 @@ def run(args) -> int:
         json.dump(out, sys.stdout, indent=1, default=_json_default)
         print()
     _print_problems(problems)            # after the results, which are printed all the same
-    return 1 if problems else 0
+    if problems:
+        return EXIT_FAULT
+    return EXIT_SHORT if _missed(out) else EXIT_OK
+
+
+def _missed(out: dict[str, Any]) -> bool:
+    """The job ran to its end but not to its goal: a calibration that failed its verification
+    (nothing saved), or chips that fine positioning did not centre."""
+    if out["action"] == "calibrate":
+        return not out["passed"]
+    if out["action"] == "position":
+        return out["centred"] < len(out["chips"])
+    return False
 
 
 def _write_pairs(path: str, uv, w) -> None:
