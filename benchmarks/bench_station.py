@@ -21,7 +21,7 @@ from ledloc_gui.core.calibration import fit
 from ledloc_gui.core.recipes import SHIPPED, ProfileStore
 from ledloc_gui.core.station.calibration_flow import CalibrationFlow, FlowSettings, Verification
 from ledloc_gui.core.station.positioning import Positioner, Timings
-from ledloc_gui.core.station.sorder import s_order
+from ledloc_gui.core.station.sorder import far_chips
 from ledloc_gui.core.station.station import Station
 from ledloc_gui.hardware.sim.camera import SimCamera
 from ledloc_gui.hardware.sim.clock import VirtualClock
@@ -117,13 +117,6 @@ def fine_positioning(trials: int) -> None:
 
 
 # ---- D: the paper's experiments -------------------------------------------------------------------
-def outer_chips(uv: np.ndarray, n: int = 25) -> np.ndarray:
-    far = np.argsort(-np.hypot(*uv.T))[:n]
-    rows = np.digitize(uv[far, 1], np.quantile(uv[far, 1], [0.2, 0.4, 0.6, 0.8]))
-    cols = np.argsort(np.argsort(uv[far, 0]))
-    return far[s_order(rows, cols)]
-
-
 def verify_on(flow: CalibrationFlow, mapper, idx, uv_all, origin) -> Verification:
     pos = Positioner(flow.pos.ctx, mapper)
     out = [pos.centre(uv_all[i], origin_um=origin) for i in idx]
@@ -171,7 +164,7 @@ def paper_experiments(seed: int) -> None:
     v = res.final_verification
     print(f"{'ledloc flow (' + res.final.model + ')':<44} {v.max_error_um:6.2f} µm {v.rms_error_um:5.2f} µm   "
           f"{'< ±6 µm':<26}")
-    far = outer_chips(uv_all)
+    far = far_chips(uv_all, (0.0, 0.0), 5)       # what `ledloc station position --far` runs
     vf = verify_on(flow, res.final.map.pixel_to_table, far, uv_all, origin)
     print(f"{'25 chips far from the localization point':<44} {vf.max_error_um:6.2f} µm {vf.rms_error_um:5.2f} µm   "
           f"{'< 6 µm (Fig. 21)':<26}")

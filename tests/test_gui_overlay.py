@@ -4,7 +4,7 @@ import time
 
 import numpy as np
 import pytest
-from PySide6 import QtCore
+from PySide6 import QtCore, QtWidgets
 
 from ledloc_gui.core.settings import Settings
 from ledloc_gui.gui.main_window import MainWindow
@@ -104,6 +104,20 @@ def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     # no budget measured on this station yet: the figure quoted is said to be the recipe's default
     assert "(the recipe's default, not yet measured on this station)" in window.errors.summary.text()
     assert "S-order run: max error" in window.log.toPlainText() and "fine positioning:" in window.log.toPlainText()
+
+
+def test_the_far_chips_run_is_in_the_stage_menu_and_titled_as_such(window, qtbot):
+    from PySide6 import QtGui
+
+    act = next(a for m in window.menuBar().findChildren(QtWidgets.QMenu) for a in m.actions()
+               if "far from the localization point" in a.text())
+    assert act.shortcut() == QtGui.QKeySequence("Ctrl+Shift+R")
+    act.trigger()
+    qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
+    run = window.actions_.runs[0]
+    assert run.far and len(run.results) == 25
+    assert window.errors.before.getPlotItem().titleLabel.text.endswith(", far chips)")
+    assert "S-order run of the chips far from the localization point: max error" in window.log.toPlainText()
 
 
 def test_a_run_the_results_store_cannot_keep_is_shown_and_the_reason_told(window, qtbot, monkeypatch):

@@ -65,10 +65,12 @@ def test_bad_input_gets_one_clear_line(capsys, args, needle):
 
 def test_options_the_action_does_not_use_are_told_as_ignored(capsys):
     # one set of options for every action is a script's way: they are not refused, but told
-    rc = main(["station", "repeatability", "--frames", "2", "--chips", "9", "--returns", "3", "--model", "affine"])
+    rc = main(["station", "repeatability", "--frames", "2", "--chips", "9", "--returns", "3", "--model", "affine",
+               "--far"])
     err = capsys.readouterr().err
     assert rc == 0 and "Traceback" not in err
     for words in ("--chips is for calibrate and position; repeatability does not use it (ignored)",
+                  "--far is for position; repeatability does not use it (ignored)",
                   "--returns is for budget; repeatability does not use it (ignored)",
                   "--model is for calibrate; repeatability does not use it (ignored)"):
         assert f"ledloc station: warning: {words}" in err
@@ -204,6 +206,19 @@ def test_position_says_how_many_chips_fine_positioning_centred(capsys):
     out = capsys.readouterr().out
     line = next(ln for ln in out.splitlines() if ln.startswith("fine positioning:"))
     assert ("all 9 chips centred" in line) if pos["centred"] == 9 else (f"{pos['centred']} of 9 chips" in line)
+
+
+def test_position_far_runs_the_chips_farthest_from_the_point_and_lists_where_they_lay(capsys):
+    rc, grid, _ = run_json(capsys, "--seed", "3", "position", "--chips", "9")
+    rc_far, far, _ = run_json(capsys, "--seed", "3", "position", "--chips", "9", "--far")
+    assert far["far"] and not grid["far"] and len(far["errors"]) == 9
+    # a grid over the field has its middle row and column; the far chips lie out at its corners
+    assert np.hypot(*np.array(far["uv_px"]).T).min() > np.median(np.hypot(*np.array(grid["uv_px"]).T))
+    main(["station", "--seed", "3", "position", "--chips", "4", "--far"])
+    out = capsys.readouterr().out
+    assert "the 4 chips farthest from the localization point" in out
+    rows = [ln for ln in out.splitlines() if ln.lstrip().startswith("S") and "px out:" in ln]
+    assert len(rows) == 4 and rows[0].split()[0] == "S1"
 
 
 def test_chips_not_centred_exit_3_with_the_results_printed(capsys):

@@ -47,6 +47,21 @@ def test_s_order_run_shows_the_papers_error_pattern_before_calibration(tmp_path)
     assert abs(d.alpha_drift_deg - 2.78) < 0.05 and "Calibrate the station" in d.message
 
 
+def test_a_run_of_the_chips_far_from_the_point_stays_within_the_budget_after_calibration(tmp_path):
+    """The paper's Fig. 21 on the paper's camera (alpha 2.78°, beta 0.18°, gamma 0.60°): the
+    chips farthest from the localization point, where a map's errors grow most."""
+    st, sim = make_station(tmp_path, "paper", width=1280, height=1024)
+    st.calibrate()
+    grid = st.position_run(3)
+    far = st.position_run(3, far=True)
+    assert far.far and not grid.far
+    r_far, r_grid = np.hypot(*far.uv_px.T), np.hypot(*grid.uv_px.T)
+    assert r_far.min() > np.median(r_grid), "farther out than a run over the field"
+    assert far.max_error_um < st.systematic_error_um
+    runs = st.results.runs(kind="positioning")
+    assert [r.summary["far"] for r in runs[:2]] == [True, False], "the record says which chips were run"
+
+
 def test_errors_before_calibration_are_the_tables_not_turned_by_the_map(tmp_path):
     """Table 1's errors are e = s·(u, v) − w with w the table's true displacement. Read through
     the nominal map (itself off by α) they would come out turned by −α: here up to 8 µm."""

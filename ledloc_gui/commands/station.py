@@ -22,7 +22,7 @@ REFUSED_ELSEWHERE = ("pairs_out", "out", "every")
 FOR_ACTIONS = {"chips": ("calibrate", "position"), "method": ("calibrate",), "model": ("calibrate",),
                "no_save": ("calibrate",), "pairs_out": ("calibrate",), "returns": ("budget",),
                "frames": ("repeatability", "budget", "record"), "tolerance_um": TABLE_JOBS,
-               "out": ("record",), "every": ("record",)}
+               "out": ("record",), "every": ("record",), "far": ("position",)}
 
 
 def register(sub) -> None:
@@ -63,6 +63,9 @@ def register(sub) -> None:
     p.add_argument("--chips", type=positive_int, metavar="N",
                    help="calibrate: chips to collect (default 5; a guide chip near the centre may be added "
                         "first when the camera's turn is not known yet); position: chips in a square grid (default 25)")
+    p.add_argument("--far", action="store_true",
+                   help="position: the chips farthest from the localization point instead of a grid over "
+                        "the field (the paper's Fig. 21: a map's errors grow with that distance)")
     p.add_argument("--method", choices=("chips", "track"), default="chips",
                    help="calibrate: centre chips of one image, or track one chip over known table steps")
     p.add_argument("--model", default="auto", choices=[m for m in MODEL_NAMES if m not in ("common", "paper")],
@@ -327,7 +330,7 @@ def _do(args, station, devices) -> dict[str, Any]:
         if not station.calibrated and not station.profile_unusable:    # a damaged or unfit one was told as such
             print("ledloc station: no calibration profile for this recipe yet; positioning with the "
                   "nominal scale (run `ledloc station calibrate` first)", file=sys.stderr)
-        run_ = station.position_run(k, _progress(args))
+        run_ = station.position_run(k, _progress(args), far=args.far)
         drift = station.drift_status()
         out.update(run_.as_dict(), calibrated=station.calibrated, drift=drift.message,
                    tolerance_um=station.settings.tolerance_um, frames_per_check=station.settings.frames())
@@ -390,8 +393,15 @@ def _record(args, devices) -> dict[str, Any]:
 
 
 def _print_error_map(run_, k: int) -> None:
-    print(f"S-order positioning errors (µm, after the coarse move), {k} x {k} chips:")
     e = run_.errors_um
+    if run_.far:               # a ring around the field, not a grid: one line per chip, with where it lay
+        print(f"S-order positioning errors (µm, after the coarse move), the {k * k} chips farthest from the "
+              "localization point:")
+        for j, ((u, v), (ex, ey)) in enumerate(zip(run_.uv_px, e), 1):
+            print(f"  S{j:<3d} at ({u:+7.1f}, {v:+7.1f}) px, {np.hypot(u, v):6.1f} px out:  ({ex:+6.2f},{ey:+6.2f})")
+        print(f"max {run_.max_error_um:.2f} µm, RMS {run_.rms_error_um:.2f} µm")
+        return
+    print(f"S-order positioning errors (µm, after the coarse move), {k} x {k} chips:")
     grid = [["" for _ in range(k)] for _ in range(k)]
     for j in range(k * k):
         r, c = divmod(j, k)

@@ -45,6 +45,11 @@ def build_menus(win) -> None:
     srun = st_menu.addAction("&S-order positioning run (25 chips)")
     srun.setShortcut(QtGui.QKeySequence("Ctrl+R"))
     srun.triggered.connect(lambda: win.actions_.s_order_run(5))
+    far = st_menu.addAction("S-order run, 25 chips &far from the localization point")
+    far.setShortcut(QtGui.QKeySequence("Ctrl+Shift+R"))
+    far.setToolTip("The 25 chips farthest from the localization point, where a calibration's errors are "
+                   "largest (the paper's Fig. 21)")
+    far.triggered.connect(lambda: win.actions_.s_order_run(5, far=True))
     if win.devices.station is not None:          # the simulated station: what a real one lives through
         swap = st_menu.addAction("Simulate a &wafer swap")
         swap.setToolTip("A new wafer and a re-zoomed lens, as after a real swap: try the drift watch and "

@@ -126,10 +126,12 @@ class StationActions(QtCore.QObject):
                       f"{1000 * r.timings.total_s:.0f} ms.{why}")
         self.w.update_station_status()
 
-    def s_order_run(self, k: int = 5) -> bool:
+    def s_order_run(self, k: int = 5, far: bool = False) -> bool:
+        """k x k chips spread over the field, or (far) the k x k farthest from the localization point."""
         st = self.w.station
-        return self._start(f"S-order positioning ({k} x {k} chips)",
-                           lambda progress, cancel: st.position_run(k, progress, cancel), self._ran)
+        what = f"{k * k} chips far from the localization point" if far else f"{k} x {k} chips"
+        return self._start(f"S-order positioning ({what})",
+                           lambda progress, cancel: st.position_run(k, progress, cancel, far=far), self._ran)
 
     def simulate_wafer_swap(self) -> bool:
         """Simulated station only: a new wafer and a re-zoomed lens, as after a real swap, so that
@@ -159,7 +161,8 @@ class StationActions(QtCore.QObject):
         self.runs.append(run)
         st = self.w.station
         self._stamps.append(f"{time.strftime('%H:%M')}, {st.recipe.name}, "
-                            + ("calibrated" if st.calibrated else "uncalibrated"))
+                            + ("calibrated" if st.calibrated else "uncalibrated")
+                            + (", far chips" if run.far else ""))
         before = self.runs[-2] if len(self.runs) > 1 else run
         after = run if len(self.runs) > 1 else None
         plots = self.w.errors
@@ -172,7 +175,7 @@ class StationActions(QtCore.QObject):
                        field_px=float(w), budget_um=st.systematic_error_um, field_size=(w, h),
                        budget_measured=st.budget_measured, names=names)
         self.w.show_error_plots()
-        self.w.report(f"S-order run: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
+        self.w.report(f"S-order run{' of the chips far from the localization point' if run.far else ''}: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
                       f"over {len(run.results)} chips after the coarse move; "
                       f"{run.centring_line(self.w.station.settings.tolerance_um, self.w.station.shortfall())}.")
         self.w.update_station_status()

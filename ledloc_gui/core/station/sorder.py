@@ -74,3 +74,22 @@ def spread_chips(centres: np.ndarray, n: int, image_size: tuple[int, int], margi
     rows = np.digitize(pts[:, 1], np.linspace(0, H, 4)[1:-1])
     order = s_order(rows, np.argsort(np.argsort(pts[:, 0])))
     return np.array(out)[order]
+
+
+def far_chips(centres: np.ndarray, point, k: int, exclude: set[int] | None = None) -> np.ndarray:
+    """The k x k chips farthest from the localization point, in S order over k bands of rows
+    (the paper's Fig. 21: a map's errors grow with the distance from the point, so these
+    show the most of them). Raises ValueError if the image does not hold k x k chips."""
+    if k < 1:
+        raise ValueError("the chip grid needs k >= 1")
+    centres = np.asarray(centres, float).reshape(-1, 2)
+    avail = np.array([i for i in range(len(centres)) if i not in (exclude or set())], int)
+    n = k * k
+    if len(avail) < n:
+        raise ValueError(f"the image shows {len(avail)} usable chips; {k} x {k} = {n} are needed")
+    d = np.hypot(*(centres[avail] - np.asarray(point, float)).T)
+    far = avail[np.argsort(-d, kind="stable")[:n]]
+    y = centres[far, 1]
+    rows = np.digitize(y, np.quantile(y, np.arange(1, k) / k)) if k > 1 else np.zeros(n, int)
+    cols = np.argsort(np.argsort(centres[far, 0]))
+    return far[s_order(rows, cols)]

@@ -21,7 +21,7 @@ from .control import CancelToken, Cancelled, ProgressFn, no_progress
 from .drift import DriftStatus, DriftWatch
 from .positioning import (ErrorSummary, Positioner, PositioningResult, PositioningSettings, StationContext,
                           chosen_or_why)
-from .sorder import grid_chips
+from .sorder import far_chips, grid_chips
 
 
 @dataclass
@@ -29,6 +29,7 @@ class PositionRun(ErrorSummary):
     results: list[PositioningResult]
     uv_px: np.ndarray
     errors_um: np.ndarray
+    far: bool = False         # the chips farthest from the localization point, not spread over the field
 
     @property
     def centred(self) -> int:
@@ -48,7 +49,7 @@ class PositionRun(ErrorSummary):
     def as_dict(self) -> dict[str, Any]:
         return {"max_error_um": self.max_error_um, "rms_error_um": self.rms_error_um,
                 "errors": self.errors_um.tolist(), "uv_px": self.uv_px.tolist(),
-                "centred": self.centred, "chips": [r.as_dict() for r in self.results]}
+                "centred": self.centred, "far": self.far, "chips": [r.as_dict() for r in self.results]}
 
 
 @dataclass
@@ -203,8 +204,9 @@ class Station:
         return res
 
     def position_run(self, k: int = 5, progress: ProgressFn = no_progress,
-                     cancel: CancelToken | None = None, margin_px: float = 60.0) -> PositionRun:
-        """S-order positioning of k x k chips from one image (the paper's Fig. 16)."""
+                     cancel: CancelToken | None = None, margin_px: float = 60.0, far: bool = False) -> PositionRun:
+        """S-order positioning of k x k chips from one image (the paper's Fig. 16): spread over
+        the field, or with far the k x k farthest from the localization point (Fig. 21)."""
         cancel = cancel or CancelToken()
         cancel.on_cancel.append(self.stage.stop)
         pos = self.positioner()
@@ -212,7 +214,10 @@ class Station:
         _, det = pos.full_frame()
         ok = np.flatnonzero(det.usable)
         uv_all = det.centres[ok] - self.ctx.point
-        idx = chosen_or_why(grid_chips, det, uv_all + self.ctx.point, k, self.camera.sensor_size, margin_px)
+        if far:
+            idx = chosen_or_why(far_chips, det, uv_all, (0.0, 0.0), k)
+        else:
+            idx = chosen_or_why(grid_chips, det, uv_all + self.ctx.point, k, self.camera.sensor_size, margin_px)
         started = time.time()
         out: list[PositioningResult] = []
         from .control import Progress
@@ -228,21 +233,21 @@ class Station:
             # an interrupt (Ctrl-C at the command line) is the operator's cancel too
             stopped = isinstance(exc, (Cancelled, KeyboardInterrupt)) or cancel.cancelled
             self._record(self._position_record(out, started, "cancelled" if stopped else "failed",
-                                               str(exc) or type(exc).__name__))
+                                               str(exc) or type(exc).__name__, far))
             raise
         self.stage.move_to(*origin, wait=True)
-        run = PositionRun(out, uv_all[idx], np.array([r.positioning_error_um for r in out]))
+        run = PositionRun(out, uv_all[idx], np.array([r.positioning_error_um for r in out]), far)
         # the run itself went well; what its errors say of the calibration goes with it
         drift = self.drift_status()
-        self._record(self._position_record(out, started, "ok", drift.message if drift.recalibrate else ""))
+        self._record(self._position_record(out, started, "ok", drift.message if drift.recalibrate else "", far))
         return run
 
-    def _position_record(self, out, started, status, note) -> Run:
+    def _position_record(self, out, started, status, note, far: bool) -> Run:
         chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um,
                             extra={"corrections": r.corrections, "success": r.success}) for r in out]
         errs = np.array([r.positioning_error_um for r in out]) if out else np.zeros((0, 2))
         summary = {"chips": len(out), "centred": sum(1 for r in out if r.success),
-                   "max_error_um": float(np.hypot(*errs.T).max()) if len(out) else None}
+                   "max_error_um": float(np.hypot(*errs.T).max()) if len(out) else None, "far": far}
         return Run("positioning", self.recipe.name, self.profile.name if self.profile else "nominal",
                    params=self.profile.params() if self.profile else {}, summary=summary, chips=chips,
                    status=status, note=note, started=started)
