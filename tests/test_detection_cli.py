@@ -97,9 +97,23 @@ def test_an_image_without_chips_is_an_empty_list(tmp_path, capsys):
         assert code == 0 and json.loads(out)["chips"] == [] and err == ""
 
 
-@pytest.mark.parametrize("content, words", [(None, "no such file"), (b"", "empty, corrupt"),
-                                            (b"\x89PNG\r\n\x1a\n" + b"\0" * 40, "corrupt"),
-                                            (b"just some text", "not an image")])
+def _png_header(width: int, height: int) -> bytes:
+    """A PNG's signature, header (8-bit grey) and the start of its pixel data: what a decoder
+    reads before it decodes a row."""
+    import struct
+    import zlib
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 0, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(bytes(1000)))
+
+
+@pytest.mark.parametrize("content, words", [(None, "no such file"), (b"", "the file is empty"),
+                                            (b"\x89PNG\r\n\x1a\n" + b"\0" * 40, "damaged"),
+                                            (b"just some text", "not an image"),
+                                            (_png_header(40000, 40000), "more pixels than can be decoded")])
 def test_unreadable_files_are_one_line_and_a_nonzero_exit(tmp_path, capsys, content, words):
     p = tmp_path / "frame.png"
     if content is not None:
@@ -107,6 +121,18 @@ def test_unreadable_files_are_one_line_and_a_nonzero_exit(tmp_path, capsys, cont
     code, out, err = run(capsys, p, "--json")
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and words in err and "Traceback" not in err
+
+
+def test_an_image_too_large_to_decode_costs_only_its_own_line(tmp_path, capsys):
+    """OpenCV raises for a header beyond its pixel limit (it returns None for a damaged file):
+    the other images of the batch are still measured."""
+    good = tmp_path / "good.png"
+    cv2.imwrite(str(good), np.full((64, 80), 30, np.uint8))
+    huge = tmp_path / "huge.png"
+    huge.write_bytes(_png_header(40000, 40000))
+    code, out, err = run(capsys, good, huge, "--json")
+    assert code == 2 and [d["image"] for d in json.loads(out)] == [str(good)]
+    assert "huge.png" in err and "more pixels than can be decoded" in err and "OpenCV" not in err
 
 
 def test_a_folder_is_not_an_image(tmp_path, capsys):

@@ -527,6 +527,28 @@ def test_a_pairs_file_that_cannot_be_written_is_refused_before_the_calibration_r
     assert "--pairs-out is for calibrate" in capsys.readouterr().err
 
 
+def test_a_pairs_file_the_disk_cannot_take_after_the_calibration_is_told_with_its_results(capsys, tmp_path,
+                                                                                         monkeypatch):
+    """The path passed its check before the run; the disk filled during it. The calibration (and
+    its saved profile) is what the run was for: printed, and the lost file told (exit 1)."""
+    import errno
+
+    import ledloc_gui.core.files as files
+
+    real = files.write_atomic
+
+    def full(path, data, *a, **k):
+        if str(path).endswith("pairs.csv"):
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(path, data, *a, **k)
+
+    monkeypatch.setattr(files, "write_atomic", full)
+    rc, cal, err = run_json(capsys, "--seed", "2", "calibrate", "--pairs-out", str(tmp_path / "pairs.csv"))
+    assert rc == 1 and cal["passed"] and cal["profile"] and "pairs" not in cal
+    assert any("--pairs-out" in p and "No space left on device" in p for p in cal["problems"])
+    assert "No space left on device" in err and "Traceback" not in err
+
+
 def test_the_pairs_check_takes_what_the_writer_takes():
     """/dev/stdout (or a pipe) is written in place, and a link is followed: the check before the
     run must not refuse what the write after it does."""

@@ -67,7 +67,7 @@ def _decoders_quiet():
 
 
 def load_image(path: str) -> np.ndarray:
-    import cv2
+    from ..core.image_files import decode_image
 
     check_input_file(path, "the image")
     try:
@@ -76,10 +76,10 @@ def load_image(path: str) -> np.ndarray:
     except OSError as exc:
         raise UserError(f"cannot read {path!r}: {exc.strerror or exc}") from None
     with _decoders_quiet():
-        img = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED) if data else None
-    if img is None or img.size == 0:
-        raise UserError(f"cannot read {path!r}: empty, corrupt or not an image file")
-    return img
+        try:
+            return decode_image(data)
+        except ValueError as exc:
+            raise UserError(f"cannot read {path!r}: {exc}") from None
 
 
 def _result_dict(path, img, res, seconds) -> dict:

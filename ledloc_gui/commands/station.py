@@ -255,15 +255,19 @@ def _missed(out: dict[str, Any]) -> bool:
     return False
 
 
-def _write_pairs(path: str, uv, w) -> None:
-    """The flow's correspondences in ledloc calibrate's PAIRS.csv format (written whole or not at all)."""
+def _write_pairs(path: str, uv, w) -> str | None:
+    """The flow's correspondences in ledloc calibrate's PAIRS.csv format (written whole or not at
+    all); what went wrong, if it could not be written. The path was checked before the job ran,
+    so a failure here (a full disk) is something the job could not keep, told with its results."""
     from ..core.files import write_atomic
 
     rows = ["u_px,v_px,x_um,y_um"] + [f"{u:.4f},{v:.4f},{x:.3f},{y:.3f}" for (u, v), (x, y) in zip(uv, w)]
     try:
         write_atomic(path, ("\n".join(rows) + "\n").encode("ascii"))
     except OSError as exc:
-        raise UserError(f"--pairs-out: cannot write {path}: {exc.strerror or exc}") from None
+        return (f"--pairs-out: the correspondences could not be written to {path}: {exc.strerror or exc} "
+                "(the calibration itself is above; free some space and run it again for the file)")
+    return None
 
 
 def _halt(devices) -> None:
@@ -304,8 +308,11 @@ def _do(args, station, devices) -> dict[str, Any]:
                    verification=res.final_verification.as_dict(),
                    profile=res.saved_profile)
         if args.pairs_out:
-            _write_pairs(args.pairs_out, res.uv_px, res.w_um)
-            out["pairs"] = args.pairs_out
+            lost = _write_pairs(args.pairs_out, res.uv_px, res.w_um)
+            if lost:
+                res.problems.append(lost)
+            else:
+                out["pairs"] = args.pairs_out
         if not args.json:
             for d in res.decisions:
                 print(d)

@@ -17,6 +17,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from ...core.image_files import decode_image
 from ..camera import Camera, Frame
 from ..errors import CameraError, DeviceNotFound
 from . import IMAGE_EXTENSIONS, Option, as_bool, check_pixels, natural_key, to_grey
@@ -29,9 +30,10 @@ def read_image(path: Path) -> np.ndarray:
         data = np.fromfile(str(path), dtype=np.uint8)   # imdecode copes with any path encoding
     except OSError as exc:
         raise CameraError(f"The image {path.name} could not be read: {exc.strerror or exc}.") from None
-    img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED) if data.size else None
-    if img is None:
-        raise CameraError(f"The image {path.name} could not be read: the file is damaged or not an image.")
+    try:
+        img = decode_image(data)
+    except ValueError as exc:
+        raise CameraError(f"The image {path.name} could not be read: {exc}.") from None
     return check_pixels(img, f"The image {path.name}")
 
 
