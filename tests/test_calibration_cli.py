@@ -112,6 +112,9 @@ def one_line_error(capsys, *argv):
     ("# pairs\n\nu_px,v_px,x_um,y_um\n# first\n0,0,0,0\n1,0,6,x\n", "line 6: y_um is 'x'"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6,0\n", "needs at least 3 points; got 2"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,1,6,6\n2,2,12,12\n", "collinear"),
+    # a trace of spread across a line (a thousandth of a px) would be divided by in the fit
+    ("u_px,v_px,x_um,y_um\n0,0,0,0\n100,100.001,600,600\n200,200,1200,1200\n300,299.999,1800,1800\n",
+     "nearly collinear: they spread"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n1,0,6,0\n0,1,0,6\n1,0,6,0\n", "repeated"),
     ("u_px,v_px,x_um,u_px,y_um\n0,0,0,0,0\n1,0,6,1,0\n0,1,0,0,6\n", "column u_px more than once"),
     ("u_px,v_px,x_um,y_um\n0,0,0,0\n\"1,0,6,0\n0,1,0,6\n5,5,30,30\n", "line 3: a quote"),
@@ -139,6 +142,17 @@ def test_bad_arguments(capsys, tmp_path, pairs):
     write_pairs(few, UV25[[0, 1, 5]], 6 * UV25[[0, 1, 5]])
     assert "homography model needs at least 4 points" in one_line_error(capsys, str(few), "--model",
                                                                         "homography")
+
+
+def test_with_the_image_size_an_offset_outside_the_field_is_refused_by_its_number(capsys, tmp_path):
+    uv = UV25.copy()
+    uv[6] *= 1000                                    # a decimal slip: far outside any 1280 x 1024 field
+    p = write_pairs(tmp_path / "slip.csv", uv, 6.0 * UV25)
+    err = one_line_error(capsys, p, "--image-size", "1280x1024")
+    assert "point 7 lies at (-256000, -204800) px" in err and "outside a 1280 x 1024 px image" in err
+    code, _, _ = run(capsys, write_pairs(tmp_path / "ok.csv", UV25, 6.0 * UV25), "--image-size", "1280x1024")
+    assert code == 0
+    assert "beyond any camera sensor" in one_line_error(capsys, p, "--image-size", "99999999999x9")
 
 
 def test_as_a_separate_process(pairs):

@@ -410,6 +410,20 @@ def test_one_row_off_by_a_metre_among_exact_pairs_is_found_not_followed(model):
     assert res.params["scale_um_per_px"] == pytest.approx(6.0, rel=1e-9) and not res.params["mirrored"]
 
 
+@pytest.mark.parametrize("model", ["similarity", "affine", "physical", "homography"])
+def test_a_pixel_offset_typed_a_thousand_times_too_large_is_found_not_followed(model):
+    """A point far out in the pixel field has the leverage to pull even a soft-L1 fit onto
+    itself: the fit of the points that miss it is where the outlier is told."""
+    rng = np.random.default_rng(3)
+    uv = rng.uniform(-600, 600, (40, 2))
+    w = 6.0 * uv @ rot2(np.deg2rad(2.78)).T + rng.normal(0, 1.0, uv.shape)
+    uv[4] *= 1000                                   # a decimal slip in u_px, v_px
+    res = fit(uv, w, model)
+    assert res.outliers == [4]
+    assert res.params["alpha_deg"] == pytest.approx(2.78, abs=0.02)
+    assert res.residual_rms_um < 1e3 < np.linalg.norm(res.residuals[4])
+
+
 def test_ordinary_tables_keep_their_fit_small_or_thin_or_exact():
     rng = np.random.default_rng(11)
     for _ in range(200):                             # five chips, four nearly in a row, any turn

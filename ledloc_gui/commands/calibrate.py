@@ -80,7 +80,12 @@ def _size(text: str) -> tuple[int, int]:
         raise argparse.ArgumentTypeError(f"{text!r} is not WIDTHxHEIGHT, e.g. 1280x1024") from None
     if w <= 0 or h <= 0:
         raise argparse.ArgumentTypeError(f"{text!r}: width and height must be positive")
+    if max(w, h) > MAX_SENSOR_PX:
+        raise argparse.ArgumentTypeError(f"{text!r}: beyond any camera sensor (at most {MAX_SENSOR_PX} px a side)")
     return w, h
+
+
+MAX_SENSOR_PX = 100_000
 
 
 def register(subparsers) -> None:
@@ -108,6 +113,18 @@ FOR_MODELS = {"scale_um_per_px": ("common", "paper", "auto"), "working_distance_
               "radial": ("physical", "auto")}
 
 
+def _check_in_field(uv: np.ndarray, size) -> None:
+    """Pixel offsets from a localization point inside a W x H image are below W and H: one
+    beyond is a typing slip (a misplaced decimal point), refused with its number."""
+    W, H = size
+    bad = np.flatnonzero((np.abs(uv[:, 0]) > W - 1) | (np.abs(uv[:, 1]) > H - 1))
+    if len(bad):
+        i = int(bad[0])
+        more = f" (and {len(bad) - 1} more)" if len(bad) > 1 else ""
+        raise UserError(f"point {i + 1}{more} lies at ({uv[i, 0]:g}, {uv[i, 1]:g}) px from the localization point, "
+                        f"outside a {W} x {H} px image (--image-size): check its u_px, v_px")
+
+
 def run(args) -> int:
     from ..core.calibration import CalibrationError, fit, result_dict, save_profile
     from ..core.calibration.report import result_text
@@ -118,6 +135,8 @@ def run(args) -> int:
             warn_ignored("calibrate", not_used(dest, f"the {listing(models)} models", f"the {args.model} model"))
     data = read_table(args.pairs, PAIR_COLUMNS, "PAIRS.csv")
     query = read_table(args.predict, QUERY_COLUMNS, "QUERY.csv") if args.predict else None
+    if args.image_size is not None:
+        _check_in_field(data[:, :2], args.image_size)
     if args.model in ("common", "paper") and args.scale_um_per_px is None:
         raise UserError(f"the {args.model} model needs the nominal scale: give --scale-um-per-px")
     try:

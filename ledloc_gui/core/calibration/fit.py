@@ -43,6 +43,10 @@ class CalibrationResult:
         return self.map.name
 
 
+COLLINEAR_RATIO = 1e-3    # spread across the points' line over the spread along it, below which
+                          # the direction across is not measured (a thousandth of the field)
+
+
 def check_pairs(uv, w, min_points: int = 3) -> tuple[np.ndarray, np.ndarray]:
     """Clear messages for data no calibration can use: wrong shape, NaN, too few points,
     repeated or collinear points (a map of the plane needs points spread in 2-D)."""
@@ -69,6 +73,12 @@ def check_pairs(uv, w, min_points: int = 3) -> tuple[np.ndarray, np.ndarray]:
             if sv[-1] <= 1e-9 * max(sv[0], 1e-300):
                 raise CalibrationError(f"the {what} are collinear: a calibration needs points spread "
                                        "in both directions")
+            if sv[-1] <= COLLINEAR_RATIO * sv[0]:
+                # a line with a trace of spread across it: the fit would divide by that trace
+                n = np.sqrt(len(arr))
+                raise CalibrationError(f"the {what} are nearly collinear: they spread {sv[0] / n:.4g} {unit} "
+                                       f"(RMS) along one direction but only {sv[-1] / n:.3g} {unit} across it; "
+                                       "a calibration needs points spread in both directions")
     return uv, w
 
 
@@ -176,31 +186,39 @@ def _subset_start(model, uv, w, th) -> np.ndarray:
     return best
 
 
-def _outliers(model, uv, w, th, dof) -> list[int]:
+def _outliers(model, uv, w, th, dof) -> tuple[list[int], np.ndarray]:
     """Points a robust (soft L1) fit leaves far out, confirmed against a plain fit of the
-    rest (the median-based scale alone is too noisy with few points)."""
+    rest (the median-based scale alone is too noisy with few points), and a start for the
+    fit without them."""
     n = len(uv)
     if not model.robust_ok or dof < 4:
-        return []
-    th = _subset_start(model, uv, w, th)
-    r = np.linalg.norm(w - model.predict(th, uv), axis=1)
+        return [], th
+    start = _subset_start(model, uv, w, th)
+    r = np.linalg.norm(w - model.predict(start, uv), axis=1)
     # exact data has no spread to scale by (a point far off is still far off): rounding, a
     # billionth of the table's extent, is the least spread there is
     floor = 1e-9 * (1 + np.max(np.abs(w)))
     sig = max(np.median(r) / RAYLEIGH_MEDIAN * np.sqrt(2 * n / dof), floor)
-    th_r = model.estimate(uv, w, th, loss="soft_l1", f_scale=1.5 * sig)
+    # a point far out in the pixel field (an offset typed ×1000) has the leverage to pull even a
+    # soft-L1 fit onto itself, away from the start that missed it: what that start left far out
+    # stays a candidate for the confirming fit below
+    far_from_start = np.flatnonzero(r > OUTLIER_SIGMAS * sig) if start is not th else np.zeros(0, int)
+    th_r = model.estimate(uv, w, start, loss="soft_l1", f_scale=1.5 * sig)
     r = np.linalg.norm(w - model.predict(th_r, uv), axis=1)
     sig = max(np.median(r) / RAYLEIGH_MEDIAN * np.sqrt(2 * n / dof), floor)
-    cand = np.flatnonzero(r > OUTLIER_SIGMAS * sig)
+    cand = np.union1d(np.flatnonzero(r > OUTLIER_SIGMAS * sig), far_from_start)
     spare = n - model.min_points - 2        # keep redundancy for the confirming fit
     cand = cand[np.argsort(-r[cand])][:max(spare, 0)]
     if len(cand) == 0:
-        return []
+        return [], th
     keep = np.setdiff1d(np.arange(n), cand)
-    th_in = model.estimate(uv[keep], w[keep], th_r)
+    # from the start that missed the far point: a projective fit started where it was dragged
+    # to need not find its way back
+    th_in = model.estimate(uv[keep], w[keep], start if len(far_from_start) else th_r)
     r_all = np.linalg.norm(w - model.predict(th_in, uv), axis=1)
     sig_in = np.sqrt(np.sum(r_all[keep] ** 2) / (2 * len(keep) - model.n_params))
-    return sorted(int(i) for i in cand if r_all[i] > CONFIRM_SIGMAS * max(sig_in, floor))
+    out = sorted(int(i) for i in cand if r_all[i] > CONFIRM_SIGMAS * max(sig_in, floor))
+    return out, (th_in if out else th)
 
 
 LOO_MAX_HELD_OUT = 100    # beyond this many points, leave-one-out holds out this many, spread evenly
@@ -340,7 +358,7 @@ def fit(uv, w, model: str = "similarity", *, scale_um_per_px: float | None = Non
                                + (f" with a nominal scale of {scale_um_per_px:g} µm/px (check the scale)"
                                   if scale_um_per_px is not None else ""))
     dof = 2 * n - m.n_params
-    outliers = _outliers(m, uv, w, th, dof) if robust else []
+    outliers, th = _outliers(m, uv, w, th, dof) if robust else ([], th)
     keep = np.setdiff1d(np.arange(n), outliers)
     if outliers:
         th = m.estimate(uv[keep], w[keep], th)
