@@ -34,6 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    _closed_streams_to_null()
     try:
         return _main(argv)
     except KeyboardInterrupt:       # before a command started (its own handler says which)
@@ -42,6 +43,16 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:         # the reader went away (`ledloc ... | head`): nothing left to say
         _drop_stdout()
         return EXIT_FAULT
+
+
+def _closed_streams_to_null() -> None:
+    """Started with stdout or stderr closed (`ledloc ... >&-`), Python has None for them: what
+    would be written there goes to the null device, and the job still runs."""
+    import os
+
+    for name in ("stdout", "stderr"):
+        if getattr(sys, name) is None:
+            setattr(sys, name, open(os.devnull, "w", encoding="utf-8"))
 
 
 def _drop_stdout() -> None:

@@ -21,3 +21,21 @@ class UserError(Exception):
     """Bad input from the person at the command line: printed as one line, exit code 2."""
 
     exit_code = EXIT_BAD_INPUT
+
+
+class NotKept(UserError):
+    """The work was done but what it made could not be written (a full disk, a folder gone):
+    printed as one line, exit code 1. The path itself was checked before the work began, where
+    it was bad input."""
+
+    exit_code = EXIT_FAULT
+
+
+def why_not_written(exc: OSError) -> str:
+    """An OSError's reason, with what to do where the disk is the cause."""
+    import errno
+
+    why = exc.strerror or str(exc)
+    if exc.errno in (errno.ENOSPC, errno.EDQUOT):
+        why += " (free some space, then run it again)"
+    return why

@@ -14,8 +14,8 @@ import math
 import numpy as np
 
 from ..core.model_names import MODEL_NAMES
-from . import UserError
-from ._io import check_input_file, not_used, output_path, positive_float, scale_um_per_px, warn_ignored
+from . import NotKept, UserError, why_not_written
+from ._io import check_input_file, check_output_file, not_used, output_path, positive_float, scale_um_per_px, warn_ignored
 
 PAIR_COLUMNS = ("u_px", "v_px", "x_um", "y_um")
 QUERY_COLUMNS = ("u_px", "v_px")
@@ -137,6 +137,8 @@ def run(args) -> int:
     query = read_table(args.predict, QUERY_COLUMNS, "QUERY.csv") if args.predict else None
     if args.image_size is not None:
         _check_in_field(data[:, :2], args.image_size)
+    if args.save_profile:
+        check_output_file(args.save_profile, "--save-profile")
     if args.model in ("common", "paper") and args.scale_um_per_px is None:
         raise UserError(f"the {args.model} model needs the nominal scale: give --scale-um-per-px")
     try:
@@ -147,13 +149,16 @@ def run(args) -> int:
     except CalibrationError as exc:
         raise UserError(str(exc)) from None
     pred = res.map.pixel_to_table(query) if query is not None else None
+    lost = None
     if args.save_profile:
         try:
             save_profile(args.save_profile, res)
         except OSError as exc:
-            raise UserError(f"cannot write the profile {args.save_profile!r}: {exc.strerror or exc}") from None
+            lost = f"the profile could not be written to {args.save_profile!r}: {why_not_written(exc)}"
     if args.json:
         print(json.dumps(result_dict(res, pred), indent=1, ensure_ascii=False))
     else:
         print(result_text(res, pred))
+    if lost:                 # the fit is above all the same; its file is what was not kept
+        raise NotKept(lost)
     return 0

@@ -6,7 +6,7 @@ import json
 import sqlite3
 import sys
 
-from . import UserError
+from . import NotKept, UserError, why_not_written
 from ._io import output_path, positive_int
 
 
@@ -49,7 +49,7 @@ def run(args) -> int:
             try:
                 write_atomic(args.csv, text.encode("utf-8"))
             except OSError as exc:
-                raise UserError(f"cannot write {args.csv!r}: {exc.strerror or exc}") from None
+                raise NotKept(f"cannot write {args.csv!r}: {why_not_written(exc)}") from None
             print(f"{args.csv}: {text.count(chr(10)) - 1} chip rows from {len(runs)} runs", file=sys.stderr)
         return 0
     if args.json:

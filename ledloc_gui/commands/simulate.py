@@ -9,7 +9,7 @@ import sys
 import cv2
 import numpy as np
 
-from . import UserError
+from . import NotKept, UserError, why_not_written
 from ..core.files import write_atomic, write_json_atomic
 from ._io import count_up_to, ensure_writable_dir, output_path, seed_int
 
@@ -116,7 +116,8 @@ def run(args) -> int:
                     (out / f"{name}{ext}").unlink(missing_ok=True)
                 raise
         except OSError as exc:
-            raise UserError(f"cannot write into {str(out)!r}: {exc.strerror or exc}") from None
+            kept = f"; frames 0 to {i - 1} were written" if i else ""
+            raise NotKept(f"cannot write frame {i} into {str(out)!r}: {why_not_written(exc)}{kept}") from None
         written.append({"image": str(out / f"{name}.png"), "truth": str(out / f"{name}.json"),
                         "chips": len(truth["chips"]), "table_um": truth["table"]["encoder_um"]})
         if not args.json:

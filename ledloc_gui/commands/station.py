@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..core.words import listing, plural
-from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_OK, EXIT_SHORT, UserError
+from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_OK, EXIT_SHORT, NotKept, UserError
 from ._io import (baud_rate, check_output_file, check_port, interval_s, not_used, output_path, positive_float,
                   positive_int, seed_int, warn_ignored)
 
@@ -392,7 +392,10 @@ def _record(args, devices) -> dict[str, Any]:
                                 interval_s=args.every, progress=progress,
                                 clock=devices.station.clock if devices.station is not None else None)
     except RecordingError as exc:
-        raise UserError(str(exc)) from None
+        kept = getattr(exc, "kept", None)
+        if kept is None:               # the folder was refused before any frame: bad input
+            raise UserError(str(exc)) from None
+        raise NotKept(f"{exc} {plural(len(kept), 'frame')} of {args.frames} kept in {args.out}.") from None
     folder = str(paths[0].parent) if paths else args.out
     if not args.json:
         print(f"{plural(len(paths), 'frame')} recorded in {folder} (with the table position of each in frames.csv)")

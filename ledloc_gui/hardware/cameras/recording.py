@@ -35,7 +35,10 @@ FORMATS = {"png": ".png", "tiff": ".tif"}
 
 
 class RecordingError(DeviceError):
-    """A frame could not be saved; the message says why in plain words."""
+    """A frame could not be saved; the message says why in plain words. kept: the frames
+    saved before it, when the recording had begun (None: refused before any)."""
+
+    kept: list[Path] | None = None
 
 
 def read_index(folder: Path) -> dict[str, dict[str, Any]]:
@@ -198,6 +201,17 @@ def record_sequence(source, folder: str | Path, count: int, *, stage=None, inter
         raise TypeError("record from a Camera or a FrameGrabber")
     rec = Recorder(folder, append=append, fmt=fmt, camera_name=cam.name, settings=_settings_of(cam))
     stop = stop or threading.Event()
+    try:
+        _record_into(rec, source, cam, stage, count, interval_s, stop, progress, timeout_s, clock)
+    except RecordingError as exc:
+        exc.kept = list(rec.paths)
+        raise
+    return rec.paths
+
+
+def _record_into(rec, source, cam, stage, count, interval_s, stop, progress, timeout_s, clock) -> None:
+    from ..acquisition import FrameGrabber
+
     last_index = None
     while len(rec.paths) < count and not stop.is_set():
         frame = _next_from_grabber(source, last_index, timeout_s, stop) if isinstance(source, FrameGrabber) \
@@ -217,7 +231,6 @@ def record_sequence(source, folder: str | Path, count: int, *, stage=None, inter
                 clock.sleep(interval_s)      # simulated time: its frames are that far apart
             else:
                 stop.wait(interval_s)
-    return rec.paths
 
 
 def _new_frame(grabber, last_index, wait_s: float, stop: threading.Event) -> Frame | None:
