@@ -12,6 +12,7 @@ import subprocess
 import sys
 import threading
 
+import numpy as np
 import pytest
 import serial
 
@@ -142,9 +143,42 @@ def test_bad_arguments(capsys, argv):
 def test_move_past_travel(capsys, url, station):
     before = tuple(station.table.encoder())
     rc, _, err = run(capsys, "stage", "--port", url, "move", "5000", "300001")
-    assert rc == 1 and "outside the table's travel" in err
+    assert rc == 2 and "outside the table's travel" in err, "refused before anything was sent: bad input"
     one_clean_line(err)
     assert tuple(station.table.encoder()) == before
+
+
+def test_a_move_in_alarm_says_which_command_lifts_it(capsys, url, station, board):
+    board.feed(b"G53 G0 X-100 Y-100\n")
+    board.tick()
+    station.clock.sleep(0.2)
+    board.feed(b"\x18")                          # a reset in motion: ALARM:3
+    rc, _, err = run(capsys, "stage", "--port", url, "move", "5000", "5000")
+    assert rc == 1 and "in alarm" in err and "ledloc stage unlock" in err
+    one_clean_line(err)
+
+
+def test_ctrl_c_during_a_move_stops_the_table_and_says_where(capsys, url, station, monkeypatch):
+    from ledloc_gui.hardware.grbl import GrblStage
+
+    real = GrblStage.move_to
+
+    def interrupted(self, x, y, speed=None, wait=True):
+        real(self, x, y, 1000.0, wait=False)          # 1 mm/s: a move of minutes
+        station.clock.sleep(0.3)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(GrblStage, "move_to", interrupted)
+    rc, _, err = run(capsys, "stage", "--port", url, "move", "100000", "100000")
+    assert rc == 130
+    import re
+
+    said = re.search(r"the table was stopped at X (\S+) µm, Y (\S+) µm", err)
+    x, y = station.table.encoder()
+    assert said and "interrupted" in err
+    assert (float(said[1]), float(said[2])) == pytest.approx((x, y), abs=0.6), "GRBL reports in thousandths of mm"
+    station.clock.sleep(30.0)
+    assert not station.table.is_moving() and np.hypot(x - 100_000, y - 100_000) > 1000
 
 
 def test_unknown_port(capsys):

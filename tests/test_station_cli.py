@@ -437,7 +437,8 @@ def test_ctrl_c_during_a_job_stops_the_table(capsys, monkeypatch):
 
     monkeypatch.setattr(station_cmd, "_do", interrupted)
     rc = main(["station", "--seed", "1", "position"])
-    assert rc == 130 and "interrupted" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert rc == 130 and "interrupted" in err and "the table was stopped at X " in err
     sim = seen["devices"].station
     sim.clock.sleep(30.0)                 # long enough for the whole move, had it gone on
     assert not sim.table.is_moving()

@@ -148,3 +148,20 @@ def check_port(port: str | None) -> None:
     leave the simulator answering for the table."""
     if port is not None and not port.strip():
         raise UserError("--port is empty: give the controller's serial port, or leave --port out for the simulator")
+
+
+def halt_table(stage, who: str) -> None:
+    """Stop the table after Ctrl-C and say where it stopped (closing the port stops nothing: the
+    controller would run its queued moves to the end)."""
+    try:
+        stage.stop()
+    except Exception as exc:   # the interrupt is told in any case; this says the table may still move
+        print(f"ledloc {who}: the table could not be stopped ({exc}); use the machine's own stop.",
+              file=sys.stderr)
+        return
+    try:
+        st = stage.status()
+        where = f" at X {st.x_um:.1f} µm, Y {st.y_um:.1f} µm"
+    except Exception:          # stopped, but the position is not to be had: say the first part
+        where = ""
+    print(f"ledloc {who}: the table was stopped{where}", file=sys.stderr)

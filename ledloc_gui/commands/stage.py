@@ -6,7 +6,8 @@ import argparse
 import json
 import math
 
-from ._io import baud_rate, check_port
+from . import UserError
+from ._io import baud_rate, check_port, halt_table
 
 _HELP = ("Drive the X-Y table through its GRBL 1.1 controller. Without --port an in-process "
          "simulated controller is used; each invocation is a fresh process, so the simulated "
@@ -66,6 +67,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from ..hardware.errors import StageAlarm, TravelLimitError
     from ..hardware.grbl import GrblStage
 
     check_port(args.port)
@@ -75,8 +77,13 @@ def run(args) -> int:
         try:
             note = _act(stage, args)
         except KeyboardInterrupt:
-            stage.stop()   # Ctrl-C during a move or jog halts the table, then reports
+            halt_table(stage, "stage")   # Ctrl-C during a move or jog halts the table, then reports
             raise
+        except TravelLimitError as exc:  # refused before anything was sent: the target is the input
+            raise UserError(str(exc)) from None
+        except StageAlarm as exc:
+            raise StageAlarm(exc.args[0], hint="Run `ledloc stage unlock` (or `ledloc stage home`), with the "
+                             "same --port, first.") from None
         st = stage.status()
     finally:
         stage.close()

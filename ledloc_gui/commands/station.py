@@ -11,7 +11,7 @@ import numpy as np
 
 from ..core.words import listing, plural
 from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_OK, EXIT_SHORT, NotKept, UserError
-from ._io import (baud_rate, check_output_file, check_port, interval_s, not_used, output_path, positive_float,
+from ._io import (baud_rate, check_output_file, check_port, halt_table, interval_s, not_used, output_path, positive_float,
                   positive_int, seed_int, warn_ignored)
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
@@ -224,8 +224,7 @@ def run(args) -> int:
         _print_problems(station.take_problems())
         raise UserError(str(exc)) from None
     except KeyboardInterrupt:
-        # closing the port stops nothing: the controller would run its queued moves to the end
-        _halt(devices)
+        halt_table(devices.stage, "station")
         _print_problems(station.take_problems())
         raise
     except BaseException:       # a device fault: what the job could not keep is still told
@@ -268,14 +267,6 @@ def _write_pairs(path: str, uv, w) -> str | None:
         return (f"--pairs-out: the correspondences could not be written to {path}: {exc.strerror or exc} "
                 "(the calibration itself is above; free some space and run it again for the file)")
     return None
-
-
-def _halt(devices) -> None:
-    try:
-        devices.stage.stop()
-    except Exception as exc:   # the interrupt is told in any case; this says the table may still move
-        print(f"ledloc station: the table could not be stopped ({exc}); use the machine's own stop.",
-              file=sys.stderr)
 
 
 def _print_problems(problems) -> None:
