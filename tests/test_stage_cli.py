@@ -140,6 +140,12 @@ def test_bad_arguments(capsys, argv):
     one_clean_line(err)
 
 
+def test_a_baud_rate_without_a_port_is_told_as_ignored(capsys):
+    rc, out, err = run(capsys, "stage", "--baud", "9600", "status")
+    assert rc == 0 and out.startswith("idle")
+    assert "--baud is for a controller on a serial port (--port)" in err and "(ignored)" in err
+
+
 def test_move_past_travel(capsys, url, station):
     before = tuple(station.table.encoder())
     rc, _, err = run(capsys, "stage", "--port", url, "move", "5000", "300001")

@@ -126,9 +126,35 @@ def test_results_list_and_csv_export(capsys, tmp_path):
     assert lines[0].startswith("run_id,started,kind") and len(lines) == 5
 
 
-def test_results_without_a_store_is_a_clear_message(capsys):
-    assert main(["results"]) == 2
-    assert "no results yet" in capsys.readouterr().err
+def test_results_without_a_store_are_no_runs_not_an_error(capsys, tmp_path):
+    """A script's first day: no run recorded yet is a valid answer, in every form."""
+    assert main(["results"]) == 0
+    out = capsys.readouterr()
+    assert "no runs match" in out.out and "no runs recorded yet" in out.err
+    assert main(["results", "--json"]) == 0 and json.loads(capsys.readouterr().out) == []
+    assert main(["results", "--csv", str(tmp_path / "r.csv"), "--json"]) == 0
+    err = capsys.readouterr().err
+    assert "--json is for the listing; --csv (the rows go out as CSV) does not use it (ignored)" in err
+    assert (tmp_path / "r.csv").read_text().startswith("run_id,started,kind,recipe,model,status,seq,chip")
+    assert len((tmp_path / "r.csv").read_text().splitlines()) == 1
+    try:
+        rc = main(["results", "--recipe", ""])
+    except SystemExit as exc:
+        rc = exc.code
+    assert rc == 2 and "the name is empty" in capsys.readouterr().err
+
+
+def test_options_of_the_other_kind_of_station_are_told_as_ignored(capsys):
+    rc = main(["station", "--baud", "9600", "--camera-options", "a=b", "repeatability", "--frames", "2"])
+    err = capsys.readouterr().err
+    assert rc == 0
+    assert "--baud is for a controller on a serial port (--port); the simulated station does not use it" in err
+    assert "--camera-options is for a camera plugin (--camera NAME); the simulated camera does not use it" in err
+    try:
+        rc = main(["station", "--recipe", "", "position"])
+    except SystemExit as exc:
+        rc = exc.code
+    assert rc == 2 and "the name is empty" in capsys.readouterr().err
 
 
 def test_a_profile_that_cannot_be_saved_does_not_lose_the_calibration(capsys, monkeypatch):
@@ -587,3 +613,16 @@ def test_table_jobs_refuse_recorded_frames_and_one_image_again_is_no_spread(caps
         assert len(err.strip().splitlines()) == 1
     assert main(base + ["repeatability", "--frames", "3"]) == 2
     assert "one and the same recorded image: it shows no repeatability" in capsys.readouterr().err
+
+
+def test_the_simulators_options_given_for_hardware_are_told_as_ignored():
+    import argparse
+
+    from ledloc_gui.commands.station import _not_for_this_station
+
+    args = argparse.Namespace(baud=9600, camera_options="", preset="paper", seed=3)
+    said = _not_for_this_station(args, sim=False)
+    assert said == ["--preset is for the simulated station; a station on hardware does not use it",
+                    "--seed is for the simulated station; a station on hardware does not use it"]
+    assert _not_for_this_station(argparse.Namespace(baud=115200, camera_options="", preset="default", seed=0),
+                                 sim=False) == []

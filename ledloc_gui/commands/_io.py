@@ -52,6 +52,14 @@ def check_output_file(path: str, what: str) -> None:
 MAX_COUNT = 1_000_000_000     # beyond any count of frames, chips or runs: a typing slip
 
 
+def name_text(text: str) -> str:
+    """A name (a recipe's): an empty one (an unset shell variable) would quietly mean the
+    default, or every one."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("the name is empty: give one, or leave the option out")
+    return text
+
+
 def output_path(text: str) -> str:
     """A file or folder to write: an empty one (an unset shell variable) would quietly mean the
     current folder, or nothing at all."""

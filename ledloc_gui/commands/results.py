@@ -7,7 +7,7 @@ import sqlite3
 import sys
 
 from . import NotKept, UserError, why_not_written
-from ._io import output_path, positive_int
+from ._io import name_text, not_used, output_path, positive_int, warn_ignored
 
 
 def register(sub) -> None:
@@ -18,7 +18,7 @@ def register(sub) -> None:
                                    "repeatability and budget run in a local SQLite database. This lists "
                                    "them, newest first, and writes the per-chip rows as CSV.")
     p.add_argument("--kind", choices=RUN_KINDS, help="only runs of this kind")
-    p.add_argument("--recipe", help="only runs of this recipe")
+    p.add_argument("--recipe", type=name_text, metavar="NAME", help="only runs of this recipe")
     p.add_argument("--limit", type=positive_int, default=20, help="how many runs (default 20)")
     p.add_argument("--csv", type=output_path, metavar="FILE", help="write the per-chip rows of the listed runs to FILE ('-': stdout)")
     p.add_argument("--json", action="store_true", help="print JSON")
@@ -27,21 +27,19 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..core.files import plain_json, write_atomic
-    from ..core.results import ResultsStore, ResultsStoreError, local_time
+    from ..core.results import CSV_HEADER, local_time
     from ..core.settings import data_dir
 
+    if args.csv and args.json:
+        warn_ignored("results", not_used("json", "the listing", "--csv (the rows go out as CSV)"))
     path = data_dir() / "results.sqlite"
     if not path.exists():
-        raise UserError(f"no results yet: {path} does not exist (run `ledloc station ...` first)")
-    try:
-        store = ResultsStore(path, readonly=True)        # listing must work where recording cannot
-        runs = store.runs(args.kind, args.recipe, args.limit)
-        text = store.export_csv([r.id for r in runs]) if args.csv else ""
-    except ResultsStoreError as exc:
-        raise UserError(str(exc)) from None
-    except (sqlite3.Error, ValueError) as exc:      # ValueError: a run's JSON fields are damaged
-        raise UserError(f"the results database {path} cannot be read ({exc}); move it aside and a new one "
-                        "is started at the next run") from None
+        # no run recorded yet is a valid answer: no runs (a script's first day must not fail)
+        print(f"ledloc results: no runs recorded yet ({path} does not exist; `ledloc station ...` records them)",
+              file=sys.stderr)
+        runs, text = [], ",".join(CSV_HEADER) + "\n"
+    else:
+        runs, text = _read(path, args)
     if args.csv:
         if args.csv == "-":
             sys.stdout.write(text)
@@ -65,6 +63,21 @@ def run(args) -> int:
     if not runs:
         print("no runs match")
     return 0
+
+
+def _read(path, args) -> tuple[list, str]:
+    """The runs the options ask for, and their per-chip rows as CSV text when --csv is given."""
+    from ..core.results import ResultsStore, ResultsStoreError
+
+    try:
+        store = ResultsStore(path, readonly=True)        # listing must work where recording cannot
+        runs = store.runs(args.kind, args.recipe, args.limit)
+        return runs, (store.export_csv([r.id for r in runs]) if args.csv else "")
+    except ResultsStoreError as exc:
+        raise UserError(str(exc)) from None
+    except (sqlite3.Error, ValueError) as exc:      # ValueError: a run's JSON fields are damaged
+        raise UserError(f"the results database {path} cannot be read ({exc}); move it aside and a new one "
+                        "is started at the next run") from None
 
 
 def _num(v) -> bool:

@@ -7,7 +7,7 @@ import json
 import math
 
 from . import UserError
-from ._io import baud_rate, check_port, halt_table
+from ._io import baud_rate, check_port, halt_table, not_used, warn_ignored
 
 _HELP = ("Drive the X-Y table through its GRBL 1.1 controller. Without --port an in-process "
          "simulated controller is used; each invocation is a fresh process, so the simulated "
@@ -71,6 +71,9 @@ def run(args) -> int:
     from ..hardware.grbl import GrblStage
 
     check_port(args.port)
+    if args.port is None and args.baud != 115200:
+        warn_ignored("stage", not_used("baud", "a controller on a serial port (--port)",
+                                       "the in-process simulated controller"))
     stage = GrblStage(port=args.port or None, baud=args.baud)
     stage.connect()
     try:

@@ -12,7 +12,7 @@ import numpy as np
 from ..core.words import listing, plural
 from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_OK, EXIT_SHORT, NotKept, UserError
 from ._io import (baud_rate, check_output_file, check_port, halt_table, interval_s, not_used, output_path, positive_float,
-                  positive_int, seed_int, warn_ignored)
+                  name_text, positive_int, seed_int, warn_ignored)
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
 TABLE_JOBS = ("calibrate", "position", "budget")    # the actions that move the table by what the camera sees
@@ -59,7 +59,7 @@ def register(sub) -> None:
     p.add_argument("--chip", choices=sorted(CHIP_TYPES),
                    help="simulated station: the chip type on the wafer (default: the preset's); with "
                         "--wafer-swap, the chip type of the new wafer (the paper's Fig. 20: 35mil)")
-    p.add_argument("--recipe", metavar="NAME", help="chip type (default: the wafer's, 25mil or 35mil)")
+    p.add_argument("--recipe", type=name_text, metavar="NAME", help="chip type (default: the wafer's, 25mil or 35mil)")
     p.add_argument("--chips", type=positive_int, metavar="N",
                    help="calibrate: chips to collect (default 5; a guide chip near the centre may be added "
                         "first when the camera's turn is not known yet); position: chips in a square grid (default 25)")
@@ -99,6 +99,18 @@ def _not_for_this_action(args) -> tuple[str | None, list[str]]:
             else:
                 ignored.append(text)
     return refuse, ignored
+
+
+def _not_for_this_station(args, sim: bool) -> list[str]:
+    """Options of the simulated station given for hardware, or of hardware for the simulator."""
+    if sim:
+        out = [not_used("baud", "a controller on a serial port (--port)", "the simulated station")] \
+            if args.baud != 115200 else []
+        if args.camera_options.strip():
+            out.append(not_used("camera_options", "a camera plugin (--camera NAME)", "the simulated camera"))
+        return out
+    return [not_used(dest, "the simulated station", "a station on hardware")
+            for dest, default in (("preset", "default"), ("seed", 0)) if getattr(args, dest) != default]
 
 
 def _open(args):
@@ -150,6 +162,8 @@ def _open(args):
         raise UserError("a station on hardware needs both --camera NAME and --port URL "
                         "(leave both out for the simulated station)")
     sim = not (args.camera or args.port)
+    for text in _not_for_this_station(args, sim):
+        warn_ignored("station", text)
     if args.wafer_swap and not sim:
         raise UserError("--wafer-swap is for the simulated station only")
     if args.chip and not sim:

@@ -136,6 +136,9 @@ def _run_of(r) -> "Run":
                started=r[1], ended=r[2], id=r[0])
 
 
+CSV_HEADER = ("run_id", "started", "kind", "recipe", "model", "status", *CHIP_COLUMNS)   # export_csv's first row
+
+
 class ResultsStoreError(ValueError):
     """The results database cannot be opened: says which file, why, and what to do."""
 
@@ -261,7 +264,7 @@ class ResultsStore:
         ids = list(run_ids) if run_ids is not None else [r.id for r in self.runs(limit=1_000_000)]
         out = io.StringIO()
         w = csv.writer(out, lineterminator="\n")
-        w.writerow(["run_id", "started", "kind", "recipe", "model", "status", *CHIP_COLUMNS])
+        w.writerow(CSV_HEADER)
         for rid in sorted(ids):
             run = self.run(rid)
             stamp = local_time(run.started, "%Y-%m-%dT%H:%M:%S")
