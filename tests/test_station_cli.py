@@ -626,3 +626,14 @@ def test_the_simulators_options_given_for_hardware_are_told_as_ignored():
                     "--seed is for the simulated station; a station on hardware does not use it"]
     assert _not_for_this_station(argparse.Namespace(baud=115200, camera_options="", preset="default", seed=0),
                                  sim=False) == []
+
+
+def test_a_budget_of_zero_on_a_noise_free_station_is_told_not_saved(capsys):
+    from ledloc_gui.core.settings import data_dir
+
+    rc = main(["station", "--preset", "ideal", "budget", "--frames", "2", "--returns", "2"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "The error budget came out 0 µm" in err and "neither saved nor used" in err
+    assert not list(data_dir().rglob("budget.json"))
+    main(["station", "--preset", "ideal", "repeatability", "--frames", "2"])
+    assert "damaged" not in capsys.readouterr().err

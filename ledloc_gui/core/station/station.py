@@ -278,12 +278,19 @@ class Station:
         img = self.image_repeatability(frames, progress, cancel)
         tab = self.table_repeatability(returns, img.sigma_um, progress, cancel)
         b = self.error_budget(img.sigma_um, tab.sigma_um)
-        try:
-            self.profiles.save_budget(b.as_dict())
-        except OSError as exc:
-            self.problems.append(f"The error budget could not be saved in {self.profiles.dir}: "
-                                 f"{exc.strerror or exc}. It is used until the station is closed; make the "
-                                 "folder writable and measure it again to keep it.")
-        self.use_budget(b)
+        if not b.systematic_error_um > 0:
+            # nothing repeats short of exactly (a noise-free simulated station): a budget of 0 µm
+            # would fail every verification, and the budget file's reader refuses it
+            self.problems.append(f"The error budget came out {b.systematic_error_um:g} µm: image and table "
+                                 "repeat exactly, as only a noise-free simulated station does. It is neither "
+                                 f"saved nor used; the budget of {self.systematic_error_um:g} µm stays.")
+        else:
+            try:
+                self.profiles.save_budget(b.as_dict())
+            except OSError as exc:
+                self.problems.append(f"The error budget could not be saved in {self.profiles.dir}: "
+                                     f"{exc.strerror or exc}. It is used until the station is closed; make the "
+                                     "folder writable and measure it again to keep it.")
+            self.use_budget(b)
         self._record(Run("budget", self.recipe.name, summary=b.as_dict()))
         return b, img, tab
