@@ -82,3 +82,25 @@ def test_a_command_started_with_stdout_or_stderr_closed_still_runs(tmp_path):
     png = shlex.quote(str(out / "frame_0000.png"))
     r = subprocess.run(["sh", "-c", f"{cli} detect {png} 2>&-"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and "whole chips" in r.stdout
+
+
+def test_an_interrupted_simulate_says_which_frames_are_of_an_earlier_run(tmp_path, capsys, monkeypatch):
+    import ledloc_gui.commands.simulate as simulate
+
+    out = str(tmp_path / "f")
+    assert main(["simulate", "--seed", "1", "--frames", "4", "--out", out]) == 0
+    real, pngs = simulate.write_atomic, []
+
+    def ctrl_c_at_the_third(path, data):
+        if str(path).endswith(".png"):
+            pngs.append(path)
+            if len(pngs) == 3:
+                raise KeyboardInterrupt
+        return real(path, data)
+
+    monkeypatch.setattr(simulate, "write_atomic", ctrl_c_at_the_third)
+    capsys.readouterr()
+    assert main(["simulate", "--seed", "2", "--frames", "4", "--out", out]) == 130
+    err = capsys.readouterr().err
+    assert "interrupted after 2 of 4 frames" in err
+    assert "also holds 1 frame(s) of an earlier run (frame_0003.png)" in err

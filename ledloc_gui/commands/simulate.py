@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -90,7 +91,35 @@ def run(args) -> int:
     step = np.array([p.width, p.height]) * p.scale_um_per_px * 0.6
     centre = np.asarray(cfg.wafer.centre_um, float)
     positions = _fitting_raster(st, centre, step, args.frames)
-    written = []
+    written: list[dict] = []
+    try:
+        _write_frames(st, positions, out, args, written)
+    except KeyboardInterrupt:
+        # a folder that held an earlier run now holds some of each: say which are this run's
+        _tell_stale(out, len(written), f"interrupted after {len(written)} of {len(positions)} frames")
+        raise
+    _tell_stale(out, len(positions))
+    if args.json:
+        json.dump({"preset": args.preset, "seed": args.seed, "frames": written,
+                   "truth_params": st.truth_params()}, sys.stdout, indent=1)
+        print()
+    return 0
+
+
+def _tell_stale(out: Path, n: int, why: str = "") -> None:
+    """Say on stderr which frame files in out are not of this run's first n frames."""
+    ours = {f"frame_{i:04d}.png" for i in range(n)}
+    stale = sorted(p.name for p in out.glob("frame_*.png") if p.name not in ours)
+    lead = f"{why}; " if why else "note: "
+    if stale:
+        print(f"ledloc simulate: {lead}{out} also holds {len(stale)} frame(s) of an earlier run "
+              f"({stale[0]}{' … ' + stale[-1] if len(stale) > 1 else ''}), not of this one", file=sys.stderr)
+    elif why:
+        print(f"ledloc simulate: {why}", file=sys.stderr)
+
+
+def _write_frames(st, positions, out: Path, args, written: list[dict]) -> None:
+    """Each frame's PNG and truth, appended to written as they are made."""
     for i, pos in enumerate(positions):
         try:
             st.table.move_to(*pos)
@@ -123,13 +152,3 @@ def run(args) -> int:
         if not args.json:
             print(f"{out / (name + '.png')}: {len(truth['chips'])} whole chips, table at "
                   f"X {pos[0] / 1000:.3f} mm, Y {pos[1] / 1000:.3f} mm")
-    stale = sorted(p.name for p in out.glob("frame_*.png") if p.name not in {f"frame_{i:04d}.png"
-                                                                            for i in range(len(positions))})
-    if stale:
-        print(f"ledloc simulate: note: {out} also holds {len(stale)} frame(s) of an earlier run "
-              f"({stale[0]}{' … ' + stale[-1] if len(stale) > 1 else ''}), not of this one", file=sys.stderr)
-    if args.json:
-        json.dump({"preset": args.preset, "seed": args.seed, "frames": written,
-                   "truth_params": st.truth_params()}, sys.stdout, indent=1)
-        print()
-    return 0

@@ -232,8 +232,8 @@ class Station:
         except BaseException as exc:
             # an interrupt (Ctrl-C at the command line) is the operator's cancel too
             stopped = isinstance(exc, (Cancelled, KeyboardInterrupt)) or cancel.cancelled
-            self._record(self._position_record(out, started, "cancelled" if stopped else "failed",
-                                               str(exc) or type(exc).__name__, far))
+            note = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else str(exc) or type(exc).__name__
+            self._record(self._position_record(out, started, "cancelled" if stopped else "failed", note, far))
             raise
         self.stage.move_to(*origin, wait=True)
         run = PositionRun(out, uv_all[idx], np.array([r.positioning_error_um for r in out]), far)
