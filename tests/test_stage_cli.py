@@ -154,6 +154,14 @@ def test_move_past_travel(capsys, url, station):
     assert tuple(station.table.encoder()) == before
 
 
+def test_negative_distances_with_an_exponent_are_numbers_not_options(capsys, url, station):
+    x0, y0 = station.table.encoder()
+    rc, out, err = run(capsys, "stage", "--port", url, "jog", "-1e3", "-5e2", "--json")
+    assert rc == 0, err
+    d = json.loads(out)
+    assert (d["x_um"], d["y_um"]) == pytest.approx((x0 - 1000, y0 - 500), abs=1)
+
+
 def test_a_move_in_alarm_says_which_command_lifts_it(capsys, url, station, board):
     board.feed(b"G53 G0 X-100 Y-100\n")
     board.tick()
@@ -192,6 +200,16 @@ def test_unknown_port(capsys):
     assert rc == 1 and "Cannot open the serial port" in err
     assert "there is no such device." in err and "Errno" not in err
     one_clean_line(err)
+
+
+@pytest.mark.skipif(os.name != "posix", reason="POSIX terminal settings")
+def test_a_port_that_is_a_plain_file_is_told_it_is_not_a_serial_port(capsys, tmp_path):
+    f = tmp_path / "ttyUSB0"
+    f.write_text("")
+    for port in (str(f), os.devnull):
+        rc, _, err = run(capsys, "stage", "--port", port, "status")
+        assert rc == 1 and "it is not a serial port" in err and "ioctl" not in err
+        one_clean_line(err)
 
 
 def test_a_network_address_is_told_in_network_terms(capsys):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 
 from . import UserError
 from ._io import baud_rate, check_port, halt_table, not_used, warn_ignored
@@ -35,6 +36,9 @@ def _speed(text: str) -> float:
     return v
 
 
+NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
 def register(sub) -> None:
     p = sub.add_parser("stage", help="move, jog, home or query the X-Y table (GRBL controller)",
                        description=_HELP)
@@ -46,6 +50,8 @@ def register(sub) -> None:
 
     def action(name: str, help_: str) -> argparse.ArgumentParser:
         a = acts.add_parser(name, help=help_, description=help_)
+        # "-1e3" is a number here, not an option: argparse's own pattern knows no exponent
+        a._negative_number_matcher = NEGATIVE_NUMBER
         a.add_argument("--json", action="store_true", default=argparse.SUPPRESS,
                        help="print the final status as JSON")
         return a

@@ -53,7 +53,8 @@ def _register_url_handlers() -> None:
 _BUSY = "it is busy: another program holds it"
 # EAGAIN/EWOULDBLOCK: pyserial's exclusive open found the port's lock taken by another open
 _OPEN_ERRORS = {errno.ENOENT: "there is no such device", errno.EACCES: "permission denied (on Linux the user "
-                "must be in the dialout group)", errno.EBUSY: _BUSY, errno.EAGAIN: _BUSY, errno.EWOULDBLOCK: _BUSY}
+                "must be in the dialout group)", errno.EBUSY: _BUSY, errno.EAGAIN: _BUSY, errno.EWOULDBLOCK: _BUSY,
+                errno.ENOTTY: "it is not a serial port (a file, or a device that takes no serial settings)"}
 
 
 def _open_port(url: str, **kw):
@@ -104,6 +105,11 @@ def _why_not_open(exc: BaseException) -> str:
     code = getattr(exc, "errno", None)
     if code in _OPEN_ERRORS:
         return _OPEN_ERRORS[code]
+    # "Could not configure port: (25, 'Inappropriate ioctl for device')": the errno of the
+    # terminal settings, inside the text
+    m = re.search(r"\((\d+), '", str(exc))
+    if code is None and m and int(m.group(1)) in _OPEN_ERRORS:
+        return _OPEN_ERRORS[int(m.group(1))]
     m = re.search(r"\[Errno (-?\d+)\] (.*)$", str(exc))
     if code is None and m:                    # a network address: the errno is in the text
         return _CONNECT_ERRORS.get(int(m.group(1)), m.group(2)).rstrip(".")
