@@ -119,6 +119,8 @@ def test_a_plugin_that_fails_to_connect_is_reported_and_the_simulator_takes_over
     assert res.fell_back
     assert "camera 3 is not connected" in res.messages[0]
     assert res.device.grab().image.size > 0
+    # the device's own words for the operator, not its class's name
+    assert "CameraError" not in res.messages[0] and "DeviceNotFound" not in res.messages[0]
 
 
 def test_an_unknown_plugin_name_falls_back_with_a_message():

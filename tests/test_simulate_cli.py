@@ -64,6 +64,15 @@ def test_bad_input_gets_one_clear_line(tmp_path, args, needle):
     assert len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
 
 
+def test_an_output_path_that_is_a_file_is_told_so(tmp_path, capsys):
+    from ledloc_gui.cli import main
+
+    f = tmp_path / "afile"
+    f.write_text("")
+    assert main(["simulate", "--out", str(f)]) == 2
+    assert "is a file, not a folder" in capsys.readouterr().err
+
+
 def test_unwritable_output_folder_gets_one_clear_line(tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")

@@ -14,6 +14,8 @@ from . import UserError
 
 def ensure_writable_dir(path: str | os.PathLike) -> Path:
     d = Path(path)
+    if d.exists() and not d.is_dir():
+        raise UserError(f"the output path {str(d)!r} is a file, not a folder: give a folder's name")
     try:
         d.mkdir(parents=True, exist_ok=True)
     except OSError as exc:

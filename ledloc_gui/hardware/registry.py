@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Callable
 
-from .errors import PluginError
+from .errors import DeviceError, PluginError
 
 log = logging.getLogger(__name__)
 
@@ -85,8 +85,10 @@ def open_device(kind: str, name: str, options: dict[str, Any] | None = None,
         _start(kind, dev)
         return OpenResult(dev, name)
     except Exception as exc:
+        # a DeviceError is worded for the operator; anything else is named by its kind too
         msg = str(exc) if isinstance(exc, PluginError) else \
-            f"The {_NOUN[kind]} {name!r} could not be opened: {type(exc).__name__}: {exc}"
+            f"The {_NOUN[kind]} {name!r} could not be opened: " \
+            + (str(exc) if isinstance(exc, DeviceError) else f"{type(exc).__name__}: {exc}")
         if name == FALLBACK:
             raise PluginError(msg) from exc
         msg += f" Using the simulated {_NOUN[kind]} instead."
