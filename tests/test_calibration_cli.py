@@ -128,6 +128,25 @@ def test_bad_pairs_file(capsys, tmp_path, content, msg):
     assert msg in err
 
 
+def test_a_pairs_file_in_another_encoding_is_told_to_be_saved_as_utf8(capsys, tmp_path):
+    p = tmp_path / "latin1.csv"
+    p.write_bytes("# mesuré à l'atelier\nu_px,v_px,x_um,y_um\n0,0,0,0\n".encode("latin-1"))
+    assert "is not UTF-8 text" in one_line_error(capsys, str(p))
+
+
+def test_a_query_on_the_homographys_horizon_is_told_not_printed_as_a_number(capsys, tmp_path):
+    uv = UV25 * 0.5
+    w = 6.0 * uv / (1.0 + uv[:, :1] / 1000.0)          # a perspective whose horizon is u = −1000 px
+    p = write_pairs(tmp_path / "persp.csv", uv, w)
+    q = tmp_path / "q.csv"
+    q.write_text("u_px,v_px\n-1000,0\n0,0\n")
+    code, out, err = run(capsys, p, "--model", "homography", "--predict", str(q), "--json")
+    assert code == 0 and "Traceback" not in err and "RuntimeWarning" not in err
+    assert "QUERY.csv point(s) 1 lie on or beyond the homography map's horizon" in err
+    pred = json.loads(out)["predictions"]
+    assert pred[0] == [None, None] and pred[1] == pytest.approx([0, 0], abs=1e-6)
+
+
 def test_bad_arguments(capsys, tmp_path, pairs):
     assert "invalid choice" in one_line_error(capsys, pairs, "--model", "spline")
     assert "--scale-um-per-px" in one_line_error(capsys, pairs, "--model", "paper")

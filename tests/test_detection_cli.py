@@ -87,6 +87,10 @@ def test_repeatability_over_frames_of_a_still_scene(frame_files, capsys):
     assert rep["summary"]["chips"] > 5 and rep["summary"]["std_x_px"] < 1e-3   # the same pixels twice
     code, _, err = run(capsys, paths["grey"], "--repeatability")
     assert code == 2 and "at least two images" in err
+    crop = paths["grey"].parent / "crop.png"
+    cv2.imwrite(str(crop), cv2.imread(str(paths["grey"]), cv2.IMREAD_UNCHANGED)[:-8])
+    code, _, err = run(capsys, paths["grey"], crop, "--repeatability")
+    assert code == 2 and "the images differ in size" in err
 
 
 def test_an_image_without_chips_is_an_empty_list(tmp_path, capsys):

@@ -10,6 +10,7 @@ import argparse
 import csv
 import json
 import math
+import sys
 
 import numpy as np
 
@@ -34,7 +35,8 @@ def read_table(path: str, columns: tuple[str, ...], what: str) -> np.ndarray:
     except OSError as exc:
         raise UserError(f"cannot read {what} {path!r}: {exc.strerror or exc}") from None
     except UnicodeDecodeError:
-        raise UserError(f"{what} {path!r} is not a text CSV file") from None
+        raise UserError(f"{what} {path!r} is not UTF-8 text (a binary file, or text in another encoding: "
+                        "save it as UTF-8 CSV)") from None
     if not lines:
         raise UserError(f"{what} {path!r} is empty; expected the header {','.join(columns)}")
     numbers = [n for n, _ in lines]
@@ -148,7 +150,16 @@ def run(args) -> int:
                   image_size=args.image_size)
     except CalibrationError as exc:
         raise UserError(str(exc)) from None
-    pred = res.map.pixel_to_table(query) if query is not None else None
+    pred = None
+    if query is not None:
+        with np.errstate(all="ignore"):     # a point on a homography's horizon maps to infinity: told below
+            pred = res.map.pixel_to_table(query)
+        off = np.flatnonzero(~np.isfinite(pred).all(1) | (np.abs(pred) > MAX_VALUE).any(1))
+        if len(off):
+            rows = ", ".join(str(i + 1) for i in off[:10]) + (" …" if len(off) > 10 else "")
+            print(f"ledloc calibrate: warning: QUERY.csv point(s) {rows} lie on or beyond the {res.map.model.name} "
+                  "map's horizon: no table move reaches them (their predictions are not numbers)", file=sys.stderr)
+            pred[off] = np.nan
     lost = None
     if args.save_profile:
         try:

@@ -147,6 +147,10 @@ def run(args) -> int:
     if args.repeatability:
         if len(results) < 2:
             raise UserError("--repeatability needs at least two images of the same still scene")
+        sizes = sorted({(d["width"], d["height"]) for d in out})
+        if len(sizes) > 1:
+            raise UserError("--repeatability needs frames of one still scene, but the images differ in size ("
+                            + ", ".join(f"{w} x {h} px" for w, h in sizes) + ")")
         r = repeatability(results, args.scale_um_per_px)
         rep = {"summary": r.summary(),
                "chips": [{"x": round(float(x), 4), "y": round(float(y), 4), "std_x_px": round(float(sx), 5),
