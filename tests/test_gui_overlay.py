@@ -135,15 +135,19 @@ def test_a_run_the_results_store_cannot_keep_is_shown_and_the_reason_told(window
     assert window.station.problems == []           # told once
 
 
-def test_stop_cancels_a_running_job_and_halts_the_table(window, qtbot):
+@pytest.mark.parametrize("which", ["toolbar", "stage panel"])
+def test_stop_cancels_a_running_job_and_halts_the_table(window, qtbot, which):
+    """Both STOP buttons look the same and do the same: a job left running would send its next
+    move after the halt (and end in a false hardware fault)."""
     assert not window.cancel_action.isEnabled()            # no job: nothing to cancel
     assert window.actions_.s_order_run(5)
     assert window.cancel_action.isEnabled()
     qtbot.waitUntil(lambda: window.devices.stage.status().state.value == "moving", timeout=20000)
-    qtbot.mouseClick(window.toolbar_stop, QtCore.Qt.MouseButton.LeftButton)
+    button = window.toolbar_stop if which == "toolbar" else window.stage_panel.stop_button
+    qtbot.mouseClick(button, QtCore.Qt.MouseButton.LeftButton)
     qtbot.waitUntil(lambda: not window.actions_.busy, timeout=10000)
     assert window.actions_.runs == [] and not window.cancel_action.isEnabled()
-    assert "cancelled" in window.log.toPlainText()
+    assert "cancelled" in window.log.toPlainText() and "hardware reported a fault" not in window.log.toPlainText()
     qtbot.waitUntil(lambda: window.devices.stage.status().state.value == "idle", timeout=5000)
 
 

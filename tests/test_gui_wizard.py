@@ -669,3 +669,15 @@ def test_the_recipe_menu_takes_up_another_recipe_with_its_own_profile_without_th
         assert not cal.choose_recipe("35mil") and "The station is not ready" in window.log.toPlainText()
     finally:
         window.station = station
+
+
+def test_a_steps_fault_is_told_in_sentences_with_one_full_stop_each():
+    from ledloc_gui.core.station.positioning import ChipLost
+    from ledloc_gui.gui.wizard.work_page import advice_for
+    from ledloc_gui.hardware.errors import DeviceError, StageAlarm
+
+    for exc in (DeviceError("The controller was reset during the move. Check the position."),
+                DeviceError("The controller went away"), StageAlarm("Hard limit"), ChipLost("No chip was found.")):
+        text = advice_for(exc, "")
+        assert ".." not in text and ": ." not in text
+        assert str(exc).rstrip(".") + ". " in text, text

@@ -62,6 +62,42 @@ def test_a_run_of_the_chips_far_from_the_point_stays_within_the_budget_after_cal
     assert [r.summary["far"] for r in runs[:2]] == [True, False], "the record says which chips were run"
 
 
+@pytest.mark.parametrize("when", ["in the settle after a move", "while the next move is being sent"])
+def test_a_stop_between_a_jobs_moves_is_the_last_move(tmp_path, monkeypatch, when):
+    """A STOP that lands after a move (in its settle) or just as the next one is asked for: the
+    table must not set off again (the job's next move is dropped, and the job ends cancelled)."""
+    from ledloc_gui.core.station.positioning import Timings
+
+    st, sim = make_station(tmp_path)
+    pos = st.positioner()
+    token = CancelToken()
+    token.on_cancel.append(st.stage.stop)
+    x0, y0 = st.stage.position()
+    out, home = (x0 + 5000.0, y0), (x0, y0)
+    if when.startswith("in the settle"):
+        real_sleep = sim.clock.sleep
+        st.ctx.settings.settle_s = 0.123
+
+        def settle_then_stop(s):
+            real_sleep(s)
+            if s == 0.123:                     # the settle, not the waits of the move itself
+                token.cancel()
+        monkeypatch.setattr(sim.clock, "sleep", settle_then_stop)
+        pos._move(*out, Timings(), token)
+    else:
+        pos._move(*out, Timings(), token)
+        real_move = type(st.stage).move_to
+
+        def stop_as_it_is_sent(self, *a, **k):
+            token.cancel()                     # after the job looked at its token
+            return real_move(self, *a, **k)
+        monkeypatch.setattr(type(st.stage), "move_to", stop_as_it_is_sent)
+    with pytest.raises(Cancelled):
+        pos._move(*home, Timings(), token)
+    sim.clock.sleep(5.0)
+    assert st.stage.position() == pytest.approx(out, abs=1.0), "the table stayed where the STOP found it"
+
+
 def test_errors_before_calibration_are_the_tables_not_turned_by_the_map(tmp_path):
     """Table 1's errors are e = s·(u, v) − w with w the table's true displacement. Read through
     the nominal map (itself off by α) they would come out turned by −α: here up to 8 µm."""

@@ -113,7 +113,9 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.errors.set_field((w, h))      # laid out now, not in the middle of the first run's results
         if not reuse_stage:
             self.stage = StageAdapter(devices.stage, self)
-            self.stage_panel = StagePanel(self.stage)
+            # both STOPs the same: the table halted and the running job cancelled (a job left
+            # running would send its next move after the halt)
+            self.stage_panel = StagePanel(self.stage, stop=self.stop_all)
             self.stage_dock.setWidget(self.scrolled(self.stage_panel))
             self.key_jog.panel = self.stage_panel
             self.stage.error.connect(self.report)

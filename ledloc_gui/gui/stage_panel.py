@@ -34,7 +34,9 @@ def stop_button(parent: QtWidgets.QWidget | None = None) -> QtWidgets.QPushButto
 
 
 class StagePanel(QtWidgets.QWidget):
-    def __init__(self, adapter: StageAdapter, parent: QtWidgets.QWidget | None = None):
+    def __init__(self, adapter: StageAdapter, parent: QtWidgets.QWidget | None = None, stop=None):
+        """stop: what the STOP button does (the window's: halt the table and cancel the job
+        running; default: halt the table)."""
         super().__init__(parent)
         self.adapter = adapter
         travel = adapter.stage.travel
@@ -127,7 +129,7 @@ class StagePanel(QtWidgets.QWidget):
             mach.addWidget(b, i // 2, i % 2)
         lay.addLayout(mach)
         self.stop_button = stop_button(self)
-        self.stop_button.clicked.connect(adapter.controller.stop_now)
+        self.stop_button.clicked.connect(stop or adapter.controller.stop_now)
         lay.addWidget(self.stop_button)
 
         self.alarm_label = QtWidgets.QLabel("")      # what the state means and what to do

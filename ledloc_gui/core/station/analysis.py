@@ -153,7 +153,7 @@ def table_repeatability(pos: Positioner, returns: int = 10, distance_um: float =
         out = home + dirs[k % 4] * distance_um
         if not tr.contains(*out):
             out = home - dirs[k % 4] * distance_um
-        pos._move(*out, tm)
-        pos._move(*home, tm)
+        pos._move(*out, tm, cancel)
+        pos._move(*home, tm, cancel)
         seen.append(pos.residual_um(frames))
     return TableRepeatability(np.array(seen), image_sigma_um, distance_um, max(int(frames), 1))

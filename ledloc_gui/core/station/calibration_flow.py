@@ -218,7 +218,7 @@ class CalibrationFlow:
         for j, uv_goal in enumerate(nodes):
             self._say(f"Tracking the chip: step {j + 1} of {len(nodes)}", j, len(nodes))
             d = -self._current(uv_goal[None, :])[0]        # moving by d puts the chip near uv_goal
-            self.pos._move(*(home + d), _scratch())
+            self.pos._move(*(home + d), _scratch(), self.cancel)
             uv = np.mean([self._find_near(uv_goal + uv_home) for _ in range(self.s.frames_per_point)], axis=0)
             self.uv.append(uv)
             self.w.append(still - (np.asarray(ctx.stage.position()) - home))

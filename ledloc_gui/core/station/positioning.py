@@ -14,7 +14,8 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from ..detection import DetectionResult, detect, roi_around
-from .control import CancelToken
+from ...hardware.errors import StageStopped
+from .control import CancelToken, Cancelled
 
 if TYPE_CHECKING:   # core sees devices only through these interfaces, never imports a driver
     from ...hardware.camera import Camera, Frame
@@ -308,10 +309,23 @@ class Positioner:
         return self.pixel_to_table(self.mean_offset(frames, timings)[None, :])[0]
 
     # ---- moving -------------------------------------------------------------------------------
-    def _move(self, x: float, y: float, timings: Timings) -> None:
-        clock = self.ctx.clock
+    def _move(self, x: float, y: float, timings: Timings, cancel: CancelToken | None = None) -> None:
+        """One move of a job, and the settle after it. The stage's count of halts is read before
+        the job's cancel is looked at: a STOP that comes after that look (in the settle before,
+        or while this move is being sent) is then one the stage drops the move for, so the table
+        never sets off again after it."""
+        clock, stage = self.ctx.clock, self.ctx.stage
+        marks = stage.halt_marks()
+        if cancel is not None:
+            cancel.check()
         t0 = clock.now()
-        self.ctx.stage.move_to(float(x), float(y), wait=True)
+        try:
+            with stage.asked_at(marks):
+                stage.move_to(float(x), float(y), wait=True)
+        except StageStopped:
+            if cancel is not None and cancel.cancelled:      # the job's own STOP: a cancel, told as one
+                raise Cancelled("cancelled by the operator") from None
+            raise
         t1 = clock.now()
         clock.sleep(self.ctx.settings.settle_s)
         timings.move_s += t1 - t0
@@ -331,7 +345,7 @@ class Positioner:
         target = start + w
         tm = Timings()
         res = PositioningResult(chip, (float(uv[0]), float(uv[1])), tuple(start), tuple(target), [], timings=tm)
-        self._move(*target, tm)
+        self._move(*target, tm, cancel)
         pos = target
         frames = max(1, s.frames())
         while True:
@@ -345,7 +359,7 @@ class Positioner:
             if res.corrections >= s.max_corrections:
                 break
             pos = pos + e
-            self._move(*pos, tm)
+            self._move(*pos, tm, cancel)
         if error_frames > frames:
             # the move's error is read from this last check (positioning_error_um): the same
             # place seen again over more frames (the table has not moved since)

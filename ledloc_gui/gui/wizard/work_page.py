@@ -11,18 +11,25 @@ from ...core.station.positioning import ChipLost
 from ...hardware.errors import DeviceError, StageAlarm
 
 
+def _sentence(exc: BaseException) -> str:
+    """The exception's words as one sentence, ending in a full stop (once)."""
+    text = str(exc).strip()
+    return text if text.endswith((".", "!", "?")) else text + "."
+
+
 def advice_for(exc: BaseException | None, msg: str) -> str:
     """What went wrong and what to do, in the words an operator needs."""
     if isinstance(exc, StageAlarm):
-        return (f"The table raised an alarm and stopped: {exc}. Clear it with Stage → Home (or Unlock once "
-                "the cause is fixed), then press Start again.")
+        return (f"The table raised an alarm and stopped: {_sentence(exc)} Clear it with Stage → Home (or Unlock "
+                "once the cause is fixed), then press Start again.")
     if isinstance(exc, ChipLost):
-        return (f"A chip was not where it should be: {exc} Check that the camera sees the wafer (move the "
-                "table with the Stage panel) and that nothing covers the chips, then press Start again.")
+        return (f"A chip was not where it should be: {_sentence(exc)} Check that the camera sees the wafer (move "
+                "the table with the Stage panel) and that nothing covers the chips, then press Start again.")
     if isinstance(exc, DeviceError):
-        return f"The hardware reported a fault: {exc}. Check the cables and the controller, then press Start again."
+        return (f"The hardware reported a fault: {_sentence(exc)} Check the cables and the controller, then press "
+                "Start again.")
     if isinstance(exc, CalibrationError):
-        return f"The calibration could not be solved: {exc}. Go Back and collect the chips again."
+        return f"The calibration could not be solved: {_sentence(exc)} Go Back and collect the chips again."
     return msg
 
 
