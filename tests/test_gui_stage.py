@@ -158,6 +158,9 @@ def hard_limit_alarm(window, qtbot):
 def test_an_alarm_is_shown_in_plain_words_and_cleared_by_homing(window, qtbot):
     hard_limit_alarm(window, qtbot)
     assert "Home it" in window.stage_panel.alarm_label.text()
+    # the last figures before the alarm are doubtful: greyed, and the tooltip says why
+    assert "9e9e9e" in window.stage_panel.x_label.styleSheet()
+    assert "may not be there" in window.stage_panel.x_label.toolTip()
     window.stage_panel.jog_step(1, 0)
     qtbot.waitUntil(lambda: "alarm" in window.stage_panel.message.text().lower()
                     and "Jog" in window.stage_panel.message.text(), timeout=3000)
@@ -282,5 +285,8 @@ def test_a_jog_step_past_the_end_of_the_travel_is_told(window, qtbot):
                     and window.stage.last_status.x_um == pytest.approx(t.x_max), timeout=3000)
     window.stage_panel.jog_step(1, 0)
     assert "end of its X travel" in window.stage_panel.message.text()
+    # where the operator sees it in the default window, under the readout (not below the fold)
+    msg = window.stage_panel.message
+    assert not msg.visibleRegion().isEmpty(), "the refusal is inside the visible part of the dock"
     window.stage_panel.jog_step(-1, 0)                 # back in is fine
     qtbot.waitUntil(lambda: table_xy(window)[0] < t.x_max - 1 and idle(window), timeout=3000)

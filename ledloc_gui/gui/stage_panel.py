@@ -57,6 +57,16 @@ class StagePanel(QtWidgets.QWidget):
         read.addWidget(self.y_label, 1, 0)
         read.addWidget(self.state_label, 0, 1, 2, 1)
         lay.addLayout(read)
+        # right under the readout, not below STOP: at the default window size the dock shows
+        # only its top, and these say why a press did nothing
+        self.alarm_label = QtWidgets.QLabel("")      # what the state means and what to do
+        self.alarm_label.setWordWrap(True)
+        self.alarm_label.setStyleSheet("color: #c62828; font-weight: bold;")
+        lay.addWidget(self.alarm_label)
+        self.message = QtWidgets.QLabel("")          # the last command's error, kept until the next command
+        self.message.setWordWrap(True)
+        self.message.setStyleSheet("color: #c62828;")
+        lay.addWidget(self.message)
 
         # jog
         jog_box = QtWidgets.QGroupBox("Jog")
@@ -132,19 +142,11 @@ class StagePanel(QtWidgets.QWidget):
         self.stop_button.clicked.connect(stop or adapter.controller.stop_now)
         lay.addWidget(self.stop_button)
 
-        self.alarm_label = QtWidgets.QLabel("")      # what the state means and what to do
-        self.alarm_label.setWordWrap(True)
-        self.alarm_label.setStyleSheet("color: #c62828; font-weight: bold;")
-        lay.addWidget(self.alarm_label)
-        self.message = QtWidgets.QLabel("")          # the last command's error, kept until the next command
-        self.message.setWordWrap(True)
-        self.message.setStyleSheet("color: #c62828;")
-        lay.addWidget(self.message)
         lay.addStretch(1)
 
         self._seeded_target = False
         self.job: str | None = None      # a station job moving the table: manual moves wait for it
-        self._greyed = False               # the position shown greyed (homing: no reports)
+        self._greyed = ""                  # why the position is shown greyed: "homing", "alarm" (no reports)
         adapter.status.connect(self.show_status)
         adapter.error.connect(self.show_error)
         self._check_target()
@@ -249,12 +251,17 @@ class StagePanel(QtWidgets.QWidget):
         # GRBL reports nothing while it homes: the figures are where the table was when it began
         # (restyled only when that changes: a style sheet set at every readout re-polishes the label)
         homing = st.state is StageState.HOMING
-        if homing != self._greyed:
-            self._greyed = homing
+        # in alarm the figures are doubtful too: after a hard limit the controller is not asked
+        # (it answers nothing but a reset) and the steps it counted may not be where the table is
+        doubt = "homing" if homing else "alarm" if st.state is StageState.ALARM else ""
+        if doubt != self._greyed:
+            self._greyed = doubt
             for lab in (self.x_label, self.y_label):
-                lab.setStyleSheet("color: #9e9e9e;" if homing else "")
-                lab.setToolTip("Where the table was when homing began: the controller reports no position "
-                               "until homing ends." if homing else "")
+                lab.setStyleSheet("color: #9e9e9e;" if doubt else "")
+                lab.setToolTip({"homing": "Where the table was when homing began: the controller reports no "
+                                          "position until homing ends.",
+                                "alarm": "The last position reported before the alarm: the table may not be "
+                                         "there. Homing finds out where it is."}.get(doubt, ""))
         text, colour = STATE_TEXT.get(st.state, (st.state.value, "#757575"))
         self.state_label.setText(text)
         self.state_label.setStyleSheet(f"background: {colour}; color: white; font-weight: bold;"
