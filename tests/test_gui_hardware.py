@@ -191,3 +191,32 @@ def test_hardware_and_recordings_wait_for_a_running_job(window, qtbot, tmp_path)
     finally:
         window.stop_all()
         qtbot.waitUntil(lambda: not window.actions_.busy, timeout=10000)
+
+
+def test_a_real_controller_with_the_simulated_camera_is_named_and_its_limits_told(qtbot):
+    """One device real, the other simulated: the status bar names the real one, and the window
+    says the camera does not see the table that moves."""
+    from ledloc_gui.hardware.sim import protocol_simgrbl
+    from ledloc_gui.hardware.sim.clock import RealClock
+    from ledloc_gui.hardware.sim.station import SimStation
+
+    controller = SimStation("default", seed=9, clock=RealClock())      # stands in for the real one
+    url = protocol_simgrbl.url_for(controller)
+    win = MainWindow(open_devices("sim", "grbl", None, {"port": url}, preset="ideal", seed=1), Settings.load())
+    qtbot.addWidget(win)
+    try:
+        text = win.connection_label.text()
+        assert "Simulated station" not in text
+        assert text.startswith("simulated camera (ideal, seed 1) · GRBL on simgrbl://")
+        assert "Only the camera is simulated: the camera does not see the table that moves" in win.log.toPlainText()
+    finally:
+        win.shutdown()
+        protocol_simgrbl.release(url)
+
+
+def test_a_device_that_fell_back_is_said_in_the_status_bar(window, broken_camera_plugin):
+    window.open_hardware_dialog()
+    dlg = window.hardware_dialog
+    dlg.camera_combo.setCurrentText(broken_camera_plugin)
+    dlg.accept()
+    assert "the camera asked for did not open (see Messages)" in window.connection_label.text()

@@ -6,6 +6,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from .. import __version__
 from ..core.settings import Settings
+from ..core.words import listing
 from ..hardware.acquisition import FrameGrabber
 from ..core.station.calibration_flow import verified_text
 from ..core.station.drift import where_to_recalibrate
@@ -147,9 +148,12 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self._shown_frame = None
         self._timer.start(VIEW_INTERVAL_MS)
         self._status_timer.start(250)
-        self.connection_label.setText(self._describe_devices())
+        self.connection_label.setText(self._connection_text())
         for msg in devices.messages:
             self.report(msg)
+        mixed = self._half_simulated()
+        if mixed:
+            self.report(mixed)
 
     def _build_station(self, devices):
         hw = self.settings.data["hardware"]
@@ -368,11 +372,35 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
 
     def _describe_devices(self) -> str:
         d = self.devices
-        if d.station is not None:
-            return f"Simulated station ({d.station.preset_name}, seed {d.station.seed})"
         if d.camera_plugin == "image":         # the image is named beside this already
             return d.stage.name
-        return f"{d.camera.name} · {d.stage.name}"
+        if d.station is None:
+            return f"{d.camera.name} · {d.stage.name}"
+        sim = f"{d.station.preset_name}, seed {d.station.seed}"
+        if d.camera_plugin == "sim" and d.stage_plugin == "sim":
+            return f"Simulated station ({sim})"
+        # one device real, the other simulated: name the real one, and which is the simulator
+        cam = f"simulated camera ({sim})" if d.camera_plugin == "sim" else d.camera.name
+        stage = f"simulated table ({sim})" if d.stage_plugin == "sim" else d.stage.name
+        return f"{cam} · {stage}"
+
+    def _connection_text(self) -> str:
+        """The status bar's devices, and a device asked for that fell back to the simulator."""
+        d = self.devices
+        failed = f" · the {listing(d.fell_back)} asked for did not open (see Messages)" if d.fell_back else ""
+        return self._describe_devices() + failed
+
+    def _half_simulated(self) -> str:
+        """What an operator must know when one device is real and the other simulated: the
+        camera does not see the table that moves."""
+        d = self.devices
+        if d.station is None or (d.camera_plugin == "sim") == (d.stage_plugin == "sim") \
+                or not getattr(d.camera, "sees_table", True):
+            return ""
+        real, sim = ("table", "camera") if d.camera_plugin == "sim" else ("camera", "table")
+        return (f"Only the {sim} is simulated: the camera does not see the {real} that moves, so centring, "
+                f"S-order runs and the calibration wizard cannot work here. Choose a real {sim} (or the "
+                f"simulated {real} too) in Stage → Hardware settings… to run them; jogging works.")
 
     # ---- settings -----------------------------------------------------------------------------
     def _restore_ui(self) -> None:
