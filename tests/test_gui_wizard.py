@@ -681,3 +681,22 @@ def test_a_steps_fault_is_told_in_sentences_with_one_full_stop_each():
         text = advice_for(exc, "")
         assert ".." not in text and ": ." not in text
         assert str(exc).rstrip(".") + ". " in text, text
+
+
+def test_a_swap_to_35_mil_chips_from_the_menu_takes_up_their_recipe_and_survives_a_restart(qtbot):
+    win = make_window(qtbot)
+    try:
+        act = next(a for m in win.menuBar().findChildren(QtWidgets.QMenu) if "to other chips" in m.title()
+                   for a in m.actions() if a.text().startswith("35 mil chips"))
+        act.trigger()
+        assert sim(win).wafer.spec.chip.name == "35mil" and win.station.recipe.name == "35mil"
+        assert "Recipe 35mil" in win.log.toPlainText()
+        truth = sim(win).truth_params()
+    finally:
+        win.shutdown()
+    again = make_window(qtbot)
+    try:
+        assert sim(again).swaps == 1 and sim(again).wafer.spec.chip.name == "35mil"
+        assert sim(again).truth_params() == truth
+    finally:
+        again.shutdown()

@@ -495,6 +495,11 @@ def test_a_recipe_for_other_chips_than_the_wafers_says_what_the_image_shows(caps
     assert "usable chips" in err and "most chips measure about" in err and "check the chip size" in err
     assert main(["station", "--camera", "opencv", "--port", "/dev/null", "--chip", "35mil", "position"]) == 2
     assert "--chip is for the simulated station" in capsys.readouterr().err
+    # no chip of the recipe's size in any still frame: the detector's finding is passed on
+    assert main(["station", "--chip", "35mil", "--recipe", "25mil", "repeatability", "--frames", "2"]) == 2
+    err = capsys.readouterr().err
+    assert "No chip was found in all 2 still frames (no chip of 63.5 x 55 px found" in err
+    assert "the blobs in the image measure about" in err
 
 
 def test_repeatability_gives_one_chips_centre_frame_by_frame(capsys):

@@ -291,11 +291,17 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
     def _resume_swaps(self, sim) -> None:
         """The simulated station as it was left: the wafer swaps made on it before (the same
         preset and seed give the same swaps), so that the profiles made since still apply."""
-        n = self.settings.data["hardware"]["sim_swaps"].get(f"{sim.preset_name}/{sim.seed}")
-        if not isinstance(n, int) or isinstance(n, bool) or not sim.swaps < n <= 100:
+        from ..hardware.sim.wafer import CHIP_TYPES
+
+        made = self.settings.data["hardware"]["sim_swaps"].get(f"{sim.preset_name}/{sim.seed}")
+        if isinstance(made, int) and not isinstance(made, bool):
+            made = [""] * made            # an older settings file: the count alone, the same chips
+        if not isinstance(made, list) or not sim.swaps < len(made) <= 100 \
+                or not all(c == "" or c in CHIP_TYPES for c in made):
             return
+        n = len(made)
         while sim.swaps < n:
-            sim.wafer_swap()
+            sim.wafer_swap(chip=made[sim.swaps] or None)
         self.report(f"The simulated station resumes as it was left: after wafer swap {n} "
                     "(Stage → Simulate a wafer swap); its profiles are that wafer's.")
 

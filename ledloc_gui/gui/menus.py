@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from ..hardware.sim.wafer import CHIP_TYPES
 from .stage_panel import stop_button
 
 
@@ -54,7 +55,13 @@ def build_menus(win) -> None:
         swap = st_menu.addAction("Simulate a &wafer swap")
         swap.setToolTip("A new wafer and a re-zoomed lens, as after a real swap: try the drift watch and "
                         "the recalibration")
-        swap.triggered.connect(win.actions_.simulate_wafer_swap)
+        swap.triggered.connect(lambda: win.actions_.simulate_wafer_swap())
+        # a swap to a wafer of other chips (the paper's Fig. 20: 35 mil after 25 mil)
+        other = st_menu.addMenu("Simulate a wafer swap &to other chips")
+        for name, chip in CHIP_TYPES.items():
+            a = other.addAction(f"{name.replace('mil', ' mil')} chips ({chip.width_um:g} x {chip.height_um:g} µm)")
+            a.setToolTip(f"A new wafer of {name} chips and a re-zoomed lens; the {name} recipe is taken up")
+            a.triggered.connect(lambda _=False, n=name: win.actions_.simulate_wafer_swap(n))
     st_menu.addSeparator()
     hw = st_menu.addAction("Hardware &settings…")
     hw.triggered.connect(win.open_hardware_dialog)

@@ -9,6 +9,7 @@ import time
 import numpy as np
 from PySide6 import QtCore
 
+from ..core.recipe_store import RecipeStore
 from .jobs import Job
 
 
@@ -133,10 +134,12 @@ class StationActions(QtCore.QObject):
         return self._start(f"S-order positioning ({what})",
                            lambda progress, cancel: st.position_run(k, progress, cancel, far=far), self._ran)
 
-    def simulate_wafer_swap(self) -> bool:
+    def simulate_wafer_swap(self, chip: str | None = None) -> bool:
         """Simulated station only: a new wafer and a re-zoomed lens, as after a real swap, so that
         the drift watch and the recalibration can be tried. The swapped station keeps profiles of
-        its own, starting from the one before the swap (as `ledloc station --wafer-swap` does)."""
+        its own, starting from the one before the swap (as `ledloc station --wafer-swap` does).
+        chip: the new wafer's chip type (default: the same as before); another one brings its
+        recipe with it, where there is one."""
         w = self.w
         sim = w.devices.station
         if sim is None or w.station is None:
@@ -145,11 +148,21 @@ class StationActions(QtCore.QObject):
         if self.busy or (w.calibration.wizard is not None and w.calibration.wizard.isVisible()):
             w.report("Finish or stop what is running (and close the calibration wizard) before swapping the wafer.")
             return False
-        sim.wafer_swap()
-        # the next start resumes this wafer (its profiles are this wafer's, not the first one's)
-        w.settings.data["hardware"]["sim_swaps"][f"{sim.preset_name}/{sim.seed}"] = sim.swaps
+        before = sim.wafer.spec.chip.name
+        sim.wafer_swap(chip=chip)
+        # the next start resumes this wafer (its profiles are this wafer's, not the first one's),
+        # each swap with its chip type
+        swaps = w.settings.data["hardware"]["sim_swaps"]
+        key = f"{sim.preset_name}/{sim.seed}"
+        made = swaps.get(key)
+        made = made if isinstance(made, list) else [""] * (made if isinstance(made, int) else 0)
+        swaps[key] = made[:sim.swaps - 1] + [chip or ""]
         w.save_settings()
-        w.calibration.use_recipe(w.station.recipe.name)
+        now_chip = sim.wafer.spec.chip.name
+        recipe = w.station.recipe.name
+        if now_chip != before and now_chip in RecipeStore().names():
+            recipe = now_chip          # the recipe of the chips now on the table, as an engineer would choose
+        w.calibration.use_recipe(recipe)
         now = ("The profile from before the swap is still in use: an S-order run (Ctrl+R) shows how far it is "
                "now off." if w.station.calibrated else "The station is not calibrated: the calibration wizard "
                "(Ctrl+K) makes its first profile.")

@@ -125,7 +125,9 @@ def image_repeatability(pos: Positioner, scale_um_per_px: float, frames: int = S
     rep = repeatability(results, scale_um_per_px, match_px=match)
     if not len(rep.x):
         # a spread of no chips is no measurement: a budget made of it would judge nothing
-        raise ChipLost(f"No chip was found in all {frames} still frames.")
+        # the detector's own words say why, most often: chips of another size than the recipe's
+        why = "; ".join(dict.fromkeys(w for r in results for w in r.warnings))
+        raise ChipLost(f"No chip was found in all {frames} still frames" + (f" ({why})." if why else "."))
     return ImageRepeatability(rep, scale_um_per_px)
 
 

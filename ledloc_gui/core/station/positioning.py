@@ -270,7 +270,8 @@ class Positioner:
         _, res = self.full_frame()
         k = res.nearest(self.ctx.point)
         if k is None:
-            raise ChipLost("No usable chip in view: check the camera, focus, lighting and the recipe.")
+            why = f" ({'; '.join(res.warnings)})" if res.warnings else ""
+            raise ChipLost(f"No usable chip in view{why}: check the camera, focus, lighting and the recipe.")
         return res.centres[k] - self.ctx.point
 
     def offset_of_nearest(self, timings: Timings | None = None) -> np.ndarray:
