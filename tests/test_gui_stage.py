@@ -290,3 +290,15 @@ def test_a_jog_step_past_the_end_of_the_travel_is_told(window, qtbot):
     assert not msg.visibleRegion().isEmpty(), "the refusal is inside the visible part of the dock"
     window.stage_panel.jog_step(-1, 0)                 # back in is fine
     qtbot.waitUntil(lambda: table_xy(window)[0] < t.x_max - 1 and idle(window), timeout=3000)
+
+
+def test_a_jog_step_longer_than_what_is_left_of_the_travel_says_it_stops_at_the_end(window, qtbot):
+    t = window.devices.stage.travel
+    window.devices.stage.move_to(t.x_min + 2_000, 150_000)
+    qtbot.waitUntil(lambda: window.stage.last_status is not None
+                    and window.stage.last_status.x_um == pytest.approx(t.x_min + 2_000), timeout=3000)
+    panel = window.stage_panel
+    panel.set_step_um(5_000)
+    panel.jog_step(-1, 0)
+    assert f"The step stops at the end of the travel (X {t.x_min / 1000:.3f} mm)" in panel.message.text()
+    qtbot.waitUntil(lambda: idle(window) and table_xy(window)[0] == pytest.approx(t.x_min, abs=1), timeout=5000)
