@@ -894,3 +894,15 @@ def test_a_stop_after_the_worker_let_a_go_to_through_still_drops_it(real_time):
         assert tuple(encoder(station)) == pytest.approx((150_000, 150_000), abs=1.0) and not errors
     finally:
         c.shutdown()
+
+
+def test_an_unplugged_port_is_told_in_words_not_pyserials_guess():
+    import serial
+
+    from ledloc_gui.hardware.grbl.link import _why_gone
+
+    said = _why_gone(serial.SerialException("device reports readiness to read but returned no data "
+                                            "(device disconnected or multiple access on port?)"))
+    assert said.startswith("the device is gone") and "?" not in said
+    assert _why_gone(OSError(5, "Input/output error")).startswith("the device is gone")
+    assert _why_gone(ValueError("something else.")) == "something else"

@@ -302,3 +302,15 @@ def test_a_jog_step_longer_than_what_is_left_of_the_travel_says_it_stops_at_the_
     panel.jog_step(-1, 0)
     assert f"The step stops at the end of the travel (X {t.x_min / 1000:.3f} mm)" in panel.message.text()
     qtbot.waitUntil(lambda: idle(window) and table_xy(window)[0] == pytest.approx(t.x_min, abs=1), timeout=5000)
+
+
+def test_a_controller_that_goes_away_is_told_once_when_it_goes(window, qtbot):
+    board = board_for(window.devices.station)
+    board.faults.disconnect_after_s = 0.05
+    x0, y0 = table_xy(window)
+    window.stage.controller.move_to(x0 + 20_000, y0)
+    qtbot.waitUntil(lambda: "no longer connected" in window.log.toPlainText(), timeout=5000)
+    log = window.log.toPlainText()
+    assert log.count("no longer connected") == 1 and "Hardware settings" in log
+    assert "returned no data" not in log and "multiple access" not in log
+    assert "Not connected" in window.stage_panel.state_label.text()

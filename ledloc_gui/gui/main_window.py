@@ -13,6 +13,7 @@ from ..core.station.drift import where_to_recalibrate
 from ..core.station.live import LiveDetector, OverlayPlacement
 from ..hardware.devices import Devices, open_camera, open_devices
 from ..hardware.sim.camera import SimCamera
+from ..hardware.stage import StageState
 from ..station_setup import build_station
 from .keyjog import KeyJogFilter
 from .calibration_menu import CalibrationActions
@@ -120,6 +121,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             self.stage_dock.setWidget(self.scrolled(self.stage_panel))
             self.key_jog.panel = self.stage_panel
             self.stage.error.connect(self.report)
+            self._stage_gone = False
             self.stage.status.connect(self._show_stage_status)
         key = self._cam_key = self._camera_key(devices)    # whose settings these are, kept
         if key is not None:
@@ -521,6 +523,12 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
 
     def _show_stage_status(self, st) -> None:
         self.position_label.setText(f"X {st.x_um / 1000:.3f} mm  Y {st.y_um / 1000:.3f} mm  · {st.state.value}")
+        gone = st.state is StageState.DISCONNECTED
+        if gone and not self._stage_gone:
+            # told once, when it happens: not at the next command the operator tries
+            self.report(f"The table's controller is no longer connected: {st.message} Reconnect it in "
+                        "Stage → Hardware settings… (OK opens it again).")
+        self._stage_gone = gone
 
     def report(self, msg: str) -> None:
         """A message for the operator: the status bar now, the Messages dock for later."""

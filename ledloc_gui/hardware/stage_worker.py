@@ -169,8 +169,14 @@ class StageController:
                 self._stop.wait(AFTER_STOP_S)
 
     def shutdown(self, timeout_s: float = 2.0) -> bool:
-        """Stop the table, end both threads; True if they ended within the timeout."""
-        self.stop_now()
+        """Stop the table, end both threads; True if they ended within the timeout. A controller
+        already gone has no table to stop (and its loss was told when it went)."""
+        try:
+            gone = self.stage.status().state is StageState.DISCONNECTED
+        except Exception:
+            gone = False
+        if not gone:
+            self.stop_now()
         self._stop.set()
         self._soon.set()
         ok = True

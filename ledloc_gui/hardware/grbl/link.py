@@ -7,6 +7,7 @@ query rate near 10 Hz. No Qt; usable from a plain script."""
 from __future__ import annotations
 
 import collections
+import errno
 import logging
 import threading
 import time
@@ -19,6 +20,15 @@ from .protocol import (STATUS_QUERY, Alarm, Banner, Error, Feedback, GrblAlarm, 
                        GrblProtocolError, LineSplitter, Ok, Reply, Setting, Status, parse_line)
 
 log = logging.getLogger(__name__)
+
+
+def _why_gone(exc: BaseException) -> str:
+    """Why reading the port failed, in words: pyserial's own for an unplugged device is a guess
+    with a question mark ("... returned no data (device disconnected or multiple access on port?)")."""
+    text = str(exc)
+    if "returned no data" in text or getattr(exc, "errno", None) in (errno.EIO, errno.ENXIO, errno.ENODEV):
+        return "the device is gone (unplugged, switched off, or closed by its other end)"
+    return text.rstrip(".")
 
 
 class _Pending:
@@ -92,7 +102,7 @@ class GrblLink:
                 data = self.ser.read(max(1, self.ser.in_waiting))
             except Exception as exc:  # pyserial raises SerialException/OSError/TypeError when unplugged
                 if self._running:
-                    self._die(f"The controller on {self.name} went away: {exc}")
+                    self._die(f"The controller on {self.name} went away: {_why_gone(exc)}.")
                 return
             if data:
                 for raw in self._splitter.feed(data):
@@ -105,6 +115,7 @@ class GrblLink:
                     self._dispatch(reply)
 
     def _die(self, msg: str) -> None:
+        """The link is lost for good: every caller from now on gets msg (a DeviceDisconnected)."""
         with self._cv:
             self.dead = DeviceDisconnected(msg, hint="Check the cable, then connect again.")
             self._fail_pending(self.dead)
