@@ -120,6 +120,12 @@ def test_wizard_full_pass_after_a_wafer_swap(qtbot, tmp_path, preset, limit_um):
         if s.solution.step2 is not None and s.solution.step2.selection["method"] == "aicc":
             assert "the budget does not choose among the richer models" in said
         assert np.hypot(*s.before_errors_um(s.verification).T).max() > 10 * s.verification.max_error_um
+        # a first calibration: the left map is the nominal scale's errors, and says so
+        assert wiz.verify_page.plots.before.getPlotItem().titleLabel.text == \
+            "Before (no calibration: the nominal scale)"
+        # page 1 names the nominal scale the station uses (the simulated lens's data sheet)
+        recipe_page = wiz.page(wiz.pageIds()[PAGES.index("recipe")])
+        assert f"lens {sim(win).config.camera.scale_um_per_px:g} µm/px nominal" in recipe_page.details.text()
         # a report folder that cannot be made: the profile is saved all the same, and the window says so
         (tmp_path / "a-file").write_text("")
         wiz.save_page.folder.setText(str(tmp_path / "a-file" / "reports"))
@@ -700,3 +706,21 @@ def test_a_swap_to_35_mil_chips_from_the_menu_takes_up_their_recipe_and_survives
         assert sim(again).truth_params() == truth
     finally:
         again.shutdown()
+
+
+def test_the_counts_of_frames_and_moves_chosen_are_kept_for_the_next_wizard_and_restart(qtbot):
+    win = make_window(qtbot)
+    try:
+        wiz = open_wizard(win, qtbot)
+        walk_to(wiz, qtbot, "image")
+        wiz.currentPage().frames.setValue(7)
+        page = run_step(wiz, qtbot)
+        assert page.isComplete() and win.calibration.wizard.session.frames == 7
+        cancel(wiz)
+        qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
+        again = open_wizard(win, qtbot)
+        assert next(p for p in map(again.page, again.pageIds()) if hasattr(p, "frames")).frames.value() == 7
+        cancel(again)
+    finally:
+        win.shutdown()
+    assert Settings.load().data["ui"]["wizard_frames"] == 7, "and after a restart"

@@ -41,6 +41,8 @@ DEFAULTS: dict[str, Any] = {
         "record_interval_s": 0.0,   # 0: every frame
         "record_frames": 0,         # 0: until stopped
         "overlay": True,            # the chip overlay (and the live detection behind it) shown
+        "wizard_frames": 0,         # the wizard's still frames and out-and-back moves last chosen
+        "wizard_returns": 0,        # (0: its defaults)
     },
 }
 

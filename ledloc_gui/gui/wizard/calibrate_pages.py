@@ -164,7 +164,9 @@ class VerifyPage(WorkPage):
         self.map.finish()
         pt = s.station.ctx.point
         w, h = s.station.camera.sensor_size
-        self.plots.before.setTitle("Before (previous calibration)")
+        # what the left map shows the errors of: the profile in use before, or none at all
+        self.plots.before.setTitle("Before (previous calibration)" if s.previous is not None
+                                   else "Before (no calibration: the nominal scale)")
         self.plots.after.setTitle("After (new calibration)")
         before = s.before_errors_um(v)
         # after a swap the old errors are a hundred times the new: one arrow scale would hide the new ones

@@ -18,10 +18,10 @@ class ImagePage(WorkPage):
                          "The table stands still while the camera takes a series of frames. How far each chip's "
                          "measured centre wanders from frame to frame is the image's own noise: no calibration "
                          "can be better than this.")
-        self.frames = self.count_option("Still frames:", wizard.session.frames, " frames")
+        self.frames = self.count_option("Still frames:", wizard.session.frames, " frames", "wizard_frames")
 
     def work(self, progress, cancel):
-        self.session.frames = self.frames.value()
+        self.session.frames = self.kept_count("wizard_frames", self.frames.value())
         return self.session.measure_image(progress, cancel)
 
     def show_result(self) -> None:
@@ -50,10 +50,11 @@ class TablePage(WorkPage):
                          "sees where the chip comes back to. Together with the image noise and the table's stated "
                          "accuracy this gives the error budget (the systematic error): a calibration is good when "
                          "its positioning errors stay inside it.")
-        self.returns = self.count_option("Out-and-back moves:", wizard.session.returns, " returns")
+        self.returns = self.count_option("Out-and-back moves:", wizard.session.returns, " returns",
+                                         "wizard_returns")
 
     def work(self, progress, cancel):
-        self.session.returns = self.returns.value()
+        self.session.returns = self.kept_count("wizard_returns", self.returns.value())
         return self.session.measure_table(progress, cancel)
 
     def show_result(self) -> None:

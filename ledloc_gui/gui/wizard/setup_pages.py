@@ -68,6 +68,12 @@ class RecipePage(QtWidgets.QWizardPage):
     def _profiles(self, name: str) -> ProfileStore:
         return ProfileStore(name, self.wiz.host.station.profiles.dir.parent)
 
+    def _nominal_scale(self, r) -> float:
+        """The nominal scale the station will use with recipe r: on the simulated station, its
+        lens's data sheet (recipe_for), not the figure in the recipe's file."""
+        st = getattr(self.wiz.host.devices, "station", None)
+        return st.config.camera.scale_um_per_px if st is not None else r.nominal_scale_um_per_px
+
     def _show(self, name: str) -> None:
         if not name:
             return
@@ -78,7 +84,7 @@ class RecipePage(QtWidgets.QWizardPage):
         ps = self._profiles(name)
         budget = ps.load_budget()
         rows = [f"<b>{r.name}</b>: chip {r.chip_width_um:g} × {r.chip_height_um:g} µm, pitch {r.pitch_x_um:g} × "
-                f"{r.pitch_y_um:g} µm, lens {r.nominal_scale_um_per_px:g} µm/px nominal",
+                f"{r.pitch_y_um:g} µm, lens {self._nominal_scale(r):g} µm/px nominal",
                 "Lighting: " + (f"exposure {r.exposure_ms:g} ms" if r.exposure_ms else "the camera's exposure")
                 + (f", gain {r.gain:g}×" if r.gain else ""),
                 f"Fine positioning to within {r.positioning_tolerance_um:g} µm",

@@ -77,16 +77,30 @@ class WorkPage(QtWidgets.QWizardPage):
         self.result_label.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop)
         self.body.addWidget(self.result_label, 1)
 
-    def count_option(self, label: str, value: int, suffix: str) -> QtWidgets.QSpinBox:
-        """A count the step takes (frames, moves), shown before its Start button."""
+    def count_option(self, label: str, value: int, suffix: str, setting: str = "") -> QtWidgets.QSpinBox:
+        """A count the step takes (frames, moves), shown before its Start button; setting: the
+        window's ui setting that keeps the one last used (kept_count stores it)."""
         box = QtWidgets.QSpinBox()
         box.setRange(2, 100)
-        box.setValue(value)
+        kept = self._ui().get(setting, 0) if setting else 0
+        box.setValue(kept if isinstance(kept, int) and 2 <= kept <= 100 else value)
         box.setSuffix(suffix)
         self.options.addWidget(QtWidgets.QLabel(label))
         self.options.addWidget(box)
         self.options.addStretch(1)
         return box
+
+    def _ui(self) -> dict:
+        settings = getattr(self.wiz.host, "settings", None)
+        return settings.data["ui"] if settings is not None else {}
+
+    def kept_count(self, setting: str, value: int) -> int:
+        """value, kept as the count last used (it survives a restart)."""
+        ui = self._ui()
+        if ui.get(setting) != value and setting in ui:
+            ui[setting] = value
+            self.wiz.host.save_settings()
+        return value
 
     @property
     def session(self):
