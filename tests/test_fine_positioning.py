@@ -161,3 +161,31 @@ def test_fine_positioning_finds_every_chip_in_its_region_of_interest(tmp_path):
         if j is None or np.hypot(*(r.centres[j] - c)) > 0.5:
             lost.append(k)
     assert len(full.usable.nonzero()[0]) > 50 and lost == []
+
+
+def test_the_image_a_run_starts_from_averages_out_the_frames_vibration(tmp_path):
+    """A frame's vibration moves every chip in it alike: averaged over the frames, the image
+    every move starts from carries no common offset into the run's errors."""
+    from ledloc_gui.core.detection import PARTIAL
+    from stationhelpers import make_station
+
+    st, _ = make_station(tmp_path)
+    pos = st.positioner()
+    _, det = pos.full_frame()
+    shifts = iter([(1.5, -0.5), (-1.0, 1.0), (-0.5, -0.5), (0.0, 0.0)])
+
+    def shaken():
+        dx, dy = next(shifts)
+        d = det.select(np.arange(len(det.x)))
+        d.x, d.y = d.x + dx, d.y + dy
+        if dx < 0 and dy > 0:                       # one frame misses a chip: the others still count
+            d.flags = d.flags.copy()
+            d.flags[np.flatnonzero(d.usable)[0]] |= PARTIAL
+        return None, d
+
+    pos.full_frame = shaken
+    _, mean = pos.full_frame_mean(3)
+    ok = np.flatnonzero(det.usable)
+    assert np.allclose(mean.x[ok[1:]], det.x[ok[1:]]) and np.allclose(mean.y[ok[1:]], det.y[ok[1:]])
+    assert mean.x[ok[0]] == pytest.approx(det.x[ok[0]] + 0.5) and mean.y[ok[0]] == pytest.approx(det.y[ok[0]] - 0.5)
+    assert pos.last_detection is mean

@@ -170,7 +170,8 @@ class CalibrationFlow:
     def _image_at_origin(self):
         ctx = self.pos.ctx
         origin = np.asarray(ctx.stage.position(), float)
-        frame, det = self.pos.full_frame()
+        # averaged as each chip's last check is: this image is where every move starts from
+        frame, det = self.pos.full_frame_mean(self.s.frames_per_point)
         ok = np.flatnonzero(det.usable)
         return origin, det.centres[ok] - ctx.point, ok, frame
 

@@ -264,6 +264,33 @@ class Positioner:
         res, _ = self.detect_frame(f)
         return f, res
 
+    def full_frame_mean(self, frames: int = 1) -> tuple["Frame", DetectionResult]:
+        """full_frame with each usable chip's centre averaged over frames frames of the still
+        table. A frame's vibration moves every chip in it alike: the image every move of a run
+        starts from would give all of the run's errors that one offset."""
+        f, det = self.full_frame()
+        ok = np.flatnonzero(det.usable)
+        if frames <= 1 or not len(ok):
+            return f, det
+        first = det.centres[ok]
+        total, seen = first.copy(), np.ones(len(ok))
+        reach = 0.25 * min(self.ctx.chip_size_px)
+        for _ in range(frames - 1):
+            _, d = self.full_frame()
+            c = d.centres[np.flatnonzero(d.usable)]
+            if not len(c):
+                continue
+            dist = np.hypot(*(first[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
+            j = np.argmin(dist, 1)
+            hit = dist[np.arange(len(ok)), j] < reach
+            total[hit] += c[j[hit]]
+            seen[hit] += 1
+        mean = total / seen[:, None]
+        det = det.select(np.arange(len(det.x)))      # a copy: the first frame's, centres averaged
+        det.x[ok], det.y[ok] = mean[:, 0], mean[:, 1]
+        self.last_detection = det
+        return f, det
+
     def nearest_in_full_frame(self) -> np.ndarray:
         """Pixel offset of the usable chip nearest the localization point, from a whole frame
         (the chip right under it may be missing, and then its neighbour is a pitch away)."""

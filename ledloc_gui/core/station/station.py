@@ -211,7 +211,8 @@ class Station:
         cancel.on_cancel.append(self.stage.stop)
         pos = self.positioner()
         origin = np.asarray(self.stage.position(), float)
-        _, det = pos.full_frame()
+        # averaged as fine positioning's checks are: every move of the run starts from this image
+        _, det = pos.full_frame_mean(self.settings.frames())
         ok = np.flatnonzero(det.usable)
         uv_all = det.centres[ok] - self.ctx.point
         if far:
