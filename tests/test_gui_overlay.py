@@ -106,12 +106,25 @@ def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     assert "S-order run: max error" in window.log.toPlainText() and "fine positioning:" in window.log.toPlainText()
 
 
+def test_no_two_actions_of_the_window_share_a_shortcut(window):
+    """A key sequence given twice is ambiguous to Qt: neither action fires."""
+    from PySide6 import QtGui
+
+    seen = {}
+    for a in window.findChildren(QtGui.QAction):
+        for key in a.shortcuts():
+            text = key.toString()
+            assert text not in seen or seen[text] is a, f"{text}: {seen.get(text) and seen[text].text()!r} and {a.text()!r}"
+            seen[text] = a
+    assert "Ctrl+R" in seen and "Ctrl+Shift+R" in seen and "Ctrl+Shift+F" in seen
+
+
 def test_the_far_chips_run_is_in_the_stage_menu_and_titled_as_such(window, qtbot):
     from PySide6 import QtGui
 
     act = next(a for m in window.menuBar().findChildren(QtWidgets.QMenu) for a in m.actions()
                if "far from the localization point" in a.text())
-    assert act.shortcut() == QtGui.QKeySequence("Ctrl+Shift+R")
+    assert act.shortcut() == QtGui.QKeySequence("Ctrl+Shift+F")
     act.trigger()
     qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
     run = window.actions_.runs[0]
