@@ -20,6 +20,8 @@ def test_calibration_flow_on_default_finds_alpha_and_verifies(tmp_path):
     assert len(res.verification1.errors_um) == 25
     assert res.passed and res.final_verification.max_error_um <= 2.0
     assert res.step2 is None and "not needed" in res.decisions[1]
+    # the check of step 1 is named so: the verification is a later step, on other chips
+    assert res.decisions[1].startswith("The check of step 1 on other chips: max error")
     assert any("Verification: chip 25 of 25" in s for s in steps)
     assert st.profiles.active_file() is not None and st.calibrated
     runs = st.results.runs(kind="calibration")

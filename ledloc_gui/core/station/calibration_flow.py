@@ -311,21 +311,20 @@ class CalibrationFlow:
     def _judge(self, step1: CalibrationResult, v1: Verification) -> tuple[CalibrationResult | None, str]:
         """The fit of the tilts and the rest when the check v1 says they are needed, and why."""
         b = self.s.systematic_error_um
+        # the check of step 1, not the verification (which comes after, on other chips again)
+        check = f"The check of step 1 on other chips: max error {v1.max_axis_error_um:.2f} µm (along an axis)"
         if not v1.within(b):
             return self.solve_full(), (
-                f"Verification max error {v1.max_axis_error_um:.2f} µm (along an axis) exceeds the systematic "
-                f"error ±{b:.2f} µm: "
+                f"{check} exceeds the systematic error ±{b:.2f} µm: "
                 f"solving the tilts and the rest ({self.s.full_model}) on all {len(self.uv)} correspondences.")
         # within the budget; yet with the check's 25 chips the pairs may show a pattern the
         # tilts explain (a budget is a bound, the pattern is evidence): take them then too
         full, shift = self._edge_shift(step1)
         if shift > EDGE_SHIFT_FRACTION * b:
-            return full, (f"Verification max error {v1.max_axis_error_um:.2f} µm (along an axis) is within the "
-                          f"systematic error ±{b:.2f} µm, but the {len(self.uv)} pairs show a pattern the {full.model} model "
-                          f"explains better, and it moves the field corners by {shift:.2f} µm: solving "
-                          f"the tilts and the rest ({self.s.full_model}) on them.")
-        return None, (f"Verification max error {v1.max_axis_error_um:.2f} µm (along an axis) is within the "
-                      f"systematic error ±{b:.2f} µm: beta and gamma are not needed.")
+            return full, (f"{check} is within the systematic error ±{b:.2f} µm, but the {len(self.uv)} pairs "
+                          f"show a pattern the {full.model} model explains better, and it moves the field "
+                          f"corners by {shift:.2f} µm: solving the tilts and the rest ({self.s.full_model}) on them.")
+        return None, f"{check} is within the systematic error ±{b:.2f} µm: beta and gamma are not needed."
 
     def _edge_shift(self, step1: CalibrationResult) -> tuple[CalibrationResult | None, float]:
         """The model the information criterion prefers on every pair so far, and how far it moves
