@@ -209,6 +209,9 @@ def test_a_real_controller_with_the_simulated_camera_is_named_and_its_limits_tol
         assert "Simulated station" not in text
         assert text.startswith("simulated camera (ideal, seed 1) · GRBL on simgrbl://")
         assert "Only the camera is simulated: the camera does not see the table that moves" in win.log.toPlainText()
+        # and the jobs that would move the real table by a picture of the simulated one are refused
+        assert not win.actions_.s_order_run(3) and not win.actions_.busy
+        assert "S-order positioning (3 x 3 chips) is refused. Only the camera is simulated" in win.log.toPlainText()
     finally:
         win.shutdown()
         protocol_simgrbl.release(url)

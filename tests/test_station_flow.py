@@ -64,7 +64,8 @@ def test_a_run_of_the_chips_far_from_the_point_stays_within_the_budget_after_cal
     assert [r.summary["far"] for r in runs[:2]] == [True, False], "the record says which chips were run"
 
 
-@pytest.mark.parametrize("when", ["in the settle after a move", "while the next move is being sent"])
+@pytest.mark.parametrize("when", ["in the settle after a move", "while the next move is being sent",
+                                  "as the job reads the stage's halt count"])
 def test_a_stop_between_a_jobs_moves_is_the_last_move(tmp_path, monkeypatch, when):
     """A STOP that lands after a move (in its settle) or just as the next one is asked for: the
     table must not set off again (the job's next move is dropped, and the job ends cancelled)."""
@@ -86,6 +87,16 @@ def test_a_stop_between_a_jobs_moves_is_the_last_move(tmp_path, monkeypatch, whe
                 token.cancel()
         monkeypatch.setattr(sim.clock, "sleep", settle_then_stop)
         pos._move(*out, Timings(), token)
+    elif when.startswith("as the job reads"):
+        pos._move(*out, Timings(), token)
+        real_marks = type(st.stage).halt_marks
+
+        def stop_then_count(self):
+            # the STOP lands just before the count is read: the count holds it, so only the
+            # look at the token after the count can see it (read before the count, it would miss it)
+            token.cancel()
+            return real_marks(self)
+        monkeypatch.setattr(type(st.stage), "halt_marks", stop_then_count)
     else:
         pos._move(*out, Timings(), token)
         real_move = type(st.stage).move_to
@@ -98,6 +109,30 @@ def test_a_stop_between_a_jobs_moves_is_the_last_move(tmp_path, monkeypatch, whe
         pos._move(*home, Timings(), token)
     sim.clock.sleep(5.0)
     assert st.stage.position() == pytest.approx(out, abs=1.0), "the table stayed where the STOP found it"
+
+
+def test_a_stop_during_the_last_chip_keeps_the_table_there_and_the_run_is_cancelled(tmp_path, monkeypatch):
+    """The move back to where the run started is a move of the job too: a STOP before it is
+    the last move, and the run is recorded as cancelled, not ok."""
+    st, sim = make_station(tmp_path)
+    token = CancelToken()
+    real_centre = type(st.positioner()).centre
+    seen = []
+
+    def centre_then_stop(self, *a, **k):
+        r = real_centre(self, *a, **k)
+        seen.append(r)
+        if len(seen) == 4:                       # the last chip of a 2 x 2 run is checked
+            token.cancel()
+        return r
+    monkeypatch.setattr(type(st.positioner()), "centre", centre_then_stop)
+    with pytest.raises(Cancelled):
+        st.position_run(2, cancel=token)
+    where = st.stage.position()
+    sim.clock.sleep(5.0)
+    assert st.stage.position() == pytest.approx(where, abs=1.0)
+    assert np.hypot(*(np.asarray(where) - seen[-1].final_um)) < 5, "still at the last chip"
+    assert st.results.runs(kind="positioning")[0].status == "cancelled"
 
 
 def test_errors_before_calibration_are_the_tables_not_turned_by_the_map(tmp_path):

@@ -153,7 +153,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         self.connection_label.setText(self._connection_text())
         for msg in devices.messages:
             self.report(msg)
-        mixed = self._half_simulated()
+        mixed = self.half_simulated()
         if mixed:
             self.report(mixed)
 
@@ -398,16 +398,17 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         failed = f" · the {listing(d.fell_back)} asked for did not open (see Messages)" if d.fell_back else ""
         return self._describe_devices() + failed
 
-    def _half_simulated(self) -> str:
-        """What an operator must know when one device is real and the other simulated: the
-        camera does not see the table that moves."""
+    def half_simulated(self) -> str:
+        """What an operator must know when one device is real and the other simulated (the
+        camera does not see the table that moves), or "" when both are real or both simulated.
+        The station's jobs are refused then (station_actions)."""
         d = self.devices
         if d.station is None or (d.camera_plugin == "sim") == (d.stage_plugin == "sim") \
                 or not getattr(d.camera, "sees_table", True):
             return ""
-        real, sim = ("table", "camera") if d.camera_plugin == "sim" else ("camera", "table")
-        return (f"Only the {sim} is simulated: the camera does not see the {real} that moves, so centring, "
-                f"S-order runs and the calibration wizard cannot work here. Choose a real {sim} (or the "
+        sim, real = ("camera", "table") if d.camera_plugin == "sim" else ("table", "camera")
+        return (f"Only the {sim} is simulated: the camera does not see the table that moves, so centring, "
+                f"S-order runs and the calibration wizard cannot run here. Choose a real {sim} (or the "
                 f"simulated {real} too) in Stage → Hardware settings… to run them; jogging works.")
 
     # ---- settings -----------------------------------------------------------------------------

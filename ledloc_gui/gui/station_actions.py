@@ -46,6 +46,10 @@ class StationActions(QtCore.QObject):
             self.w.report(f"{name} needs the live camera: a recorded image does not follow the table. "
                           "File → Back to the live camera returns to it.")
             return None
+        mixed = self.w.half_simulated()
+        if mixed:                  # the table would move by what a picture of another table shows
+            self.w.report(f"{name} is refused. {mixed}")
+            return None
         self.w.grabber.pause()
         job = Job(name, fn, self)
         job.progress.connect(self.w.show_progress)

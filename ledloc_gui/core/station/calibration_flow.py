@@ -196,7 +196,7 @@ class CalibrationFlow:
             self.uv.append(uv_all[i])
             self.w.append(r.displacement_um + still)
             self._refit()
-        ctx.stage.move_to(*origin, wait=True)
+        self.pos.return_to(origin, self.cancel)
 
     def collect_track(self) -> None:
         """Track one chip while the table steps over the field: no reliance on the wafer's layout."""
@@ -224,7 +224,7 @@ class CalibrationFlow:
             self.uv.append(uv)
             self.w.append(still - (np.asarray(ctx.stage.position()) - home))
             self._refit()
-        ctx.stage.move_to(*home, wait=True)
+        self.pos.return_to(home, self.cancel)
 
     def _find_near(self, uv_goal: np.ndarray) -> np.ndarray:
         """The tracked chip's offset, looked for in a region around where it should be."""
@@ -277,7 +277,7 @@ class CalibrationFlow:
             out.append(r)
             self.uv.append(uv_all[i])     # every verified chip is a fresh correspondence
             self.w.append(r.centring_displacement_um)
-        ctx.stage.move_to(*origin, wait=True)
+        self.pos.return_to(origin, self.cancel)
         return Verification(out, np.array([r.positioning_error_um for r in out]), uv_all[idx], note)
 
     # ---- the flow -----------------------------------------------------------------------------

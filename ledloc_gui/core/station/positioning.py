@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from ..detection import DetectionResult, detect, roi_around
-from ...hardware.errors import StageStopped
 from .control import CancelToken, Cancelled
 
 if TYPE_CHECKING:   # core sees devices only through these interfaces, never imports a driver
@@ -350,14 +349,21 @@ class Positioner:
         try:
             with stage.asked_at(marks):
                 stage.move_to(float(x), float(y), wait=True)
-        except StageStopped:
-            if cancel is not None and cancel.cancelled:      # the job's own STOP: a cancel, told as one
+        except Exception:
+            # the move dropped for the job's own STOP (the stage's StageStopped): a cancel, told as one
+            if cancel is not None and cancel.cancelled:
                 raise Cancelled("cancelled by the operator") from None
             raise
         t1 = clock.now()
         clock.sleep(self.ctx.settings.settle_s)
         timings.move_s += t1 - t0
         timings.settle_s += clock.now() - t1
+
+    def return_to(self, where, cancel: CancelToken | None = None) -> None:
+        """A job's last move, back to where it started: a STOP before it is its last move too."""
+        self._move(*np.asarray(where, float), Timings(), cancel)
+        if cancel is not None:
+            cancel.check()            # a STOP that came during it ends the job as cancelled, not "ok"
 
     def centre(self, uv_px, chip: str = "", cancel: CancelToken | None = None,
                origin_um=None, error_frames: int = 1) -> PositioningResult:

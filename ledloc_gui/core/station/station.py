@@ -230,13 +230,13 @@ class Station:
                 r = pos.centre(uv_all[i], f"S{j + 1}", cancel, origin)
                 out.append(r)
                 self.drift.add(self.pixel_to_table(uv_all[i][None, :])[0], r.positioning_error_um)
+            pos.return_to(origin, cancel)
         except BaseException as exc:
             # an interrupt (Ctrl-C at the command line) is the operator's cancel too
             stopped = isinstance(exc, (Cancelled, KeyboardInterrupt)) or cancel.cancelled
             note = "interrupted (Ctrl-C)" if isinstance(exc, KeyboardInterrupt) else str(exc) or type(exc).__name__
             self._record(self._position_record(out, started, "cancelled" if stopped else "failed", note, far))
             raise
-        self.stage.move_to(*origin, wait=True)
         run = PositionRun(out, uv_all[idx], np.array([r.positioning_error_um for r in out]), far)
         # the run itself went well; what its errors say of the calibration goes with it
         drift = self.drift_status()
