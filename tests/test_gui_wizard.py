@@ -724,3 +724,30 @@ def test_the_counts_of_frames_and_moves_chosen_are_kept_for_the_next_wizard_and_
     finally:
         win.shutdown()
     assert Settings.load().data["ui"]["wizard_frames"] == 7, "and after a restart"
+
+
+def test_the_counts_are_kept_on_the_windows_thread_not_the_jobs(qtbot, monkeypatch):
+    import threading
+
+    win = make_window(qtbot)
+    try:
+        threads = []
+        real = win.save_settings
+        monkeypatch.setattr(win, "save_settings", lambda: (threads.append(threading.current_thread()), real()))
+        wiz = open_wizard(win, qtbot)
+        walk_to(wiz, qtbot, "image")
+        wiz.currentPage().frames.setValue(9)
+        run_step(wiz, qtbot)
+        assert threads and all(t is threading.main_thread() for t in threads)
+        cancel(wiz)
+    finally:
+        win.shutdown()
+
+
+def test_the_swaps_a_settings_file_records_are_read_whatever_it_holds():
+    from ledloc_gui.gui.station_actions import swaps_made
+
+    assert swaps_made(2) == ["", ""], "an older file: the count of swaps of the same chips"
+    assert swaps_made(["", "35mil"]) == ["", "35mil"]
+    for bad in (10 ** 13, -1, True, "3", ["99mil"], [""] * 101, None, {"a": 1}):
+        assert swaps_made(bad) == [], bad

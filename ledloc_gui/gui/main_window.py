@@ -28,7 +28,7 @@ from .inspection import InspectionPanel
 from .overlay import ChipOverlay
 from .recording_ui import RecordingControl
 from .screen import fit_to_screen
-from .station_actions import StationActions
+from .station_actions import StationActions, swaps_made
 from .stage_adapter import StageAdapter
 from .stage_panel import StagePanel
 
@@ -293,13 +293,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
     def _resume_swaps(self, sim) -> None:
         """The simulated station as it was left: the wafer swaps made on it before (the same
         preset and seed give the same swaps), so that the profiles made since still apply."""
-        from ..hardware.sim.wafer import CHIP_TYPES
-
-        made = self.settings.data["hardware"]["sim_swaps"].get(f"{sim.preset_name}/{sim.seed}")
-        if isinstance(made, int) and not isinstance(made, bool):
-            made = [""] * made            # an older settings file: the count alone, the same chips
-        if not isinstance(made, list) or not sim.swaps < len(made) <= 100 \
-                or not all(c == "" or c in CHIP_TYPES for c in made):
+        made = swaps_made(self.settings.data["hardware"]["sim_swaps"].get(f"{sim.preset_name}/{sim.seed}"))
+        if not sim.swaps < len(made):
             return
         n = len(made)
         while sim.swaps < n:

@@ -13,6 +13,22 @@ from ..core.recipe_store import RecipeStore
 from .jobs import Job
 
 
+MAX_SWAPS = 100     # swaps a settings file may ask a simulated station to replay
+
+
+def swaps_made(value) -> list[str]:
+    """The wafer swaps a settings file records for a simulated station: each one's chip type
+    ("" for the same chips). An older file kept the count alone; anything else (a damaged
+    entry, an unknown chip, a count beyond MAX_SWAPS) is no swaps."""
+    from ..hardware.sim.wafer import CHIP_TYPES
+
+    if isinstance(value, int) and not isinstance(value, bool):
+        return [""] * value if 0 <= value <= MAX_SWAPS else []
+    if isinstance(value, list) and len(value) <= MAX_SWAPS and all(c == "" or c in CHIP_TYPES for c in value):
+        return list(value)
+    return []
+
+
 class StationActions(QtCore.QObject):
     def __init__(self, window):
         super().__init__(window)
@@ -158,9 +174,7 @@ class StationActions(QtCore.QObject):
         # each swap with its chip type
         swaps = w.settings.data["hardware"]["sim_swaps"]
         key = f"{sim.preset_name}/{sim.seed}"
-        made = swaps.get(key)
-        made = made if isinstance(made, list) else [""] * (made if isinstance(made, int) else 0)
-        swaps[key] = made[:sim.swaps - 1] + [chip or ""]
+        swaps[key] = swaps_made(swaps.get(key))[:sim.swaps - 1] + [chip or ""]
         w.save_settings()
         now_chip = sim.wafer.spec.chip.name
         recipe = w.station.recipe.name

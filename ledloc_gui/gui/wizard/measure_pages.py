@@ -20,8 +20,10 @@ class ImagePage(WorkPage):
                          "can be better than this.")
         self.frames = self.count_option("Still frames:", wizard.session.frames, " frames", "wizard_frames")
 
-    def work(self, progress, cancel):
+    def before_start(self) -> None:
         self.session.frames = self.kept_count("wizard_frames", self.frames.value())
+
+    def work(self, progress, cancel):
         return self.session.measure_image(progress, cancel)
 
     def show_result(self) -> None:
@@ -53,8 +55,10 @@ class TablePage(WorkPage):
         self.returns = self.count_option("Out-and-back moves:", wizard.session.returns, " returns",
                                          "wizard_returns")
 
-    def work(self, progress, cancel):
+    def before_start(self) -> None:
         self.session.returns = self.kept_count("wizard_returns", self.returns.value())
+
+    def work(self, progress, cancel):
         return self.session.measure_table(progress, cancel)
 
     def show_result(self) -> None:

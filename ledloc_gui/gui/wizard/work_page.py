@@ -126,7 +126,12 @@ class WorkPage(QtWidgets.QWizardPage):
         """A view may follow the work (the chips planned and visited)."""
 
     # ---- running ----------------------------------------------------------------------------------
+    def before_start(self) -> None:
+        """On the window's thread, before the work starts in the background: take what the
+        page's options say (work() must not read widgets or write settings off this thread)."""
+
     def start(self) -> None:
+        self.before_start()
         self.problem.setText("")
         self.step_label.setText("Starting…")
         self.progress.setValue(0)
