@@ -309,8 +309,12 @@ def test_a_controller_that_goes_away_is_told_once_when_it_goes(window, qtbot):
     board.faults.disconnect_after_s = 0.05
     x0, y0 = table_xy(window)
     window.stage.controller.move_to(x0 + 20_000, y0)
-    qtbot.waitUntil(lambda: "no longer connected" in window.log.toPlainText(), timeout=5000)
+    qtbot.waitUntil(lambda: "went away" in window.log.toPlainText(), timeout=5000)
+    qtbot.wait(500)                  # the move's own failure, had it been told too
     log = window.log.toPlainText()
-    assert log.count("no longer connected") == 1 and "Hardware settings" in log
+    assert log.count("went away") == 1 and "Hardware settings…, then OK, connects it again" in log
+    # a command asked of the controller once it is seen gone is told (the press did nothing)
+    window.stage.controller.move_to(x0, y0)
+    qtbot.waitUntil(lambda: window.log.toPlainText().count("went away") == 2, timeout=5000)
     assert "returned no data" not in log and "multiple access" not in log
     assert "Not connected" in window.stage_panel.state_label.text()

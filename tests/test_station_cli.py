@@ -637,8 +637,11 @@ def test_a_budget_of_zero_on_a_noise_free_station_is_told_not_saved(capsys):
     from ledloc_gui.core.settings import data_dir
 
     rc = main(["station", "--preset", "ideal", "budget", "--frames", "2", "--returns", "2"])
-    err = capsys.readouterr().err
-    assert rc == 1 and "The error budget came out 0 µm" in err and "neither saved nor used" in err
+    out = capsys.readouterr()
+    assert rc == 3 and "the error budget came out 0 µm" in out.err and "neither saved nor used" in out.err
+    assert "(not used: 6 µm stays in force)" in out.out and "from now on" not in out.out
+    rc, d, _ = run_json(capsys, "--preset", "ideal", "budget", "--frames", "2", "--returns", "2")
+    assert rc == 3 and d["budget_used"] is False and d["budget_in_force_um"] == 6.0
     assert not list(data_dir().rglob("budget.json"))
     main(["station", "--preset", "ideal", "repeatability", "--frames", "2"])
     assert "damaged" not in capsys.readouterr().err

@@ -4,13 +4,13 @@ Exit codes, the same for every command (scripts branch on them):
 0 done; 1 a device fault, or something the job could not keep (its record, a file);
 2 bad input (nothing was run, or the files named could not be read); 3 the job ran to its
 end but missed its goal (chips not centred within the tolerance, a calibration that failed
-its verification: nothing of it was saved); 130 interrupted.
+its verification: nothing of it was saved; a budget of 0 µm, not used); 130 interrupted.
 """
 
 EXIT_OK = 0
 EXIT_FAULT = 1
 EXIT_BAD_INPUT = 2
-EXIT_SHORT = 3
+EXIT_MISSED = 3
 EXIT_INTERRUPTED = 130
 
 EXIT_CODES_HELP = ("Exit codes: 0 done; 1 a device fault or something not kept; 2 bad input; "

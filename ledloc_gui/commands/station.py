@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..core.words import listing, plural
-from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_OK, EXIT_SHORT, NotKept, UserError
+from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_MISSED, EXIT_OK, NotKept, UserError
 from ._io import (baud_rate, check_output_file, check_port, halt_table, interval_s, not_used, output_path, positive_float,
                   name_text, positive_int, seed_int, warn_ignored)
 
@@ -255,7 +255,7 @@ def run(args) -> int:
     _print_problems(problems)            # after the results, which are printed all the same
     if problems:
         return EXIT_FAULT
-    return EXIT_SHORT if _missed(out) else EXIT_OK
+    return EXIT_MISSED if _missed(out) else EXIT_OK
 
 
 def _missed(out: dict[str, Any]) -> bool:
@@ -265,6 +265,8 @@ def _missed(out: dict[str, Any]) -> bool:
         return not out["passed"]
     if out["action"] == "position":
         return out["centred"] < len(out["chips"])
+    if out["action"] == "budget":
+        return not out["budget_used"]           # measured, but no budget to judge by
     return False
 
 
@@ -374,15 +376,24 @@ def _do(args, station, devices) -> dict[str, Any]:
     else:
         b, img, tab = station.measure_budget(args.frames, args.returns, _progress(args))
         n = station.settings.frames()
-        out.update(budget=b.as_dict(), image=img.as_dict(), table=tab.as_dict(), frames_per_check=n)
+        used = b.systematic_error_um > 0
+        out.update(budget=b.as_dict(), budget_used=used, budget_in_force_um=station.systematic_error_um,
+                   image=img.as_dict(), table=tab.as_dict(), frames_per_check=n)
+        if not used:
+            print(f"ledloc station: the error budget came out {b.systematic_error_um:g} µm: image and table repeat "
+                  "exactly, as only a noise-free simulated station does, and a budget of 0 µm would fail every "
+                  f"verification. It is neither saved nor used; the budget of {station.systematic_error_um:g} µm "
+                  "stays in force.", file=sys.stderr)
         if not args.json:
             d = b.as_dict()
             print(f"image   ±{d['image_um']:.2f} µm  (σ {img.sigma_px:.4f} px = {img.sigma_um:.3f} µm)")
             print(f"table   ±{d['table_um']:.2f} µm  (σ {tab.sigma_um:.3f} µm out and back)")
             print(f"table accuracy (data sheet) ±{d['table_accuracy_um']:.2f} µm")
-            print(f"systematic error (error budget): {d['systematic_error_um']:.2f} µm")
-            print(f"fine positioning averages {plural(n, 'frame')} a check from now on "
-                  f"(tolerance {station.settings.tolerance_um:g} µm)")
+            print(f"systematic error (error budget): {d['systematic_error_um']:.2f} µm"
+                  + ("" if used else f" (not used: {station.systematic_error_um:g} µm stays in force)"))
+            if used:
+                print(f"fine positioning averages {plural(n, 'frame')} a check from now on "
+                      f"(tolerance {station.settings.tolerance_um:g} µm)")
     return out
 
 

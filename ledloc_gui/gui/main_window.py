@@ -6,7 +6,7 @@ from PySide6 import QtCore, QtGui, QtWidgets
 
 from .. import __version__
 from ..core.settings import Settings
-from ..core.words import listing
+from ..core.words import listing, sentence
 from ..hardware.acquisition import FrameGrabber
 from ..core.station.calibration_flow import verified_text
 from ..core.station.drift import where_to_recalibrate
@@ -522,8 +522,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         gone = st.state is StageState.DISCONNECTED
         if gone and not self._stage_gone:
             # told once, when it happens: not at the next command the operator tries
-            self.report(f"The table's controller is no longer connected: {st.message} Reconnect it in "
-                        "Stage → Hardware settings… (OK opens it again).")
+            self.report(f"{sentence(st.message or 'the table controller is no longer connected')} "
+                        "(Stage → Hardware settings…, then OK, connects it again.)")
         self._stage_gone = gone
 
     def report(self, msg: str) -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from ..core.words import sentence
 from ..hardware.errors import TravelLimitError
 from ..hardware.stage import StageState, StageStatus
 from .stage_adapter import StageAdapter
@@ -282,7 +283,7 @@ class StagePanel(QtWidgets.QWidget):
         else:
             # what the controller still says out of alarm: a doubtful position after an unlock,
             # a manual tool change waiting
-            self.alarm_label.setText(st.message[:1].upper() + st.message[1:] + "." if st.message else "")
+            self.alarm_label.setText(sentence(st.message))
 
     def show_error(self, msg: str) -> None:
         self.message.setText(msg)

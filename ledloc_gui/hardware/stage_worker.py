@@ -13,7 +13,7 @@ import threading
 import time
 from typing import Any, Callable
 
-from .errors import DeviceError
+from .errors import DeviceDisconnected, DeviceError
 from .position_track import PositionTrack
 from .stage import Stage, StageState, StageStatus
 
@@ -54,7 +54,12 @@ class StageController:
         with self._lock:
             gen = self._generation
         # asked for now: a STOP from now on drops it, even once it has left the queue
-        self._q.put((gen, self.stage.halt_marks(), what, fn, args, kw))
+        self._q.put((gen, self.stage.halt_marks(), self._gone(), what, fn, args, kw))
+
+    def _gone(self) -> bool:
+        """The poller has seen the controller go (its loss is told by whoever shows the status)."""
+        last = self.last_status
+        return last is not None and last.state is StageState.DISCONNECTED
 
     def move_to(self, x_um: float, y_um: float, speed_um_s: float | None = None) -> None:
         self.stage.check_travel(x_um, y_um)   # refused here, before anything is queued or sent
@@ -124,7 +129,7 @@ class StageController:
     def _work(self) -> None:
         while not self._stop.is_set():
             try:
-                gen, marks, what, fn, args, kw = self._q.get(timeout=0.1)
+                gen, marks, gone_when_asked, what, fn, args, kw = self._q.get(timeout=0.1)
             except queue.Empty:
                 continue
             if gen != self._generation:
@@ -133,6 +138,11 @@ class StageController:
             try:
                 with self.stage.asked_at(marks):
                     fn(*args, **kw)
+            except DeviceDisconnected as exc:
+                # asked of a controller already seen gone: told, the operator pressed something. One
+                # that went away under it is told once, with the status that shows it gone
+                if gone_when_asked:
+                    self._report(f"{what.capitalize()}: {exc}")
             except DeviceError as exc:
                 # cut short by STOP (or a released jog key) on purpose: that is no fault to report
                 if gen == self._generation:
@@ -171,11 +181,9 @@ class StageController:
     def shutdown(self, timeout_s: float = 2.0) -> bool:
         """Stop the table, end both threads; True if they ended within the timeout. A controller
         already gone has no table to stop (and its loss was told when it went)."""
-        try:
-            gone = self.stage.status().state is StageState.DISCONNECTED
-        except Exception:
-            gone = False
-        if not gone:
+        # from the poller's last readout: asking the controller now would delay the halt
+        last = self.last_status
+        if last is None or last.state is not StageState.DISCONNECTED:
             self.stop_now()
         self._stop.set()
         self._soon.set()

@@ -281,10 +281,9 @@ class Station:
         b = self.error_budget(img.sigma_um, tab.sigma_um)
         if not b.systematic_error_um > 0:
             # nothing repeats short of exactly (a noise-free simulated station): a budget of 0 µm
-            # would fail every verification, and the budget file's reader refuses it
-            self.problems.append(f"The error budget came out {b.systematic_error_um:g} µm: image and table "
-                                 "repeat exactly, as only a noise-free simulated station does. It is neither "
-                                 f"saved nor used; the budget of {self.systematic_error_um:g} µm stays.")
+            # would fail every verification, and the budget file's reader refuses it. Neither saved
+            # nor used: the caller tells it (budget_unusable)
+            pass
         else:
             try:
                 self.profiles.save_budget(b.as_dict())

@@ -8,28 +8,23 @@ from PySide6 import QtCore, QtWidgets
 
 from ...core.calibration import CalibrationError
 from ...core.station.positioning import ChipLost
+from ...core.words import sentence
 from ...hardware.errors import DeviceError, StageAlarm
-
-
-def _sentence(exc: BaseException) -> str:
-    """The exception's words as one sentence, ending in a full stop (once)."""
-    text = str(exc).strip()
-    return text if text.endswith((".", "!", "?")) else text + "."
 
 
 def advice_for(exc: BaseException | None, msg: str) -> str:
     """What went wrong and what to do, in the words an operator needs."""
     if isinstance(exc, StageAlarm):
-        return (f"The table raised an alarm and stopped: {_sentence(exc)} Clear it with Stage → Home (or Unlock "
+        return (f"The table raised an alarm and stopped: {sentence(exc)} Clear it with Stage → Home (or Unlock "
                 "once the cause is fixed), then press Start again.")
     if isinstance(exc, ChipLost):
-        return (f"A chip was not where it should be: {_sentence(exc)} Check that the camera sees the wafer (move "
+        return (f"A chip was not where it should be: {sentence(exc)} Check that the camera sees the wafer (move "
                 "the table with the Stage panel) and that nothing covers the chips, then press Start again.")
     if isinstance(exc, DeviceError):
-        return (f"The hardware reported a fault: {_sentence(exc)} Check the cables and the controller, then press "
+        return (f"The hardware reported a fault: {sentence(exc)} Check the cables and the controller, then press "
                 "Start again.")
     if isinstance(exc, CalibrationError):
-        return f"The calibration could not be solved: {_sentence(exc)} Go Back and collect the chips again."
+        return f"The calibration could not be solved: {sentence(exc)} Go Back and collect the chips again."
     return msg
 
 
