@@ -29,7 +29,7 @@ def test_simulate_tells_which_frames_were_written(tmp_path, capsys, monkeypatch)
     monkeypatch.setattr(simulate, "write_atomic", full_disk_after(1, ".png"))
     assert main(["simulate", "--frames", "3", "--out", str(tmp_path / "f")]) == 1
     err = capsys.readouterr().err
-    assert "cannot write frame 1" in err and "frames 0 to 0 were written" in err and "free some space" in err
+    assert "cannot write frame 1" in err and "frame 0 was written" in err and "free some space" in err
     assert sorted(p.name for p in (tmp_path / "f").iterdir()) == ["frame_0000.json", "frame_0000.png"]
 
 

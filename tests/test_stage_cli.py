@@ -160,6 +160,8 @@ def test_negative_distances_with_an_exponent_are_numbers_not_options(capsys, url
     assert rc == 0, err
     d = json.loads(out)
     assert (d["x_um"], d["y_um"]) == pytest.approx((x0 - 1000, y0 - 500), abs=1)
+    rc, _, err = run(capsys, "stage", "--port", url, "jog", "-inf", "0")
+    assert rc == 2 and "'-inf' is not a finite number" in err
 
 
 def test_a_move_in_alarm_says_which_command_lifts_it(capsys, url, station, board):

@@ -134,7 +134,7 @@ def test_results_without_a_store_are_no_runs_not_an_error(capsys, tmp_path):
     assert main(["results", "--json"]) == 0 and json.loads(capsys.readouterr().out) == []
     assert main(["results", "--csv", str(tmp_path / "r.csv"), "--json"]) == 0
     err = capsys.readouterr().err
-    assert "--json is for the listing; --csv (the rows go out as CSV) does not use it (ignored)" in err
+    assert "--json is for the listing; --csv, whose rows go out as CSV, does not use it (ignored)" in err
     assert (tmp_path / "r.csv").read_text().startswith("run_id,started,kind,recipe,model,status,seq,chip")
     assert len((tmp_path / "r.csv").read_text().splitlines()) == 1
     try:

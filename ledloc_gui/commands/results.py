@@ -31,7 +31,7 @@ def run(args) -> int:
     from ..core.settings import data_dir
 
     if args.csv and args.json:
-        warn_ignored("results", not_used("json", "the listing", "--csv (the rows go out as CSV)"))
+        warn_ignored("results", not_used("json", "the listing", "--csv, whose rows go out as CSV,"))
     path = data_dir() / "results.sqlite"
     if not path.exists():
         # no run recorded yet is a valid answer: no runs (a script's first day must not fail)

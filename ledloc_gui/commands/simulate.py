@@ -145,7 +145,7 @@ def _write_frames(st, positions, out: Path, args, written: list[dict]) -> None:
                     (out / f"{name}{ext}").unlink(missing_ok=True)
                 raise
         except OSError as exc:
-            kept = f"; frames 0 to {i - 1} were written" if i else ""
+            kept = "" if not i else "; frame 0 was written" if i == 1 else f"; frames 0 to {i - 1} were written"
             raise NotKept(f"cannot write frame {i} into {str(out)!r}: {why_not_written(exc)}{kept}") from None
         written.append({"image": str(out / f"{name}.png"), "truth": str(out / f"{name}.json"),
                         "chips": len(truth["chips"]), "table_um": truth["table"]["encoder_um"]})

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from ..core.words import listing, plural
-from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_MISSED, EXIT_OK, NotKept, UserError
+from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_MISSED, EXIT_OK, NotKept, UserError, why_not_written
 from ._io import (baud_rate, check_output_file, check_port, halt_table, interval_s, not_used, output_path, positive_float,
                   name_text, positive_int, seed_int, warn_ignored)
 
@@ -280,8 +280,8 @@ def _write_pairs(path: str, uv, w) -> str | None:
     try:
         write_atomic(path, ("\n".join(rows) + "\n").encode("ascii"))
     except OSError as exc:
-        return (f"--pairs-out: the correspondences could not be written to {path}: {exc.strerror or exc} "
-                "(the calibration itself is above; free some space and run it again for the file)")
+        return (f"--pairs-out: the correspondences could not be written to {path}: {why_not_written(exc)}; "
+                "the calibration itself is above")
     return None
 
 

@@ -390,7 +390,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
     def _connection_text(self) -> str:
         """The status bar's devices, and a device asked for that fell back to the simulator."""
         d = self.devices
-        failed = f" · the {listing(d.fell_back)} asked for did not open (see Messages)" if d.fell_back else ""
+        kinds = [{"stage": "table controller"}.get(k, k) for k in d.fell_back]
+        failed = f" · the {listing(kinds)} asked for did not open (see Messages)" if kinds else ""
         return self._describe_devices() + failed
 
     def half_simulated(self) -> str:

@@ -60,7 +60,8 @@ def build_menus(win) -> None:
         other = st_menu.addMenu("Simulate a wafer swap &to other chips")
         for name, chip in CHIP_TYPES.items():
             a = other.addAction(f"{name.replace('mil', ' mil')} chips ({chip.width_um:g} x {chip.height_um:g} µm)")
-            a.setToolTip(f"A new wafer of {name} chips and a re-zoomed lens; the {name} recipe is taken up")
+            a.setToolTip(f"A new wafer of {name} chips and a re-zoomed lens; the {name} recipe is taken up "
+                         "when there is one")
             a.triggered.connect(lambda _=False, n=name: win.actions_.simulate_wafer_swap(n))
     st_menu.addSeparator()
     hw = st_menu.addAction("Hardware &settings…")
