@@ -130,7 +130,7 @@ def test_the_far_chips_run_is_in_the_stage_menu_and_titled_as_such(window, qtbot
     run = window.actions_.runs[0]
     assert run.far and len(run.results) == 25
     assert window.errors.before.getPlotItem().titleLabel.text.endswith(", far chips)")
-    assert "S-order run of the chips far from the localization point: max error" in window.log.toPlainText()
+    assert "Run of the chips far from the localization point: max error" in window.log.toPlainText()
 
 
 def test_a_run_the_results_store_cannot_keep_is_shown_and_the_reason_told(window, qtbot, monkeypatch):

@@ -21,15 +21,18 @@ def test_far_chips_are_the_farthest_from_the_point_each_once(seed, k, extra):
         assert d[idx].min() >= d[rest].max()
 
 
-@settings(max_examples=40, deadline=None)
-@given(st.integers(0, 10_000), st.integers(2, 5))
-def test_far_chips_are_visited_in_s_order_by_bands_of_rows(seed, k):
-    pts = np.random.default_rng(seed).uniform(-600, 600, (60, 2))
-    idx = far_chips(pts, (0, 0), k)
-    bands = pts[idx].reshape(k, k, 2)          # k bands of k chips, top down
-    assert np.all(bands[:-1, :, 1].max(1) <= bands[1:, :, 1].min(1))
-    dx = np.diff(bands[:, :, 0], axis=1)
-    assert np.all(dx[0::2] > 0) and np.all(dx[1::2] < 0), "left to right, then back"
+def test_far_chips_are_visited_round_the_point_not_across_it():
+    """On a ring of chips (what the farthest ones are) each step goes to a neighbour on the
+    ring: the path is once round, where rows in S order crossed the field from side to side."""
+    g = np.arange(-4, 5) * 100.0
+    pts = np.array([(x, y) for y in g for x in g])
+    idx = far_chips(pts, (0, 0), 4)                     # the four corners, four chips each
+    ring = pts[idx]
+    turn = np.mod(np.arctan2(ring[:, 1], ring[:, 0]) + 0.75 * np.pi, 2 * np.pi)
+    assert np.all(np.diff(turn) >= 0), "clockwise on screen (y down) from the top left"
+    steps = np.hypot(*np.diff(ring, axis=0).T)
+    assert steps.max() < 800, "from corner to the next corner at most, never across the field"
+    assert steps.sum() < 4 * 800, "once round the square of corners"
 
 
 def test_far_chips_refuse_an_image_with_too_few():

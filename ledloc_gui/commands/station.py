@@ -421,8 +421,8 @@ def _record(args, devices) -> dict[str, Any]:
 def _print_error_map(run_, k: int) -> None:
     e = run_.errors_um
     if run_.far:               # a ring around the field, not a grid: one line per chip, with where it lay
-        print(f"S-order positioning errors (µm, after the coarse move), the {k * k} chips farthest from the "
-              "localization point:")
+        print(f"Positioning errors (µm, after the coarse move) of the {k * k} chips farthest from the "
+              "localization point, round the field:")
         for j, ((u, v), (ex, ey)) in enumerate(zip(run_.uv_px, e), 1):
             print(f"  S{j:<3d} at ({u:+7.1f}, {v:+7.1f}) px, {np.hypot(u, v):6.1f} px out:  ({ex:+6.2f},{ey:+6.2f})")
         print(f"max {run_.max_error_um:.2f} µm, RMS {run_.rms_error_um:.2f} µm")

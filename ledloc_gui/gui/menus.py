@@ -46,7 +46,7 @@ def build_menus(win) -> None:
     srun = st_menu.addAction("&S-order positioning run (25 chips)")
     srun.setShortcut(QtGui.QKeySequence("Ctrl+R"))
     srun.triggered.connect(lambda: win.actions_.s_order_run(5))
-    far = st_menu.addAction("S-order run, 25 chips &far from the localization point")
+    far = st_menu.addAction("Positioning run, 25 chips &far from the localization point")
     far.setShortcut(QtGui.QKeySequence("Ctrl+Shift+F"))
     far.setToolTip("The 25 chips farthest from the localization point, where a calibration's errors are "
                    "largest (the paper's Fig. 21)")

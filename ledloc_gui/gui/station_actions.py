@@ -151,7 +151,7 @@ class StationActions(QtCore.QObject):
         """k x k chips spread over the field, or (far) the k x k farthest from the localization point."""
         st = self.w.station
         what = f"{k * k} chips far from the localization point" if far else f"{k} x {k} chips"
-        return self._start(f"S-order positioning ({what})",
+        return self._start(f"{'Positioning' if far else 'S-order positioning'} ({what})",
                            lambda progress, cancel: st.position_run(k, progress, cancel, far=far), self._ran)
 
     def simulate_wafer_swap(self, chip: str | None = None) -> bool:
@@ -206,7 +206,7 @@ class StationActions(QtCore.QObject):
                        field_px=float(w), budget_um=st.systematic_error_um, field_size=(w, h),
                        budget_measured=st.budget_measured, names=names)
         self.w.show_error_plots()
-        self.w.report(f"S-order run{' of the chips far from the localization point' if run.far else ''}: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
+        self.w.report(f"{'Run of the chips far from the localization point' if run.far else 'S-order run'}: max error {run.max_error_um:.2f} µm, RMS {run.rms_error_um:.2f} µm "
                       f"over {len(run.results)} chips after the coarse move; "
                       f"{run.centring_line(self.w.station.settings.tolerance_um, self.w.station.shortfall())}.")
         self.w.update_station_status()

@@ -77,9 +77,11 @@ def spread_chips(centres: np.ndarray, n: int, image_size: tuple[int, int], margi
 
 
 def far_chips(centres: np.ndarray, point, k: int, exclude: set[int] | None = None) -> np.ndarray:
-    """The k x k chips farthest from the localization point, in S order over k bands of rows
-    (the paper's Fig. 21: a map's errors grow with the distance from the point, so these
-    show the most of them). Raises ValueError if the image does not hold k x k chips."""
+    """The k x k chips farthest from the localization point (the paper's Fig. 21: a map's
+    errors grow with the distance from the point, so these show the most of them), visited
+    round the point, clockwise on screen from the top left: they lie on a ring, which rows
+    in S order would cross from side to side. Raises ValueError if the image does not hold
+    k x k chips."""
     if k < 1:
         raise ValueError("the chip grid needs k >= 1")
     centres = np.asarray(centres, float).reshape(-1, 2)
@@ -89,7 +91,7 @@ def far_chips(centres: np.ndarray, point, k: int, exclude: set[int] | None = Non
         raise ValueError(f"the image shows {len(avail)} usable chips; {k} x {k} = {n} are needed")
     d = np.hypot(*(centres[avail] - np.asarray(point, float)).T)
     far = avail[np.argsort(-d, kind="stable")[:n]]
-    y = centres[far, 1]
-    rows = np.digitize(y, np.quantile(y, np.arange(1, k) / k)) if k > 1 else np.zeros(n, int)
-    cols = np.argsort(np.argsort(centres[far, 0]))
-    return far[s_order(rows, cols)]
+    dx, dy = (centres[far] - np.asarray(point, float)).T
+    # image y points down: the angle grows clockwise on screen; 0 at the top-left diagonal
+    turn = np.mod(np.arctan2(dy, dx) + 0.75 * np.pi, 2 * np.pi)
+    return far[np.argsort(turn, kind="stable")]

@@ -219,6 +219,7 @@ class Station:
             idx = chosen_or_why(far_chips, det, uv_all, (0.0, 0.0), k)
         else:
             idx = chosen_or_why(grid_chips, det, uv_all + self.ctx.point, k, self.camera.sensor_size, margin_px)
+        order = "round the field" if far else "S order"
         started = time.time()
         out: list[PositioningResult] = []
         from .control import Progress
@@ -226,7 +227,7 @@ class Station:
         try:
             for j, i in enumerate(idx):
                 cancel.check()
-                progress(Progress(f"Positioning chip {j + 1} of {len(idx)} (S order)", j, len(idx)))
+                progress(Progress(f"Positioning chip {j + 1} of {len(idx)} ({order})", j, len(idx)))
                 r = pos.centre(uv_all[i], f"S{j + 1}", cancel, origin)
                 out.append(r)
                 self.drift.add(self.pixel_to_table(uv_all[i][None, :])[0], r.positioning_error_um)
