@@ -29,9 +29,14 @@ def recipe_for(devices: Devices, name: str | None = None, problems: list[str] | 
             problems += [f"{p}; the shipped {name} recipe is used instead" for p in store.problems_of(name)]
     else:
         recipe = SHIPPED.get(st.wafer.spec.chip.name, SHIPPED["25mil"]) if st is not None else SHIPPED["25mil"]
-    if st is not None:
-        recipe = recipe.with_(nominal_scale_um_per_px=st.config.camera.scale_um_per_px,
-                              table_accuracy_um=st.config.table.accuracy_um)
+    # each simulated device's data sheet stands for the recipe's figure: the lens's scale for a
+    # simulated camera (or a recording shown on the simulated station), the table's accuracy for
+    # a simulated table; a real live camera or table keeps the recipe's
+    live_real_camera = devices.camera_plugin != "sim" and getattr(devices.camera, "sees_table", True)
+    if st is not None and not live_real_camera:
+        recipe = recipe.with_(nominal_scale_um_per_px=st.config.camera.scale_um_per_px)
+    if st is not None and devices.stage_plugin == "sim":
+        recipe = recipe.with_(table_accuracy_um=st.config.table.accuracy_um)
     return recipe
 
 

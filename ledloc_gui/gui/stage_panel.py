@@ -189,18 +189,18 @@ class StagePanel(QtWidgets.QWidget):
         self.message.clear()
         st, t = self.adapter.last_status, self.adapter.stage.travel
         if st is not None:
+            axes = [(a, d, v, lo, hi) for a, d, v, lo, hi in
+                    (("X", dx, st.x_um, t.x_min, t.x_max), ("Y", dy, st.y_um, t.y_min, t.y_max)) if d]
             # a jog stops at the travel's end: at it already, the step would do nothing unsaid
-            blocked = [a for a, d, v, lo, hi in (("X", dx, st.x_um, t.x_min, t.x_max), ("Y", dy, st.y_um, t.y_min, t.y_max))
-                       if (d > 0 and v >= hi - 1e-3) or (d < 0 and v <= lo + 1e-3)]
-            if blocked and len(blocked) == (dx != 0) + (dy != 0):
+            blocked = [a for a, d, v, lo, hi in axes if (d > 0 and v >= hi - 1e-3) or (d < 0 and v <= lo + 1e-3)]
+            if blocked and len(blocked) == len(axes):
                 self.show_error(f"The table is at the end of its {' and '.join(blocked)} travel "
                                 f"({t.describe()}).")
                 return
             # a step longer than what is left stops at the end: said, or it looks like a short step
             step = self.step_um
-            short = [f"{a} {(lo if d < 0 else hi) / 1000:.3f} mm"
-                     for a, d, v, lo, hi in (("X", dx, st.x_um, t.x_min, t.x_max), ("Y", dy, st.y_um, t.y_min, t.y_max))
-                     if d and not lo <= v + d * step <= hi]
+            short = [f"{a} {(lo if d < 0 else hi) / 1000:.3f} mm" for a, d, v, lo, hi in axes
+                     if not lo <= v + d * step <= hi]
             if short:
                 self.message.setText(f"The step stops at the end of the travel ({', '.join(short)}).")
         self.adapter.controller.jog(dx * self.step_um, dy * self.step_um, self.jog_speed_um_s)

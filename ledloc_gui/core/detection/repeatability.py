@@ -41,30 +41,35 @@ class RepeatabilityResult:
         return s
 
 
-def repeatability(results: list[DetectionResult], scale_um_per_px: float | None = None,
-                  match_px: float = 5.0) -> RepeatabilityResult:
-    """Track the usable chips of the first frame through the others (nearest centre within
-    match_px) and give each one's spread; chips lost in any frame are left out."""
-    if len(results) < 2:
-        raise ValueError("repeatability needs at least two frames")
+def track_chips(results: list[DetectionResult], match_px: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The usable chips of the first frame through the others (nearest usable centre within
+    match_px): their indices in the first frame, and (frames, chips) x and y, NaN where a
+    frame did not have the chip."""
     ref = results[0]
     keep = np.flatnonzero(ref.usable)
-    xs = [ref.x[keep]]
-    ys = [ref.y[keep]]
-    alive = np.ones(len(keep), bool)
+    xs, ys = [ref.x[keep]], [ref.y[keep]]
     for r in results[1:]:
         ok = np.flatnonzero(r.usable)
         if not len(ok) or not len(keep):
-            alive[:] = False
             xs.append(np.full(len(keep), np.nan))
             ys.append(np.full(len(keep), np.nan))
             continue
         d = np.hypot(xs[0][:, None] - r.x[ok][None], ys[0][:, None] - r.y[ok][None])
         j = np.argmin(d, 1)
         hit = d[np.arange(len(keep)), j] <= match_px
-        alive &= hit
         xs.append(np.where(hit, r.x[ok][j], np.nan))
         ys.append(np.where(hit, r.y[ok][j], np.nan))
-    X, Y = np.array(xs)[:, alive], np.array(ys)[:, alive]
+    return keep, np.array(xs).reshape(len(results), len(keep)), np.array(ys).reshape(len(results), len(keep))
+
+
+def repeatability(results: list[DetectionResult], scale_um_per_px: float | None = None,
+                  match_px: float = 5.0) -> RepeatabilityResult:
+    """Track the usable chips of the first frame through the others (nearest centre within
+    match_px) and give each one's spread; chips lost in any frame are left out."""
+    if len(results) < 2:
+        raise ValueError("repeatability needs at least two frames")
+    _, X, Y = track_chips(results, match_px)
+    alive = ~np.isnan(X).any(0)
+    X, Y = X[:, alive], Y[:, alive]
     return RepeatabilityResult(X.mean(0), Y.mean(0), X.std(0, ddof=1), Y.std(0, ddof=1),
                                np.ptp(X, 0), np.ptp(Y, 0), len(results), scale_um_per_px, X, Y)

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, Callable
 import numpy as np
 
 from ..detection import DetectionResult, detect, roi_around
+from ..detection.repeatability import track_chips
 from .control import CancelToken, Cancelled
 
 if TYPE_CHECKING:   # core sees devices only through these interfaces, never imports a driver
@@ -268,25 +269,12 @@ class Positioner:
         table. A frame's vibration moves every chip in it alike: the image every move of a run
         starts from would give all of the run's errors that one offset."""
         f, det = self.full_frame()
-        ok = np.flatnonzero(det.usable)
-        if frames <= 1 or not len(ok):
+        if frames <= 1 or not det.usable.any():
             return f, det
-        first = det.centres[ok]
-        total, seen = first.copy(), np.ones(len(ok))
-        reach = 0.25 * min(self.ctx.chip_size_px)
-        for _ in range(frames - 1):
-            _, d = self.full_frame()
-            c = d.centres[np.flatnonzero(d.usable)]
-            if not len(c):
-                continue
-            dist = np.hypot(*(first[:, None, :] - c[None, :, :]).transpose(2, 0, 1))
-            j = np.argmin(dist, 1)
-            hit = dist[np.arange(len(ok)), j] < reach
-            total[hit] += c[j[hit]]
-            seen[hit] += 1
-        mean = total / seen[:, None]
+        results = [det] + [self.full_frame()[1] for _ in range(frames - 1)]
+        ok, X, Y = track_chips(results, 0.25 * min(self.ctx.chip_size_px))
         det = det.select(np.arange(len(det.x)))      # a copy: the first frame's, centres averaged
-        det.x[ok], det.y[ok] = mean[:, 0], mean[:, 1]
+        det.x[ok], det.y[ok] = np.nanmean(X, 0), np.nanmean(Y, 0)
         self.last_detection = det
         return f, det
 

@@ -10,6 +10,7 @@ from ...core.recipe_store import RecipeExists, RecipeStore
 from ...core.recipes import SHIPPED, ProfileStore
 from ...core.station.calibration_flow import verified_text
 from ...core.station.focus import focus_reading
+from ...station_setup import recipe_for
 from ..camera_panel import CameraPanel
 from ..live_view import LiveView
 from ..recipe_dialog import RecipeDialog
@@ -69,10 +70,12 @@ class RecipePage(QtWidgets.QWizardPage):
         return ProfileStore(name, self.wiz.host.station.profiles.dir.parent)
 
     def _nominal_scale(self, r) -> float:
-        """The nominal scale the station will use with recipe r: on the simulated station, its
-        lens's data sheet (recipe_for), not the figure in the recipe's file."""
-        st = getattr(self.wiz.host.devices, "station", None)
-        return st.config.camera.scale_um_per_px if st is not None else r.nominal_scale_um_per_px
+        """The nominal scale the station will use with recipe r (station_setup.recipe_for: on
+        the simulated camera, its lens's data sheet, not the figure in the recipe's file)."""
+        try:
+            return recipe_for(self.wiz.host.devices, r.name).nominal_scale_um_per_px
+        except ValueError:               # the recipe's file cannot be read now: the figure shown
+            return r.nominal_scale_um_per_px
 
     def _show(self, name: str) -> None:
         if not name:
