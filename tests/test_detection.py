@@ -608,3 +608,18 @@ def test_a_bright_speck_in_a_dark_spot_on_a_chip_is_no_chip_of_its_own():
     d = np.hypot(res.x - chips[0][0], res.y - chips[0][1])
     k = int(np.argmin(d))
     assert d[k] < 0.5 and res.whole[k]
+
+
+def test_a_float_image_in_huge_units_is_measured_as_the_same_image():
+    """float32 squares of levels near 1e18 overflow in the edge statistics: such an image is
+    scaled by a power of two first (exact: the edges do not move), without a warning."""
+    import warnings
+
+    img, _ = sim_frame(5, (0.0, 0.0))
+    ref = detect(img, SIZE)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        big = detect(img.astype(np.float32) * np.float32(3e17), SIZE)
+    ok = ref.usable
+    assert np.array_equal(big.usable, ok) and ok.sum() > 5
+    assert np.abs(big.x[ok] - ref.x[ok]).max() < 1e-4 and np.abs(big.y[ok] - ref.y[ok]).max() < 1e-4

@@ -15,6 +15,7 @@ import numpy as np
 from .types import PARTIAL, TOUCHING
 
 FLATTEN_MIN_CHIPS = 4      # images narrower than this many chips are segmented without flattening
+FLOAT_LEVEL_MAX = 2.0 ** 30  # float images brighter than this are scaled down by a power of two
 
 
 class ImageError(ValueError):
@@ -42,6 +43,12 @@ def to_gray(image: np.ndarray) -> np.ndarray:
         img = img.astype(np.float32)
     if img.dtype == np.float32 and not np.isfinite(img).all():
         raise ImageError("the image holds NaN or infinite values")
+    if img.dtype == np.float32:
+        # float32 edge statistics square the levels: beyond ~1e19 they overflow. A power of two
+        # scales exactly (the edges do not move); levels and noise are then in those units
+        hi = float(np.abs(img).max(initial=0.0))
+        if hi > FLOAT_LEVEL_MAX:
+            img = img * np.float32(2.0 ** -np.ceil(np.log2(hi / FLOAT_LEVEL_MAX)))
     return np.ascontiguousarray(img)
 
 
