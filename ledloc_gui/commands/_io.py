@@ -51,6 +51,7 @@ def check_output_file(path: str, what: str) -> None:
         raise UserError(f"{what}: cannot write {path}: {exc.strerror or exc}") from None
 
 
+DEFAULT_BAUD = 115200         # what GRBL boards run at
 MAX_COUNT = 1_000_000_000     # beyond any count of frames, chips or runs: a typing slip
 
 

@@ -8,7 +8,7 @@ import math
 import re
 
 from . import UserError
-from ._io import baud_rate, check_port, halt_table, not_used, warn_ignored
+from ._io import DEFAULT_BAUD, baud_rate, check_port, halt_table, not_used, warn_ignored
 
 _HELP = ("Drive the X-Y table through its GRBL 1.1 controller. Without --port an in-process "
          "simulated controller is used; each invocation is a fresh process, so the simulated "
@@ -44,7 +44,7 @@ def register(sub) -> None:
                        description=_HELP)
     p.add_argument("--port", metavar="URL_OR_DEVICE",
                    help="serial device (/dev/ttyUSB0, COM3, a pty) or pyserial URL; default: simulated controller")
-    p.add_argument("--baud", type=baud_rate, default=115200, help="baud rate (default 115200)")
+    p.add_argument("--baud", type=baud_rate, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})")
     p.add_argument("--json", action="store_true", help="print the final status as JSON")
     acts = p.add_subparsers(dest="action", metavar="ACTION", required=True, parser_class=type(p))
 
@@ -77,7 +77,7 @@ def run(args) -> int:
     from ..hardware.grbl import GrblStage
 
     check_port(args.port)
-    if args.port is None and args.baud != 115200:
+    if args.port is None and args.baud != DEFAULT_BAUD:
         warn_ignored("stage", not_used("baud", "a controller on a serial port (--port)",
                                        "the in-process simulated controller"))
     stage = GrblStage(port=args.port or None, baud=args.baud)

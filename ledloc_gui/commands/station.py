@@ -11,10 +11,11 @@ import numpy as np
 
 from ..core.words import listing, plural
 from . import EXIT_CODES_HELP, EXIT_FAULT, EXIT_MISSED, EXIT_OK, NotKept, UserError, why_not_written
-from ._io import (baud_rate, check_output_file, check_port, halt_table, interval_s, not_used, output_path, positive_float,
+from ._io import (DEFAULT_BAUD, baud_rate, check_output_file, check_port, halt_table, interval_s, not_used, output_path, positive_float,
                   name_text, positive_int, seed_int, warn_ignored)
 
 ACTIONS = ("calibrate", "position", "repeatability", "budget", "record")
+DEFAULT_PRESET, DEFAULT_SEED = "default", 0     # the simulated station's (told as ignored on hardware)
 TABLE_JOBS = ("calibrate", "position", "budget")    # the actions that move the table by what the camera sees
 # options of some actions only: given to another one they are told as ignored (a script may pass
 # one set of options to every action), and the ones about files are refused
@@ -50,9 +51,9 @@ def register(sub) -> None:
     g.add_argument("--camera", metavar="NAME", help="camera plugin (see ledloc cameras)")
     p.add_argument("--camera-options", default="", metavar="K=V,...", help="options of the camera plugin")
     p.add_argument("--port", metavar="URL", help="serial port of the motion controller (GRBL)")
-    p.add_argument("--baud", type=baud_rate, default=115200, help="baud rate (default 115200)")
-    p.add_argument("--preset", default="default", choices=sorted(PRESETS), help="simulated station preset")
-    p.add_argument("--seed", type=seed_int, default=0, help="simulated station seed")
+    p.add_argument("--baud", type=baud_rate, default=DEFAULT_BAUD, help=f"baud rate (default {DEFAULT_BAUD})")
+    p.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS), help="simulated station preset")
+    p.add_argument("--seed", type=seed_int, default=DEFAULT_SEED, help="simulated station seed")
     p.add_argument("--wafer-swap", action="store_true",
                    help="simulated station: swap the wafer and re-zoom first (the swapped station keeps "
                         "profiles of its own, starting from the one before the swap)")
@@ -105,12 +106,12 @@ def _not_for_this_station(args, sim: bool) -> list[str]:
     """Options of the simulated station given for hardware, or of hardware for the simulator."""
     if sim:
         out = [not_used("baud", "a controller on a serial port (--port)", "the simulated station")] \
-            if args.baud != 115200 else []
+            if args.baud != DEFAULT_BAUD else []
         if args.camera_options.strip():
             out.append(not_used("camera_options", "a camera plugin (--camera NAME)", "the simulated camera"))
         return out
     return [not_used(dest, "the simulated station", "a station on hardware")
-            for dest, default in (("preset", "default"), ("seed", 0)) if getattr(args, dest) != default]
+            for dest, default in (("preset", DEFAULT_PRESET), ("seed", DEFAULT_SEED)) if getattr(args, dest) != default]
 
 
 def _open(args):
@@ -376,7 +377,7 @@ def _do(args, station, devices) -> dict[str, Any]:
     else:
         b, img, tab = station.measure_budget(args.frames, args.returns, _progress(args))
         n = station.settings.frames()
-        used = b.systematic_error_um > 0
+        used = b.usable
         out.update(budget=b.as_dict(), budget_used=used, budget_in_force_um=station.systematic_error_um,
                    image=img.as_dict(), table=tab.as_dict(), frames_per_check=n)
         if not used:

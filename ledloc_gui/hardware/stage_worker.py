@@ -181,9 +181,7 @@ class StageController:
     def shutdown(self, timeout_s: float = 2.0) -> bool:
         """Stop the table, end both threads; True if they ended within the timeout. A controller
         already gone has no table to stop (and its loss was told when it went)."""
-        # from the poller's last readout: asking the controller now would delay the halt
-        last = self.last_status
-        if last is None or last.state is not StageState.DISCONNECTED:
+        if not self._gone():   # from the poller's last readout: asking the controller would delay the halt
             self.stop_now()
         self._stop.set()
         self._soon.set()

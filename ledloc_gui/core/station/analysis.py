@@ -19,7 +19,7 @@ import numpy as np
 
 from ..detection import RepeatabilityResult, repeatability
 from .control import CancelToken, Progress, ProgressFn, no_progress
-from .positioning import ChipLost, Positioner
+from .positioning import ChipLost, Positioner, detector_said
 
 K_SIGMA = 3.0
 VERIFY_FRAMES = 3      # frames averaged when a chip's error after a coarse move is measured
@@ -90,6 +90,12 @@ class ErrorBudget:
         return K_SIGMA * self.table_sigma_um * float(np.sqrt(2.0))
 
     @property
+    def usable(self) -> bool:
+        """A budget to judge by: one of 0 µm (nothing repeats short of exactly, as only a
+        noise-free simulated station does) would fail every verification."""
+        return self.systematic_error_um > 0
+
+    @property
     def systematic_error_um(self) -> float:
         return self.image_um + self.table_um + self.table_accuracy_um
 
@@ -126,7 +132,7 @@ def image_repeatability(pos: Positioner, scale_um_per_px: float, frames: int = S
     if not len(rep.x):
         # a spread of no chips is no measurement: a budget made of it would judge nothing
         # the detector's own words say why, most often: chips of another size than the recipe's
-        why = "; ".join(dict.fromkeys(w for r in results for w in r.warnings))
+        why = detector_said(results)
         raise ChipLost(f"No chip was found in all {frames} still frames" + (f" ({why})." if why else "."))
     return ImageRepeatability(rep, scale_um_per_px)
 

@@ -210,8 +210,14 @@ def chosen_or_why(choose: Callable[..., np.ndarray], det: DetectionResult | None
     try:
         return choose(*args, **kw)
     except ValueError as exc:
-        why = "; ".join(det.warnings) if det is not None and det.warnings else ""
+        why = detector_said([det] if det is not None else [])
         raise ValueError(f"{exc} ({why})" if why else str(exc)) from None
+
+
+def detector_said(results) -> str:
+    """What the detections' warnings say, each once (most often: chips of another size than
+    the recipe's), or ""."""
+    return "; ".join(dict.fromkeys(w for r in results for w in r.warnings))
 
 
 MapFn = Callable[[np.ndarray], np.ndarray]     # (N, 2) pixel offsets -> (N, 2) table displacements µm
@@ -284,8 +290,9 @@ class Positioner:
         _, res = self.full_frame()
         k = res.nearest(self.ctx.point)
         if k is None:
-            why = f" ({'; '.join(res.warnings)})" if res.warnings else ""
-            raise ChipLost(f"No usable chip in view{why}: check the camera, focus, lighting and the recipe.")
+            why = detector_said([res])
+            raise ChipLost(f"No usable chip in view{f' ({why})' if why else ''}: check the camera, focus, "
+                           "lighting and the recipe.")
         return res.centres[k] - self.ctx.point
 
     def offset_of_nearest(self, timings: Timings | None = None) -> np.ndarray:

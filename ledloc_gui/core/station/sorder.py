@@ -12,6 +12,18 @@ def s_order(rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
     return np.lexsort((key_col, rows))
 
 
+def _available(centres, k: int, exclude: set[int] | None) -> tuple[np.ndarray, np.ndarray]:
+    """The centres as (N, 2), and the indices of those not excluded; ValueError unless they
+    hold k x k chips."""
+    if k < 1:
+        raise ValueError("the chip grid needs k >= 1")
+    centres = np.asarray(centres, float).reshape(-1, 2)
+    avail = np.array([i for i in range(len(centres)) if i not in (exclude or set())], int)
+    if len(avail) < k * k:
+        raise ValueError(f"the image shows {len(avail)} usable chips; {k} x {k} = {k * k} are needed")
+    return centres, avail
+
+
 def grid_chips(centres: np.ndarray, k: int, image_size: tuple[int, int], margin_px: float = 0.0,
                exclude: set[int] | None = None, field_fraction: float = 1.0) -> np.ndarray:
     """Pick k x k chips nearest to the nodes of a k x k lattice over the field, in S order.
@@ -19,13 +31,7 @@ def grid_chips(centres: np.ndarray, k: int, image_size: tuple[int, int], margin_
     centres: (N, 2) pixel centres of usable chips; image_size: (width, height).
     field_fraction < 1 shrinks the lattice toward the image centre. Raises ValueError if
     the image does not hold k x k distinct chips."""
-    if k < 1:
-        raise ValueError("the chip grid needs k >= 1")
-    centres = np.asarray(centres, float).reshape(-1, 2)
-    exclude = exclude or set()
-    avail = np.array([i for i in range(len(centres)) if i not in exclude], int)
-    if len(avail) < k * k:
-        raise ValueError(f"the image shows {len(avail)} usable chips; {k} x {k} = {k * k} are needed")
+    centres, avail = _available(centres, k, exclude)
     W, H = image_size
     c = np.array([(W - 1) / 2, (H - 1) / 2])
     half = (np.array([W, H]) / 2 - margin_px) * field_fraction
@@ -82,13 +88,8 @@ def far_chips(centres: np.ndarray, point, k: int, exclude: set[int] | None = Non
     round the point, clockwise on screen from the top left: they lie on a ring, which rows
     in S order would cross from side to side. Raises ValueError if the image does not hold
     k x k chips."""
-    if k < 1:
-        raise ValueError("the chip grid needs k >= 1")
-    centres = np.asarray(centres, float).reshape(-1, 2)
-    avail = np.array([i for i in range(len(centres)) if i not in (exclude or set())], int)
+    centres, avail = _available(centres, k, exclude)
     n = k * k
-    if len(avail) < n:
-        raise ValueError(f"the image shows {len(avail)} usable chips; {k} x {k} = {n} are needed")
     d = np.hypot(*(centres[avail] - np.asarray(point, float)).T)
     far = avail[np.argsort(-d, kind="stable")[:n]]
     dx, dy = (centres[far] - np.asarray(point, float)).T

@@ -280,12 +280,7 @@ class Station:
         img = self.image_repeatability(frames, progress, cancel)
         tab = self.table_repeatability(returns, img.sigma_um, progress, cancel)
         b = self.error_budget(img.sigma_um, tab.sigma_um)
-        if not b.systematic_error_um > 0:
-            # nothing repeats short of exactly (a noise-free simulated station): a budget of 0 µm
-            # would fail every verification, and the budget file's reader refuses it. Neither saved
-            # nor used: the caller tells it (budget_unusable)
-            pass
-        else:
+        if b.usable:         # one that is not is neither saved nor used (the caller tells it)
             try:
                 self.profiles.save_budget(b.as_dict())
             except OSError as exc:

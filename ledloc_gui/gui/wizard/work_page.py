@@ -78,7 +78,7 @@ class WorkPage(QtWidgets.QWizardPage):
         box = QtWidgets.QSpinBox()
         box.setRange(2, 100)
         kept = self._ui().get(setting, 0) if setting else 0
-        box.setValue(kept if isinstance(kept, int) and 2 <= kept <= 100 else value)
+        box.setValue(kept if isinstance(kept, int) and box.minimum() <= kept <= box.maximum() else value)
         box.setSuffix(suffix)
         self.options.addWidget(QtWidgets.QLabel(label))
         self.options.addWidget(box)
