@@ -12,13 +12,11 @@ Pixel coordinates: the centre of the top-left pixel is (0, 0). core/ never impor
 
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 
 from .edges import FALLOFF_REACH_SIGMA, GROUP, matched, pass1, pass2
 from .profiles import build_profiles, side_ends
-from .fit import median, rectangle, refit, robust_line, row_sum
+from .fit import Lines, median, rectangle, refit, robust_line, row_sum
 from .limits import crb_angle_deg, crb_angle_exact_deg, crb_centre, effective_edge_width
 from .repeatability import RepeatabilityResult, repeatability
 from .segment import ImageError, find_seeds, to_8bit, to_gray
@@ -89,7 +87,7 @@ def detect(image: np.ndarray, chip_size_px=None, roi=None, *, blur_px: float | N
     seeds = find_seeds(to_8bit(gray), size)
     res = _measure(gray, seeds, blur_px, gradient, iterations)
     if len(res) > 1:                      # reading order: rows top to bottom, then left to right
-        row = np.round(res.y / max(0.5 * seeds.chip_size_px[1], 1.0))
+        row = np.rint(res.y / max(0.5 * seeds.chip_size_px[1], 1.0))
         res = res.select(np.lexsort((res.x, row)))
     res.image_shape = full_shape
     if ox or oy:
@@ -101,7 +99,7 @@ def detect(image: np.ndarray, chip_size_px=None, roi=None, *, blur_px: float | N
 def _worst_alignment(theta) -> float:
     """The smallest |cos| of any chip's sides to its nearest pixel axis: how much longer a
     window along the pixel grid must be to reach as far along the sides' normals."""
-    return float(np.min(np.maximum(np.abs(np.cos(theta)), np.abs(np.sin(theta)))))
+    return float(np.maximum(np.abs(np.cos(theta)), np.abs(np.sin(theta))).min())
 
 
 def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
@@ -191,7 +189,7 @@ def _measure(gray, seeds, blur_px, gradient, iterations) -> DetectionResult:
 
 def _side_rectangle(ln, pr, theta0, n, errors: bool = True):
     """rectangle() of lines fitted as offsets from the sides the profiles were read on."""
-    abs_ln = replace(ln, a=pr.a0 + ln.a, b=pr.b0 + ln.b)
+    abs_ln = Lines(pr.a0 + ln.a, pr.b0 + ln.b, ln.w, ln.k, ln.sw, ln.tbar, ln.stt)    # not replace(): 5 µs
     return rectangle(abs_ln, pr.mid_t, pr.col, theta0, n, errors)
 
 

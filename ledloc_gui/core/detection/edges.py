@@ -63,7 +63,7 @@ def _chip_median(side_vals: np.ndarray, count: np.ndarray, n: int) -> np.ndarray
 def _light(pr: Profiles, g: np.ndarray) -> np.ndarray | None:
     """Lighting at each profile's edge relative to its chip's centre, 1 + g·(p − c), or None
     when the level changes by less than 1e-5 over a chip (not worth a pass)."""
-    gs = np.repeat(g, 4, 0)
+    gs = g.repeat(4, 0)            # the method: np.repeat's dispatch costs 3 x the work here
     if np.abs(gs).max(initial=0.0) * max(pr.half_len.max(initial=0.0), 1.0) <= 1e-5:
         return None
     # p − c = (side middle − c) + tc·(1, b0) in (t, q); exp(x) ≈ 1 + x for these tiny x
@@ -91,7 +91,11 @@ def _gradients(g, n: int) -> np.ndarray:
     if g is None:
         return np.zeros((n, 2))
     g = np.asarray(g, float)
-    return np.broadcast_to(g, (n, 2)) if g.ndim == 1 else g
+    if g.ndim != 1:
+        return g
+    out = np.empty((n, 2))             # not np.broadcast_to: its checks cost 5 x this
+    out[:] = g
+    return out
 
 
 def _lstsq(X: np.ndarray, y: np.ndarray, w: np.ndarray) -> np.ndarray:
@@ -172,8 +176,8 @@ def pass1(pr: Profiles, n: int, cx, cy, blur_guess: float, gradient=None, fit_gr
     else:
         g = np.zeros((n, 2))
     noise = _noise_from_sides(var_out, nout)
-    B = np.repeat(lb, 4).astype(np.float32)[:, None]
-    A = np.repeat(np.maximum(lc - lb, 1e-6), 4).astype(np.float32)[:, None]
+    B = lb.repeat(4).astype(np.float32)[:, None]
+    A = np.maximum(lc - lb, 1e-6).repeat(4).astype(np.float32)[:, None]
     f = _light(pr, g)
     if f is not None:
         B, A = B * f, A * f
@@ -216,8 +220,10 @@ def _matched_sums(S: np.ndarray, x: np.ndarray, e0: np.ndarray, hc: np.ndarray, 
     x2 = x * x
     cj = [np.exp(-(f32(i - K) * hc) ** 2) for i in range(L)]      # (m, 1) each
     acc_s = cj[L - 1] * S[L - 1]
-    acc_1 = np.broadcast_to(cj[L - 1], x.shape).copy()
-    acc_2 = np.broadcast_to(cj[L - 1] ** 2, x.shape).copy()
+    acc_1 = np.empty_like(x)
+    acc_1[:] = cj[L - 1]
+    acc_2 = np.empty_like(x)
+    acc_2[:] = cj[L - 1] ** 2
     for i in range(L - 2, -1, -1):
         acc_s *= x
         acc_s += cj[i] * S[i]
@@ -321,7 +327,7 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
     x = np.exp(f32(-2.0) * e0 * hc)
     num, sphi, den = _matched_sums(pr.S, x, e0, hc, K)
     half = _half_window(sphi, x, e0, hc, K)
-    sharp = np.flatnonzero(hc[:, 0] > LATTICE_EXACT_HC)
+    sharp = (hc[:, 0] > LATTICE_EXACT_HC).nonzero()[0]
     if len(sharp):
         # a sharp edge: too few samples across it for Σφ·(Φ − ½) to vanish on the lattice (it
         # would leave an offset that follows the sub-pixel phase, 0.003 px at blur 0.7 and 0.03
@@ -341,8 +347,8 @@ def matched(pr: Profiles, p1: Pass1) -> Matched:
         den[j] = (phi * phi).sum(0)
         half[j] = (phi * ndtr(u * f32(np.sqrt(2.0)))).sum(0)
     # levels at each profile: lighting gradient (the fall-off near the corners comes in pass2)
-    Ac = np.repeat(np.maximum(p1.level_c - p1.level_b, 1e-6), 4).astype(f32)[:, None]
-    Bc = np.repeat(p1.level_b, 4).astype(f32)[:, None]
+    Ac = np.maximum(p1.level_c - p1.level_b, 1e-6).repeat(4).astype(f32)[:, None]
+    Bc = p1.level_b.repeat(4).astype(f32)[:, None]
     f = _light(pr, p1.gradient)
     if f is not None:
         Ac, Bc = Ac * f, Bc * f

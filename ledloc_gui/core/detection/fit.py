@@ -42,10 +42,18 @@ def median(x) -> float:
     return float(np.partition(x, k)[k])
 
 
+_ONES: dict = {}
+
+
 def row_sum(x: np.ndarray) -> np.ndarray:
     """Sum over the last (short) axis as a product with ones: numpy's reduction along a short
-    axis loops row by row, several times slower (12 µs against 2.5 µs for 572 x 13)."""
-    return x @ np.ones(x.shape[-1], x.dtype)
+    axis loops row by row, several times slower (12 µs against 2.5 µs for 572 x 13). The ones
+    are kept: making them takes as long as the product on one chip's sides."""
+    key = (x.shape[-1], x.dtype)
+    ones = _ONES.get(key)
+    if ones is None:
+        ones = _ONES.setdefault(key, np.ones(x.shape[-1], x.dtype))
+    return x @ ones
 
 
 def _products(t, q) -> np.ndarray:
@@ -101,7 +109,7 @@ def robust_line(t, q, info, iters: int = 2, prescreen: bool = False) -> Lines:
     sdinv = np.sqrt(info)                       # 1/σ of each point, 0 where none
     prods = _products(t, q)
     a = _row_median(q, valid, n_valid)
-    b = np.zeros_like(a)
+    b = np.zeros(a.shape, a.dtype)
     z = (q - a[:, None]) * sdinv
     k = np.maximum(1.4826 * _row_median(np.abs(z), valid, n_valid), 1.0)
     for it in range(iters):
@@ -141,7 +149,7 @@ def _prescreened(t, q, info, iters: int) -> Lines:
     far = row_sum((z2 >= f32(TUKEY_C ** 2)) * valid)
     k = np.maximum(np.sqrt(chi), 1.0)
     w = info.copy()
-    rest = np.flatnonzero((far > 0) | (chi > K_NOISE_MAX ** 2) | (n <= 2))
+    rest = ((far > 0) | (chi > K_NOISE_MAX ** 2) | (n <= 2)).nonzero()[0]
     if len(rest):
         ln = robust_line(t[rest], q[rest], info[rest], iters)
         for full, part in ((a, ln.a), (b, ln.b), (w, ln.w), (k, ln.k), (sw, ln.sw), (tm, ln.tbar), (stt, ln.stt)):
@@ -205,8 +213,8 @@ def rectangle(ln: Lines, t_offset, col, theta0, n: int, errors: bool = True):
     var_u, var_v = 0.25 * (var_off[:, 0] + var_off[:, 2]), 0.25 * (var_off[:, 1] + var_off[:, 3])
     # a side without a fit has no bound (inf); 0·inf is such a side on the other axis: inf too
     with np.errstate(invalid="ignore"):
-        out["sigma_x"] = np.nan_to_num(np.sqrt(ux * ux * var_u + uy * uy * var_v), nan=np.inf, posinf=np.inf)
-        out["sigma_y"] = np.nan_to_num(np.sqrt(uy * uy * var_u + ux * ux * var_v), nan=np.inf, posinf=np.inf)
+        sx, sy = np.sqrt(ux * ux * var_u + uy * uy * var_v), np.sqrt(uy * uy * var_u + ux * ux * var_v)
+        out["sigma_x"], out["sigma_y"] = np.where(np.isnan(sx), np.inf, sx), np.where(np.isnan(sy), np.inf, sy)
     dev = np.abs(ths4 - theta[:, None])
     # σ-scaled deviation: dev·√wt; a side without a fit (wt 0) counts as no deviation (and a
     # chip with no fitted side at all has nan, which no test flags)

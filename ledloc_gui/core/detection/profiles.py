@@ -71,7 +71,7 @@ def side_frames(cx, cy, th, hw, hh):
     ny = np.array([s, c, -s, -c]).T.ravel()
     off = np.array([hw, hh, hw, hh]).T.ravel()
     hl = np.array([hh, hw, hh, hw]).T.ravel()
-    px, py = np.repeat(cx, 4), np.repeat(cy, 4)
+    px, py = np.asarray(cx).repeat(4), np.asarray(cy).repeat(4)
     return nx, ny, nx * px + ny * py + off, hl, nx * off, ny * off, px, py
 
 
