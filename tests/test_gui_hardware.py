@@ -37,17 +37,30 @@ def test_switching_the_simulated_station_preset(window, qtbot):
     assert Settings.load().get("hardware", "preset") == "paper", "the choice survives a restart"
 
 
-def test_a_failing_camera_plugin_is_reported_and_the_simulator_takes_over(window, qtbot, broken_camera_plugin):
+def test_a_camera_that_fails_to_open_keeps_the_dialog_open_and_the_station_as_it_was(window, qtbot,
+                                                                                   broken_camera_plugin):
+    """The operator who has just chosen a camera is told why it failed, in the dialog, and can
+    correct the choice: the window goes on with the camera it had, and no setting changes."""
+    stage = window.devices.stage
     window.open_hardware_dialog()
     dlg = window.hardware_dialog
     assert dlg.camera_combo.findText(broken_camera_plugin) >= 0, "the dialog lists every registered plugin"
     dlg.camera_combo.setCurrentText(broken_camera_plugin)
     dlg.camera_options.setText("index=3")
     dlg.accept()
-    assert isinstance(window.devices.camera, SimCamera)
-    log = window.log.toPlainText()
-    assert "camera 3 is not connected" in log and "simulated camera instead" in log
-    qtbot.waitUntil(lambda: window.grabber.latest() is not None, timeout=5000)
+    assert dlg.isVisible() and dlg.result() != dlg.DialogCode.Accepted
+    assert "camera 3 is not connected" in dlg.error_label.text()
+    assert "press OK again" in dlg.error_label.text() and "simulated camera instead" not in dlg.error_label.text()
+    assert "camera 3 is not connected" in window.log.toPlainText()
+    assert isinstance(window.devices.camera, SimCamera) and window.devices.fell_back == ()
+    assert window.devices.stage is stage, "the stage was not opened again"
+    assert window.settings.data["hardware"]["camera"] == "sim"
+    assert Settings.load().get("hardware", "camera") == "sim"
+    frames = window.frames_shown
+    qtbot.waitUntil(lambda: window.frames_shown > frames, timeout=5000)    # the camera it had, live again
+    dlg.choose_simulator()                                              # ... and the way out
+    dlg.accept()
+    assert not dlg.isVisible() and not dlg.changed, "the simulator is what runs: nothing to open"
 
 
 def test_bad_options_are_explained_and_nothing_changes(window):
@@ -160,18 +173,31 @@ def test_the_dialog_shows_the_station_in_use_and_ok_unchanged_keeps_it(qtbot):
         win.shutdown()
 
 
-def test_ok_tries_a_plugin_that_fell_back_again(window, qtbot, broken_camera_plugin):
-    window.open_hardware_dialog()
-    dlg = window.hardware_dialog
-    dlg.camera_combo.setCurrentText(broken_camera_plugin)
-    dlg.accept()
+@pytest.fixture
+def fallen_back(qtbot, broken_camera_plugin):
+    """A window started on settings that name a camera that does not open (the simulator stands in)."""
+    s = Settings.load()
+    s.data["hardware"]["camera"] = broken_camera_plugin
+    win = MainWindow(open_devices(broken_camera_plugin, preset="ideal", seed=1), s)
+    qtbot.addWidget(win)
+    win.show()
+    yield win
+    win.shutdown()
+
+
+def test_ok_tries_a_plugin_that_fell_back_again(fallen_back, broken_camera_plugin):
+    window = fallen_back
     assert window.devices.fell_back == ("camera",)
+    assert "camera 3 is not connected" in window.log.toPlainText(), "at the start: told, and simulated"
     window.open_hardware_dialog()
     dlg = window.hardware_dialog
     assert dlg.camera_combo.currentText() == broken_camera_plugin, "the plugin asked for, not 'sim'"
-    failed = window.log.toPlainText().count("simulated camera instead")
+    failed = window.log.toPlainText().count("camera 3 is not connected")
     dlg.accept()
-    assert dlg.changed and window.log.toPlainText().count("simulated camera instead") == failed + 1
+    assert dlg.changed and window.log.toPlainText().count("camera 3 is not connected") == failed + 1
+    assert dlg.isVisible() and "camera 3 is not connected" in dlg.error_label.text()
+    assert window.devices.fell_back == ("camera",), "the simulator still stands in, and is still said"
+    dlg.reject()
 
 
 def test_hardware_and_recordings_wait_for_a_running_job(window, qtbot, tmp_path):
@@ -217,9 +243,47 @@ def test_a_real_controller_with_the_simulated_camera_is_named_and_its_limits_tol
         protocol_simgrbl.release(url)
 
 
-def test_a_device_that_fell_back_is_said_in_the_status_bar(window, broken_camera_plugin):
+def test_a_device_that_fell_back_is_said_in_the_status_bar(fallen_back):
+    assert "the camera asked for did not open (see Messages)" in fallen_back.connection_label.text()
+
+
+def test_a_stage_that_fails_to_open_keeps_the_dialog_open_and_the_table_as_it_was(window, tmp_path):
+    before = window.devices
     window.open_hardware_dialog()
     dlg = window.hardware_dialog
-    dlg.camera_combo.setCurrentText(broken_camera_plugin)
+    dlg.stage_combo.setCurrentText("grbl")
+    dlg.port_combo.setCurrentText(str(tmp_path / "ttyACM7"))
     dlg.accept()
-    assert "the camera asked for did not open (see Messages)" in window.connection_label.text()
+    assert dlg.isVisible() and "ttyACM7" in dlg.error_label.text()
+    assert window.devices is before and window.devices.stage_plugin == "sim"
+    assert Settings.load().get("hardware", "stage") == "sim"
+    dlg.reject()
+
+
+def test_another_camera_on_a_real_controller_keeps_the_controller_open(qtbot):
+    """A camera change does not open the controller's port a second time (two readers, and a
+    controller reset): the stage stays the same connection."""
+    from ledloc_gui.hardware.sim import protocol_simgrbl
+    from ledloc_gui.hardware.sim.clock import RealClock
+    from ledloc_gui.hardware.sim.station import SimStation
+
+    controller = SimStation("default", seed=9, clock=RealClock())
+    url = protocol_simgrbl.url_for(controller)
+    s = Settings.load()
+    s.data["hardware"].update(stage="grbl", stage_options={"port": url, "baud": 115200})
+    win = MainWindow(open_devices("sim", "grbl", None, {"port": url, "baud": 115200}, preset="ideal", seed=1), s)
+    qtbot.addWidget(win)
+    try:
+        stage, camera = win.devices.stage, win.devices.camera
+        win.open_hardware_dialog()
+        dlg = win.hardware_dialog
+        dlg.seed_spin.setValue(2)             # the simulated camera's own station: another seed
+        dlg.accept()
+        assert not dlg.isVisible() and dlg.changed
+        assert win.devices.stage is stage and win.devices.camera is not camera
+        assert win.devices.station.seed == 2 and win.devices.stage_plugin == "grbl"
+        assert "Hardware settings applied" in win.log.toPlainText()
+        assert Settings.load().get("hardware", "seed") == 2
+    finally:
+        win.shutdown()
+        protocol_simgrbl.release(url)

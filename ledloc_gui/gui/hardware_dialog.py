@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from PySide6 import QtWidgets
+from contextlib import contextmanager
+
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from ..core.settings import Settings, format_options, parse_options
 from ..hardware import registry
@@ -22,14 +24,28 @@ def serial_ports() -> list[str]:
     return ports + ["simgrbl://"]
 
 
+@contextmanager
+def _busy_cursor():
+    QtWidgets.QApplication.setOverrideCursor(QtGui.QCursor(QtCore.Qt.CursorShape.WaitCursor))
+    try:
+        yield
+    finally:
+        QtWidgets.QApplication.restoreOverrideCursor()
+
+
 class HardwareDialog(QtWidgets.QDialog):
-    def __init__(self, settings: Settings, parent: QtWidgets.QWidget | None = None, in_use: dict | None = None):
+    def __init__(self, settings: Settings, parent: QtWidgets.QWidget | None = None, in_use: dict | None = None,
+                 opener=None):
         """in_use: the hardware running now (as MainWindow.hardware_in_use gives it): shown, and
-        OK without a change keeps it (changed stays False); default: the settings' choice."""
+        OK without a change keeps it (changed stays False); default: the settings' choice.
+        opener(chosen) -> None, or what went wrong: OK on a change opens the devices chosen
+        through it, and the dialog stays open on the error of a device that fails (the settings
+        and the station as they were), so the choice can be corrected."""
         super().__init__(parent)
         self.setWindowTitle("Hardware settings")
         self.settings = settings
         self.in_use = in_use
+        self.opener = opener
         self.changed = False
         hw = dict(settings.data["hardware"], **(in_use or {}))
         for kind in hw.get("fell_back", ()):          # shown as asked for: OK tries it again
@@ -95,19 +111,48 @@ class HardwareDialog(QtWidgets.QDialog):
         try:
             cam_opts = parse_options(self.camera_options.text())
         except ValueError as exc:
-            self.error_label.setText(f"Camera options: {exc}.")
+            self._tell(f"Camera options: {exc}.")
             return
         stage = self.stage_combo.currentText()
         stage_opts = {}
         if stage != "sim":
             port = self.port_combo.currentText().strip()
             if not port:
-                self.error_label.setText("Choose the serial port the motion controller is on.")
+                self._tell("Choose the serial port the motion controller is on.")
                 return
             stage_opts = {"port": port, "baud": int(self.baud_combo.currentText())}
-        chosen = dict(camera=self.camera_combo.currentText(), camera_options=cam_opts, stage=stage,
+        camera = self.camera_combo.currentText()
+        if camera == "sim":        # the simulated camera takes no options (as the simulated table)
+            cam_opts = {}
+        chosen = dict(camera=camera, camera_options=cam_opts, stage=stage,
                       stage_options=stage_opts, preset=self.preset_combo.currentData(), seed=self.seed_spin.value())
         self.changed = self.in_use is None or any(chosen[k] != self.in_use[k] for k in chosen)
+        if self.changed and self.opener is not None:
+            self.error_label.setStyleSheet("")
+            self._tell(f"Opening {self._naming(chosen)} ...")
+            self.error_label.repaint()              # shown while a port or a camera takes its time
+            with _busy_cursor():
+                problem = self.opener(chosen)
+            self.error_label.setStyleSheet("color: #c62828;")
+            if problem:
+                self._tell(f"{problem} Correct the choice and press OK again, press Use the "
+                                         "simulated station, or Cancel to keep the station as it is.")
+                return
+            self._tell("")
         if self.changed:       # OK to a look: the settings keep what they hold (a --sim run's hardware too)
             self.settings.data["hardware"].update(chosen)
         super().accept()
+
+    def _tell(self, text: str) -> None:
+        """A line under the form; the dialog grows to show all of it (a wrapped label does not
+        make room by itself)."""
+        self.error_label.setText(text)
+        self.adjustSize()
+
+    @staticmethod
+    def _naming(chosen: dict) -> str:
+        """The devices chosen in words: "camera opencv and stage grbl on /dev/ttyUSB0"."""
+        stage = "the simulated table" if chosen["stage"] == "sim" else \
+            f"the {chosen['stage']} stage on {chosen['stage_options']['port']}"
+        camera = "the simulated camera" if chosen["camera"] == "sim" else f"the {chosen['camera']} camera"
+        return f"{camera} and {stage}"

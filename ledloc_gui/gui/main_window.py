@@ -252,14 +252,21 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
 
     def _swap_camera(self, cam, plugin: str) -> None:
         """The window on another camera, the stage (and the jog settings) kept."""
-        step, speed = self.stage_panel.step_um, self.stage_panel.jog_speed_um_s
+        self._release_camera()
+        d = self.devices
+        self._attach_camera(cam, plugin, d.station, d.fell_back)
+
+    def _release_camera(self) -> None:
+        """The camera closed and the window's work on it ended; the stage stays open."""
         self._keep_camera_settings()
         self._detach(close_stage=False)
+        self.devices.camera.close()
+
+    def _attach_camera(self, cam, plugin: str, station, fell_back: tuple, messages=()) -> None:
+        """The window on a camera opened after _release_camera, with the stage it had."""
         d = self.devices
-        d.camera.close()
-        self._attach(Devices(cam, d.stage, d.station, [], plugin, d.stage_plugin, d.fell_back), reuse_stage=True)
-        self.stage_panel.set_step_um(step)
-        self.stage_panel.speed_spin.setValue(speed / 1000.0)
+        self._attach(Devices(cam, d.stage, station, list(messages), plugin, d.stage_plugin, fell_back),
+                     reuse_stage=True)
         self.back_action.setEnabled(plugin == "image")
 
     def hardware_in_use(self) -> dict:
@@ -282,13 +289,74 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         if self.actions_.busy:
             self.report("Finish or stop what is running before changing the hardware.")
             return
-        dlg = HardwareDialog(self.settings, self, self.hardware_in_use())
+        dlg = HardwareDialog(self.settings, self, self.hardware_in_use(), opener=self.open_chosen_hardware)
         dlg.setModal(True)
         # OK without a change: the station stays, and so do the settings (from a recorded image,
         # the camera it stood in for comes back)
-        dlg.accepted.connect(lambda: self.apply_hardware_settings() if dlg.changed else self.back_to_camera())
+        dlg.accepted.connect(lambda: self._hardware_applied() if dlg.changed else self.back_to_camera())
         dlg.open()
         self.hardware_dialog = dlg
+
+    def open_chosen_hardware(self, chosen: dict) -> str | None:
+        """The window on the devices chosen in the hardware dialog; a device that fails leaves
+        the station as it was, and what went wrong is returned (and told in Messages).
+
+        A stage that stays the same is kept open: a controller's port opened twice has two
+        readers, and opening it again resets the controller."""
+        in_use = self.hardware_in_use()
+        same_stage = (chosen["stage"], chosen["stage_options"]) == (in_use["stage"], in_use["stage_options"]) \
+            and "stage" not in in_use["fell_back"]
+        same_station = (chosen["preset"], chosen["seed"]) == (in_use["preset"], in_use["seed"])
+        if same_stage and (chosen["stage"] != "sim" or same_station):
+            return self._reopen_camera(chosen, same_station)
+        try:
+            devices = open_devices(chosen["camera"], chosen["stage"], chosen["camera_options"],
+                                   chosen["stage_options"], preset=chosen["preset"], seed=chosen["seed"],
+                                   fallback=False)
+        except Exception as exc:
+            return self._not_opened(exc)
+        self.settings.data["hardware"].update(chosen)     # the camera's settings are filed by its name
+        self.switch_devices(devices)
+        return None
+
+    def _reopen_camera(self, chosen: dict, same_station: bool) -> str | None:
+        """Another camera (or other options) on the stage in use. The old camera is closed first
+        (a camera is often open to one holder only) and reopened if the new one fails."""
+        from ..hardware.sim.station import SimStation
+
+        d = self.devices
+        if chosen["camera"] != "sim":
+            station = d.station if d.stage_plugin == "sim" else None
+        elif d.station is not None and same_station:
+            station = d.station
+        else:                                # the simulated camera on a real table: a station of its own
+            station = SimStation(chosen["preset"], seed=chosen["seed"])
+        old = self.hardware_in_use()
+        self._release_camera()
+        problem = None
+        try:
+            got = open_camera(chosen["camera"], chosen["camera_options"], station, fallback=False)
+            self.settings.data["hardware"].update(chosen)
+        except Exception as exc:
+            problem = self._not_opened(exc)
+            station = d.station
+            # the camera that was open: its own plugin and options (the simulator if it fails now)
+            got = open_camera(old["camera"], old["camera_options"], station)
+        # a failure reopens what ran: what stood in for a camera that failed stands in still
+        fell = tuple(k for k in d.fell_back if k != "camera" or problem) + \
+            (("camera",) if got.fell_back and "camera" not in d.fell_back else ())
+        self._attach_camera(got.device, got.name, station, fell, got.messages)
+        return problem
+
+    def _not_opened(self, exc: Exception) -> str:
+        problem = str(exc).strip() or f"The hardware could not be opened ({type(exc).__name__})."
+        problem += "" if problem.endswith(".") else "."
+        self.report(f"{problem} The station stays as it was.")
+        return problem
+
+    def _hardware_applied(self) -> None:
+        self.report(f"Hardware settings applied: {self._describe_devices()}.")
+        self.save_settings()
 
     def _resume_swaps(self, sim) -> None:
         """The simulated station as it was left: the wafer swaps made on it before (the same
@@ -308,19 +376,6 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             self.settings.save()
         except OSError as exc:
             self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
-
-    def apply_hardware_settings(self) -> None:
-        """Re-open the devices the settings name; a failing one is reported and simulated."""
-        hw = self.settings.data["hardware"]
-        try:
-            devices = open_devices(hw["camera"], hw["stage"], hw["camera_options"], hw["stage_options"],
-                                   preset=hw["preset"], seed=hw["seed"])
-        except Exception as exc:
-            self.report(f"The hardware could not be opened: {exc}")
-            return
-        self.switch_devices(devices)
-        self.report(f"Hardware settings applied: {self._describe_devices()}.")
-        self.save_settings()
 
     # ---- construction -------------------------------------------------------------------------
     @staticmethod

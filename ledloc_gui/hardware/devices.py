@@ -36,17 +36,19 @@ class Devices:
 
 
 def open_camera(name: str, options: dict[str, Any] | None, station: SimStation | None,
-                render_mode: str = "fast") -> registry.OpenResult:
+                render_mode: str = "fast", fallback: bool = True) -> registry.OpenResult:
     """The camera plugin name with its options; the simulated one sees the station, and stands
-    in for a camera that fails (when there is a station to show)."""
+    in for a camera that fails (when there is a station to show and fallback is on)."""
     sim = {"station": station, "mode": render_mode} if station is not None else None
-    return registry.open_device("camera", name, sim if name == "sim" else options, sim)
+    return registry.open_device("camera", name, sim if name == "sim" else options, sim, fallback)
 
 
 def open_devices(camera: str = "sim", stage: str = "sim", camera_options: dict[str, Any] | None = None,
                  stage_options: dict[str, Any] | None = None, preset: str = "default", seed: int = 0,
-                 clock: Clock | None = None, render_mode: str = "fast", chip: str | None = None) -> Devices:
-    """Open both devices; a device that fails is reported and replaced by the simulator.
+                 clock: Clock | None = None, render_mode: str = "fast", chip: str | None = None,
+                 fallback: bool = True) -> Devices:
+    """Open both devices; a device that fails is reported and replaced by the simulator
+    (fallback=False: a device that fails raises PluginError, and nothing is left open).
 
     The simulated camera and stage share one simulated station, so the camera sees
     where the simulated table really is. chip: the simulated wafer's chip type (default:
@@ -59,11 +61,15 @@ def open_devices(camera: str = "sim", stage: str = "sim", camera_options: dict[s
         station = SimStation(with_chip(preset_config(preset), chip), seed=seed, clock=clock, preset_name=preset)
     set_shared_station(station)
     sim_stage = {"station": station}
-    cam = open_camera(camera, camera_options, station, render_mode)
+    cam = open_camera(camera, camera_options, station, render_mode, fallback)
     if stage == "sim":
         stg = _simulated_controller(station)
     else:
-        stg = registry.open_device("stage", stage, stage_options, sim_stage)
+        try:
+            stg = registry.open_device("stage", stage, stage_options, sim_stage, fallback)
+        except Exception:
+            Devices(cam.device, None).close()       # the camera opened: it must not stay held
+            raise
     uses_sim = cam.name == "sim" or stg.name == "sim"
     fell = tuple(kind for kind, r in (("camera", cam), ("stage", stg)) if r.fell_back)
     return Devices(cam.device, stg.device, station if uses_sim else None, cam.messages + stg.messages,

@@ -75,9 +75,11 @@ def _start(kind: str, device: Any) -> None:
 
 
 def open_device(kind: str, name: str, options: dict[str, Any] | None = None,
-                fallback_options: dict[str, Any] | None = None) -> OpenResult:
+                fallback_options: dict[str, Any] | None = None, fallback: bool = True) -> OpenResult:
     """Create and open (camera) or connect (stage) a device; on any failure report it and
-    fall back to the simulated device. The messages say what happened in plain words."""
+    fall back to the simulated device. The messages say what happened in plain words.
+    fallback=False: a failure raises PluginError with that message instead (for someone who
+    has just chosen the device and can correct the choice)."""
     options = options or {}
     try:
         factory = load_factory(kind, name)
@@ -89,9 +91,9 @@ def open_device(kind: str, name: str, options: dict[str, Any] | None = None,
         msg = str(exc) if isinstance(exc, PluginError) else \
             f"The {_NOUN[kind]} {name!r} could not be opened: " \
             + (str(exc) if isinstance(exc, DeviceError) else f"{type(exc).__name__}: {exc}")
-        if name == FALLBACK:
+        if name == FALLBACK or not fallback:
             raise PluginError(msg) from exc
-        msg += f" Using the simulated {_NOUN[kind]} instead."
+        msg = msg.rstrip() + ("" if msg.rstrip().endswith(".") else ".") + f" Using the simulated {_NOUN[kind]} instead."
         log.warning(msg)
         dev = load_factory(kind, FALLBACK)(**(fallback_options or {}))
         _start(kind, dev)
