@@ -369,10 +369,10 @@ def test_wizard_opens_at_the_step_a_drift_warning_calls_for(window, qtbot, rot, 
 def test_a_drift_is_told_once_not_after_every_run(window, qtbot):
     _drifted(window, 0.5, 0.0)
     _drifted(window, 0.5, 0.0)                        # the next runs: still drifted
-    assert window.log.toPlainText().count("Press RECALIBRATE…") == 1
+    assert window.log.toPlainText().count("in the status bar to open the wizard") == 1
     assert window.calibration.drift_button.isVisible()  # it stays in sight
     _drifted(window, 2.0, 0.0)                        # much worse: told again
-    assert window.log.toPlainText().count("Press RECALIBRATE…") == 2
+    assert window.log.toPlainText().count("in the status bar to open the wizard") == 2
 
 
 def test_wizard_focus_page_reads_focus_and_lighting(window, qtbot):
@@ -751,3 +751,24 @@ def test_the_swaps_a_settings_file_records_are_read_whatever_it_holds():
     assert swaps_made(["", "35mil"]) == ["", "35mil"]
     for bad in (10 ** 13, -1, True, "3", ["99mil"], [""] * 101, None, {"a": 1}):
         assert swaps_made(bad) == [], bad
+
+
+def test_a_station_never_calibrated_shows_the_way_to_the_wizard(window, qtbot):
+    """NOT calibrated in the status bar comes with a button to the wizard (after a swap to a new
+    wafer type there is no drift to call for one), which opens it at its first page; once
+    calibrated, the button goes until a drift calls for RECALIBRATE…."""
+    st = window.station
+    assert not st.calibrated and not st.drift_status().recalibrate
+    button = window.calibration.drift_button
+    assert button.isVisible() and button.text() == "CALIBRATE…"
+    assert "NOT calibrated" in window.calibration_label.text()
+    button.click()
+    wiz = window.calibration.wizard
+    qtbot.waitUntil(wiz.isVisible, timeout=3000)
+    assert PAGES[wiz.currentId()] == PAGES[wiz.startId()]
+    cancel(wiz)
+    calibrate_headless(window, qtbot)
+    window.update_station_status()
+    assert not button.isVisible()
+    _drifted(window, 0.5, 0.0)
+    assert button.isVisible() and button.text() == "RECALIBRATE…"

@@ -94,11 +94,25 @@ class CalibrationActions(QtCore.QObject):
         return st.recipe.name == name
 
     def open_for_drift(self):
-        step, why = where_to_recalibrate(self.w.station.drift_status(), self.w.station.systematic_error_um)
+        st = self.w.station
+        if st is not None and not st.calibrated and not st.drift_status().recalibrate:
+            # never calibrated, and nothing measured since: the wizard from its first page
+            return self.open_wizard()
+        step, why = where_to_recalibrate(st.drift_status(), st.systematic_error_um)
         return self.open_wizard(step, why)
 
-    def show_drift(self, recalibrate: bool) -> None:
-        self.drift_button.setVisible(recalibrate)
+    def show_drift(self, recalibrate: bool, calibrated: bool = True) -> None:
+        """The status bar's button: RECALIBRATE… on a drift, CALIBRATE… while the recipe has no
+        calibration (a new wafer type, or a station never calibrated), so that the way to the
+        wizard is in sight wherever the label says the station is not calibrated."""
+        self.drift_button.setVisible(recalibrate or not calibrated)
+        if calibrated:
+            self.drift_button.setText("RECALIBRATE…")
+            self.drift_button.setToolTip("The calibration has drifted: open the wizard where the drift calls for")
+        else:
+            self.drift_button.setText("CALIBRATE…")
+            self.drift_button.setToolTip("This recipe has no calibration: the station runs on the nominal scale. "
+                                         "Open the calibration wizard (Ctrl+K)")
 
     # ---- the wizard's hooks into the window ------------------------------------------------------
     def use_recipe(self, name: str) -> None:

@@ -547,7 +547,7 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
         drifted = d.recalibrate and st.calibrated          # uncalibrated: the label above says it
         self.drift_label.setText("calibration drifted" if drifted else "")
         self.drift_label.setStyleSheet("color: #c62828; font-weight: bold;" if drifted else "")
-        self.calibration.show_drift(d.recalibrate)
+        self.calibration.show_drift(d.recalibrate, st.calibrated)
         # told once for the profile in use, not again after every run (the button stays in sight),
         # unless it has come to call for another wizard step or grown by half
         if d.recalibrate:
@@ -555,7 +555,8 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
                    where_to_recalibrate(d, st.systematic_error_um)[0])
             last = self._drift_told
             if last is None or last[:3] != key or (d.edge_error_um or 0.0) > 1.5 * last[3]:
-                self.report(d.message + " Press RECALIBRATE… in the status bar to open the wizard.")
+                press = "RECALIBRATE…" if st.calibrated else "CALIBRATE…"
+                self.report(d.message + f" Press {press} in the status bar to open the wizard.")
                 self._drift_told = (*key, d.edge_error_um or 0.0)
         else:
             self._drift_told = None
