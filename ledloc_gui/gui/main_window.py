@@ -11,7 +11,7 @@ from ..hardware.acquisition import FrameGrabber
 from ..core.station.calibration_flow import verified_text
 from ..core.station.drift import where_to_recalibrate
 from ..core.station.live import LiveDetector, OverlayPlacement
-from ..hardware.devices import Devices, open_camera, open_devices
+from ..hardware.devices import Devices
 from ..hardware.sim.camera import SimCamera
 from ..hardware.stage import StageState
 from ..station_setup import build_station
@@ -19,23 +19,23 @@ from .keyjog import KeyJogFilter
 from .calibration_menu import CalibrationActions
 from .camera_panel import CameraPanel, restore_settings
 from .chip_view import ChipViewMixin
+from .window_devices import DevicesMixin
 from .elided_label import ElidedLabel
 from .error_plots import ErrorComparison
-from .hardware_dialog import HardwareDialog
 from .live_view import LiveView
 from .menus import build_menus
 from .inspection import InspectionPanel
 from .overlay import ChipOverlay
 from .recording_ui import RecordingControl
 from .screen import fit_to_screen
-from .station_actions import StationActions, swaps_made
+from .station_actions import StationActions
 from .stage_adapter import StageAdapter
 from .stage_panel import StagePanel
 
 VIEW_INTERVAL_MS = 15   # poll twice per frame of a 30-60 fps camera; stale frames are skipped
 
 
-class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
+class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
     def __init__(self, devices: Devices, settings: Settings | None = None, title_extra: str = ""):
         super().__init__()
         self.devices = devices
@@ -187,188 +187,6 @@ class MainWindow(ChipViewMixin, QtWidgets.QMainWindow):
             self.station.results.close()
         if close_stage:
             self.devices.close()
-
-    def switch_devices(self, devices: Devices) -> None:
-        step, speed = self.stage_panel.step_um, self.stage_panel.jog_speed_um_s
-        self._keep_camera_settings()
-        self._detach()
-        self._attach(devices)
-        self.stage_panel.set_step_um(step)
-        self.stage_panel.speed_spin.setValue(speed / 1000.0)
-        self.back_action.setEnabled(False)
-
-    def _open_image_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Open image", "",
-                                                        "Images (*.png *.tif *.tiff *.bmp)")
-        if path:
-            self.open_image(path)
-
-    def _open_recording_dialog(self) -> None:
-        start = self.settings.data["ui"].get("record_folder") or ""
-        path = QtWidgets.QFileDialog.getExistingDirectory(self, "Open a recording (a folder of frames)", start)
-        if path:
-            self.open_image(path)
-
-    def open_image(self, path: str) -> bool:
-        """Show a recorded image (or replay a folder) in place of the camera, with the overlay;
-        the table stays as it is. A file that cannot be read is told and nothing changes."""
-        from ..hardware.cameras import open_image_camera
-
-        if self.actions_.busy:            # the job has the camera and moves the table by it
-            self.report(f"Finish or stop what is running before opening {path}.")
-            return False
-        try:
-            cam = open_image_camera(path)
-        except Exception as exc:
-            self.report(f"Cannot open {path}: {exc}")
-            return False
-        if self.devices.camera_plugin != "image":
-            self._live_camera = self.devices.camera_plugin      # what File → Back to the camera reopens
-        self._swap_camera(cam, "image")
-        self.connection_label.setText(f"image {path}  ·  {self._describe_devices()}")
-        self.report(f"Showing {path}. File → Back to the live camera returns to the camera.")
-        return True
-
-    def back_to_camera(self) -> bool:
-        """Leave a recorded image for the live camera it stood in for; the table, and on the
-        simulated station its wafer, stay as they are."""
-        d = self.devices
-        if d.camera_plugin != "image":
-            return False
-        if self.actions_.busy:
-            self.report("Finish or stop what is running before going back to the camera.")
-            return False
-        name, hw = self._live_camera, self.settings.data["hardware"]
-        try:
-            got = open_camera(name, hw["camera_options"] if name == hw["camera"] else {}, d.station)
-        except Exception as exc:          # no simulated station to fall back on
-            self.report(f"The camera could not be opened again: {exc}")
-            return False
-        self._swap_camera(got.device, got.name)
-        for m in got.messages:
-            self.report(m)
-        self.report(f"Back to the live camera: {self._describe_devices()}.")
-        return True
-
-    def _swap_camera(self, cam, plugin: str) -> None:
-        """The window on another camera, the stage (and the jog settings) kept."""
-        self._release_camera()
-        d = self.devices
-        self._attach_camera(cam, plugin, d.station, d.fell_back)
-
-    def _release_camera(self) -> None:
-        """The camera closed and the window's work on it ended; the stage stays open."""
-        self._keep_camera_settings()
-        self._detach(close_stage=False)
-        self.devices.camera.close()
-
-    def _attach_camera(self, cam, plugin: str, station, fell_back: tuple, messages=()) -> None:
-        """The window on a camera opened after _release_camera, with the stage it had."""
-        d = self.devices
-        self._attach(Devices(cam, d.stage, station, list(messages), plugin, d.stage_plugin, fell_back),
-                     reuse_stage=True)
-        self.back_action.setEnabled(plugin == "image")
-
-    def hardware_in_use(self) -> dict:
-        """The hardware this window runs on, in the settings' terms (the command line's --sim,
-        --preset, --seed may differ from what the settings hold); fell_back: the kinds whose
-        plugin failed and gave way to the simulator."""
-        hw = self.settings.data["hardware"]
-        d = self.devices
-        # a recorded image shown in place of the camera: the camera it stands in for (which OK reopens)
-        camera = self._live_camera if d.camera_plugin == "image" else d.camera_plugin
-        out = {"camera": camera, "stage": d.stage_plugin,
-               "camera_options": hw["camera_options"] if camera == hw["camera"] else {},
-               "stage_options": hw["stage_options"] if d.stage_plugin == hw["stage"] else {},
-               "preset": hw["preset"], "seed": hw["seed"], "fell_back": d.fell_back}
-        if d.station is not None:
-            out.update(preset=d.station.preset_name, seed=d.station.seed)
-        return out
-
-    def open_hardware_dialog(self) -> None:
-        if self.actions_.busy:
-            self.report("Finish or stop what is running before changing the hardware.")
-            return
-        dlg = HardwareDialog(self.settings, self, self.hardware_in_use(), opener=self.open_chosen_hardware)
-        dlg.setModal(True)
-        # OK without a change: the station stays, and so do the settings (from a recorded image,
-        # the camera it stood in for comes back)
-        dlg.accepted.connect(lambda: self._hardware_applied() if dlg.changed else self.back_to_camera())
-        dlg.open()
-        self.hardware_dialog = dlg
-
-    def open_chosen_hardware(self, chosen: dict) -> str | None:
-        """The window on the devices chosen in the hardware dialog; a device that fails leaves
-        the station as it was, and what went wrong is returned (and told in Messages).
-
-        A stage that stays the same is kept open: a controller's port opened twice has two
-        readers, and opening it again resets the controller."""
-        in_use = self.hardware_in_use()
-        same_stage = (chosen["stage"], chosen["stage_options"]) == (in_use["stage"], in_use["stage_options"]) \
-            and "stage" not in in_use["fell_back"]
-        same_station = (chosen["preset"], chosen["seed"]) == (in_use["preset"], in_use["seed"])
-        if same_stage and (chosen["stage"] != "sim" or same_station):
-            return self._reopen_camera(chosen, same_station)
-        try:
-            devices = open_devices(chosen["camera"], chosen["stage"], chosen["camera_options"],
-                                   chosen["stage_options"], preset=chosen["preset"], seed=chosen["seed"],
-                                   fallback=False)
-        except Exception as exc:
-            return self._not_opened(exc)
-        self.settings.data["hardware"].update(chosen)     # the camera's settings are filed by its name
-        self.switch_devices(devices)
-        return None
-
-    def _reopen_camera(self, chosen: dict, same_station: bool) -> str | None:
-        """Another camera (or other options) on the stage in use. The old camera is closed first
-        (a camera is often open to one holder only) and reopened if the new one fails."""
-        from ..hardware.sim.station import SimStation
-
-        d = self.devices
-        if chosen["camera"] != "sim":
-            station = d.station if d.stage_plugin == "sim" else None
-        elif d.station is not None and same_station:
-            station = d.station
-        else:                                # the simulated camera on a real table: a station of its own
-            station = SimStation(chosen["preset"], seed=chosen["seed"])
-        old = self.hardware_in_use()
-        self._release_camera()
-        problem = None
-        try:
-            got = open_camera(chosen["camera"], chosen["camera_options"], station, fallback=False)
-            self.settings.data["hardware"].update(chosen)
-        except Exception as exc:
-            problem = self._not_opened(exc)
-            station = d.station
-            # the camera that was open: its own plugin and options (the simulator if it fails now)
-            got = open_camera(old["camera"], old["camera_options"], station)
-        # a failure reopens what ran: what stood in for a camera that failed stands in still
-        fell = tuple(k for k in d.fell_back if k != "camera" or problem) + \
-            (("camera",) if got.fell_back and "camera" not in d.fell_back else ())
-        self._attach_camera(got.device, got.name, station, fell, got.messages)
-        return problem
-
-    def _not_opened(self, exc: Exception) -> str:
-        problem = str(exc).strip() or f"The hardware could not be opened ({type(exc).__name__})."
-        problem += "" if problem.endswith(".") else "."
-        self.report(f"{problem} The station stays as it was.")
-        return problem
-
-    def _hardware_applied(self) -> None:
-        self.report(f"Hardware settings applied: {self._describe_devices()}.")
-        self.save_settings()
-
-    def _resume_swaps(self, sim) -> None:
-        """The simulated station as it was left: the wafer swaps made on it before (the same
-        preset and seed give the same swaps), so that the profiles made since still apply."""
-        made = swaps_made(self.settings.data["hardware"]["sim_swaps"].get(f"{sim.preset_name}/{sim.seed}"))
-        if not sim.swaps < len(made):
-            return
-        n = len(made)
-        while sim.swaps < n:
-            sim.wafer_swap(chip=made[sim.swaps] or None)
-        self.report(f"The simulated station resumes as it was left: after wafer swap {n} "
-                    "(Stage → Simulate a wafer swap); its profiles are that wafer's.")
 
     def save_settings(self) -> None:
         """The settings to their file; a failure is told (the window goes on with them)."""
