@@ -222,19 +222,22 @@ def _build_bundles(img, cx, cy, th, hw, hh, K: int, margin: float, nb: int, zone
     dq = dirq.astype(ip) * sq
     # sample (column k, step i) of bundle g: base of g + k·(column step) + i·(profile step)
     base = qi.astype(ip) * sq[:, None] + (lo.astype(ip)[:, None] + nb * np.arange(G, dtype=ip)) * st[:, None]
-    kk, ii = np.arange(nb, dtype=ip), np.arange(2 * K + 1, dtype=ip)
-    off = kk[:, None, None] * st + ii[None, :, None] * dq                          # (nb, L, m)
     flat = img.ravel()
     # column k of a bundle counts where the bundle holds more than k columns (a side's last
     # bundle may hold fewer): 0/1 factors
     has = (nsum > np.arange(nb, dtype=f32)[:, None, None]).view(np.uint8)
     # one column of every bundle at a time: its index array (a quarter of the 2 MB of all of
-    # them) stays in cache, which saves a seventh of the gather. "wrap" is the cheapest bounds
-    # mode; a sample it wraps lies outside the frame, and smask leaves it out. 8-bit samples are
-    # summed exactly in 16 bits (SIMD-fast) and converted once.
+    # them) stays in cache, which saves a seventh of the gather; it is made once and moved on by
+    # a column in place (made afresh per column, as a broadcast sum, it cost a tenth more). "wrap"
+    # is the cheapest bounds mode; a sample it wraps lies outside the frame, and smask leaves it
+    # out. 8-bit samples are summed exactly in 16 bits (SIMD-fast) and converted once.
     acc = np.zeros((2 * K + 1,) + nsum.shape, np.uint16 if img.dtype == np.uint8 else f32)
+    idx = base[None] + (np.arange(2 * K + 1, dtype=ip)[:, None] * dq)[..., None]     # column 0: (L, m, G)
+    xk = np.empty(idx.shape, img.dtype)
     for k in range(nb):
-        xk = np.take(flat, base[None] + off[k][..., None], mode="wrap")
+        if k:
+            idx += st[:, None]
+        np.take(flat, idx, mode="wrap", out=xk)
         xk *= has[k]
         acc += xk
     acc = acc.astype(f32, copy=False)
