@@ -152,3 +152,23 @@ def test_a_long_message_is_cut_with_an_ellipsis_and_kept_whole(window, qtbot):
     shown = window.statusBar().currentMessage()
     assert shown == msg or shown.endswith("…")
     assert window.statusBar().toolTip() == msg and msg in window.log.toPlainText()
+
+
+def test_a_settings_file_with_damaged_entries_still_opens_the_window_and_says_so(qtbot):
+    import json
+
+    from ledloc_gui.core.settings import Settings, config_dir
+
+    config_dir().mkdir(parents=True, exist_ok=True)
+    (config_dir() / "settings.json").write_text(json.dumps(
+        {"version": 1, "hardware": {"camera_settings": {"sim": 5}},
+         "ui": {"window_state": "é", "jog_speed_um_s": 2_000_000, "jog_step_um": 500.0}}))
+    win = MainWindow(open_devices(preset="ideal", seed=1), Settings.load())
+    qtbot.addWidget(win)
+    try:
+        log = win.log.toPlainText()
+        assert "holds values that cannot be used" in log and "hardware.camera_settings.sim = 5" in log
+        assert win.stage_panel.jog_speed_um_s == 10_000.0, "the default speed, not the table's top speed"
+        assert win.stage_panel.step_um == 500.0, "the good values are in use"
+    finally:
+        win.shutdown()

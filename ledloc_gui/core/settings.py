@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import copy
 import json
+import math
 import os
+import shutil
 import time
 from pathlib import Path
 from typing import Any
@@ -67,16 +69,80 @@ def data_dir() -> Path:
     return Path(platformdirs.user_data_dir("ledloc", appauthor=False))
 
 
-def _merge(defaults: dict, found: dict) -> dict:
-    """Defaults overlaid with what the file has, keeping only known sections and value types."""
+# What the window's controls hold (they take these ranges from here): a value beyond them (a hand
+# edit, a damaged file) is not taken, for a control would silently clamp it to an extreme (a jog
+# speed of 2000 mm/s came up as the table's top speed)
+RANGES: dict[tuple[str, str], tuple[float, float]] = {
+    ("ui", "jog_step_um"): (1.0, 5000.0),
+    ("ui", "jog_speed_um_s"): (100.0, 500_000.0),
+    ("ui", "record_interval_s"): (0.0, 3600.0),
+    ("ui", "record_frames"): (0, 1_000_000),
+    ("ui", "wizard_frames"): (0, 1_000_000),
+    ("ui", "wizard_returns"): (0, 1_000_000),
+    ("hardware", "seed"): (0, 2 ** 31 - 1),
+}
+TOLD_PROBLEMS = 6             # a start names this many of a file's unusable values, and counts the rest
+_ASCII_ONLY = {("ui", "geometry"), ("ui", "window_state")}     # Qt's saved states, in base64
+
+
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
+def _is_option(v) -> bool:
+    return isinstance(v, (str, bool)) or _is_number(v)
+
+
+def _is_swaps(v) -> bool:
+    return (isinstance(v, int) and not isinstance(v, bool)) or (isinstance(v, list) and all(isinstance(c, str) for c in v))
+
+
+def _is_camera_settings(v) -> bool:
+    return isinstance(v, dict) and all(_is_number(x) for x in v.values())
+
+
+# the groups whose keys are free (options, one entry per camera or station): what each entry must be
+_ENTRIES = {("hardware", "camera_options"): (_is_option, "a number, a word or yes/no"),
+            ("hardware", "stage_options"): (_is_option, "a number, a word or yes/no"),
+            ("hardware", "camera_settings"): (_is_camera_settings, "a group of numbers"),
+            ("hardware", "sim_swaps"): (_is_swaps, "a count or a list of chip types")}
+
+
+def _type_name(v) -> str:
+    return {bool: "yes/no", int: "whole number", float: "number", str: "text", dict: "group"}.get(type(v), "value")
+
+
+def _merge(defaults: dict, found: dict, problems: list[str] | None = None, where: tuple = ()) -> dict:
+    """Defaults overlaid with what the file has, keeping only known sections and value types
+    (and the ranges of RANGES); each entry left out for its value is added to problems."""
+    problems = [] if problems is None else problems
     out = copy.deepcopy(defaults)
     for k, v in found.items():
-        if k not in out:
+        if k not in out:                  # another version's setting, or none of ours: left out
             continue
-        if isinstance(out[k], dict) and isinstance(v, dict):
-            out[k] = _merge(out[k], v) if out[k] else dict(v)
-        elif isinstance(out[k], bool) is isinstance(v, bool) and (
-                type(out[k]) is type(v) or (isinstance(out[k], float) and isinstance(v, int))):
+        at, name = where + (k,), ".".join(where + (k,))
+        d = out[k]
+        if isinstance(d, dict):
+            if not isinstance(v, dict):
+                problems.append(f"{name} is not a group of settings")
+            elif d:
+                out[k] = _merge(d, v, problems, at)
+            else:
+                ok, what = _ENTRIES.get(at, (lambda _: True, ""))
+                out[k] = {e: x for e, x in v.items() if ok(x)}
+                problems.extend(f"{name}.{e} = {x!r} is not {what}" for e, x in v.items() if not ok(x))
+            continue
+        if not (isinstance(d, bool) is isinstance(v, bool)
+                and (type(d) is type(v) or (isinstance(d, float) and isinstance(v, int)))):
+            problems.append(f"{name} = {v!r} is not a {_type_name(d)}")
+        elif isinstance(v, float) and not math.isfinite(v):
+            problems.append(f"{name} = {v!r} is not a number")
+        elif at in RANGES and not RANGES[at][0] <= v <= RANGES[at][1]:
+            lo, hi = RANGES[at]
+            problems.append(f"{name} = {v!r} is outside {lo:g} to {hi:g}")
+        elif at in _ASCII_ONLY and not v.isascii():
+            problems.append(f"{name} is not a saved window state")
+        else:
             out[k] = v
     return out
 
@@ -104,20 +170,41 @@ class Settings:
             s.messages.append(f"The settings file {s.path} could not be read ({exc}); it was kept as "
                               f"{kept.name} and the defaults are in use.")
             return s
-        s.data = _merge(DEFAULTS, raw)
+        problems: list[str] = []
+        s.data = _merge(DEFAULTS, raw, problems)
+        if problems:
+            kept = s._copy_aside()
+            copy_text = f"the file as it was is kept as {kept.name}" if kept else "the file could not be copied aside"
+            told = "; ".join(problems[:TOLD_PROBLEMS]) + \
+                (f"; and {len(problems) - TOLD_PROBLEMS} more" if len(problems) > TOLD_PROBLEMS else "")
+            s.messages.append(f"The settings file {s.path} holds values that cannot be used: {told}. Their "
+                              f"defaults are in use, and the other settings as saved; {copy_text}.")
         return s
 
+    def _copy_aside(self) -> Path | None:
+        """A copy of the file under a name of _aside_name's (the file itself stays in use)."""
+        target = self._aside_name()
+        try:
+            shutil.copy2(self.path, target)
+        except OSError:
+            return None
+        return target
+
     def _keep_aside(self) -> Path:
+        target = self._aside_name()
+        try:
+            os.replace(self.path, target)
+        except OSError:
+            pass
+        return target
+
+    def _aside_name(self) -> Path:
         stamp = time.strftime("%Y%m%d-%H%M%S")
         target = self.path.with_name(f"{self.path.name}.damaged-{stamp}")
         n = 1
         while target.exists():
             target = self.path.with_name(f"{self.path.name}.damaged-{stamp}-{n}")
             n += 1
-        try:
-            os.replace(self.path, target)
-        except OSError:
-            pass
         return target
 
     def save(self) -> None:

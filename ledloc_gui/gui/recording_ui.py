@@ -9,7 +9,7 @@ from pathlib import Path
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from ..core.settings import data_dir
+from ..core.settings import RANGES, data_dir
 from ..core.words import plural
 from ..hardware.cameras.recording import LiveRecording, RecordingError, TrackPosition
 from .dialog_parts import problem_and_buttons
@@ -33,14 +33,14 @@ class RecordDialog(QtWidgets.QDialog):
         row.addWidget(browse)
         form.addRow("Folder", row)
         self.interval = QtWidgets.QDoubleSpinBox()
-        self.interval.setRange(0.0, 3600.0)
+        self.interval.setRange(*RANGES[("ui", "record_interval_s")])
         self.interval.setDecimals(2)
         self.interval.setSuffix(" s")
         self.interval.setSpecialValueText("every frame")
         self.interval.setValue(interval_s)
         form.addRow("One frame every", self.interval)
         self.count = QtWidgets.QSpinBox()
-        self.count.setRange(0, 1_000_000)
+        self.count.setRange(*(int(v) for v in RANGES[("ui", "record_frames")]))
         self.count.setSpecialValueText("until stopped")
         self.count.setValue(count)
         form.addRow("Frames", self.count)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
+from ..core.settings import RANGES
 from ..core.words import sentence
 from ..hardware.errors import TravelLimitError
 from ..hardware.stage import StageState, StageStatus
@@ -90,7 +91,8 @@ class StagePanel(QtWidgets.QWidget):
             self.jog_buttons[key] = b
         jg.addWidget(self.step_combo, 1, 1)
         self.speed_spin = QtWidgets.QDoubleSpinBox()
-        self.speed_spin.setRange(0.1, 500.0)
+        lo, hi = RANGES[("ui", "jog_speed_um_s")]
+        self.speed_spin.setRange(lo / 1000.0, hi / 1000.0)
         self.speed_spin.setDecimals(1)
         self.speed_spin.setSuffix(" mm/s")
         self.speed_spin.setValue(10.0)
