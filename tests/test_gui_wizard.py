@@ -490,6 +490,52 @@ def test_the_recipe_dialog_refuses_a_half_typed_number_rather_than_keep_the_old_
     assert not dlg.isVisible() and dlg.recipe.chip_width_um == 600.0
 
 
+def test_ok_in_the_recipe_dialog_with_nothing_changed_changes_nothing(qtbot):
+    """The budget the station measured (no field of the dialog), an exposure and gain beyond
+    what the boxes held, and sizes finer than their decimals: an edit keeps them all."""
+    from ledloc_gui.core.recipes import Recipe
+    from ledloc_gui.gui.recipe_dialog import RecipeDialog
+
+    base = Recipe("blue", 762.25, 650.125, 900.375, 780.0, 10.00005, systematic_error_um=3.0,
+                  table_accuracy_um=1.25, positioning_tolerance_um=1.5, exposure_ms=2500.0, gain=24.0)
+    dlg = RecipeDialog(base, ["blue"], edit=True)
+    qtbot.addWidget(dlg)
+    dlg.show()
+    dlg.accept()
+    assert not dlg.isVisible() and dlg.recipe == base
+    dlg = RecipeDialog(base, ["blue"], edit=True)
+    qtbot.addWidget(dlg)
+    dlg.tolerance.setValue(2.0)                            # one change: that one alone
+    dlg.accept()
+    assert dlg.recipe == Recipe(**{**base.__dict__, "positioning_tolerance_um": 2.0})
+    dlg = RecipeDialog(base, ["blue"])                     # a new chip type from it: no budget yet
+    qtbot.addWidget(dlg)
+    dlg.name.setText("green")
+    dlg.accept()
+    assert dlg.recipe.name == "green" and dlg.recipe.systematic_error_um is None
+    assert dlg.recipe.chip_width_um == 762.25 and dlg.recipe.gain == 24.0
+
+
+def test_the_recipe_dialog_reads_a_decimal_comma_and_refuses_a_chip_of_a_few_hundredths_of_a_pixel(qtbot):
+    from PySide6.QtTest import QTest
+
+    from ledloc_gui.core.recipes import SHIPPED
+    from ledloc_gui.gui.recipe_dialog import RecipeDialog
+
+    dlg = RecipeDialog(SHIPPED["25mil"], list(SHIPPED))
+    qtbot.addWidget(dlg)
+    dlg.show()
+    dlg.name.setText("comma")
+    for box, text in ((dlg.pitch_x, "760,5"), (dlg.chip_w, "0,64")):
+        box.lineEdit().selectAll()
+        QTest.keyClicks(box.lineEdit(), text)
+        box.interpretText()
+    assert dlg.pitch_x.value() == 760.5, "not 7605: the comma is the decimal point"
+    dlg.accept()
+    assert dlg.isVisible() and dlg.recipe is None
+    assert "a chip of at least 6 px at the lens scale" in dlg.problem.text() and "0.064 x" in dlg.problem.text()
+
+
 @pytest.mark.parametrize("start", ["recipe", "verify"])
 def test_the_wizard_fits_a_laptop_screen(window, qtbot, start):
     wiz = open_wizard(window, qtbot, start=start)

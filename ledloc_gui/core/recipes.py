@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from .calibration import CalibrationMap, load_profile, profile_dict
+from .detection import MIN_CHIP_PX
 from .files import write_atomic, write_json_atomic
 from .settings import data_dir
 
@@ -24,7 +25,7 @@ MAX_TOLERANCE_UM = 1000.0           # a positioning tolerance beyond this is a t
 
 # what a recipe's numbers may be: (lowest, highest, required); beyond them a number is a typing
 # slip (mm for µm), and NaN or a negative figure would spoil the budget or the camera silently
-_RANGES = {"chip_width_um": (0, 50_000, True), "chip_height_um": (0, 50_000, True),
+RANGES = {"chip_width_um": (0, 50_000, True), "chip_height_um": (0, 50_000, True),
            "pitch_x_um": (0, 50_000, True), "pitch_y_um": (0, 50_000, True),
            "nominal_scale_um_per_px": (0, 1000, True), "systematic_error_um": (0, 1000, False),
            "table_accuracy_um": (0, 1000, True), "positioning_tolerance_um": (0, MAX_TOLERANCE_UM, True),
@@ -56,7 +57,7 @@ class Recipe:
         if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9 _.+-]{0,63}", self.name or ""):
             problems.append("a name: letters, digits, spaces, '.', '_', '+' or '-', at most 64, "
                             "starting with a letter or digit")
-        for k, (lo, hi, required) in _RANGES.items():
+        for k, (lo, hi, required) in RANGES.items():
             v = getattr(self, k)
             if v is None and not required:
                 continue
@@ -66,6 +67,11 @@ class Recipe:
                 problems.append(f"a {_LABELS[k]} {low} and at most {hi:g} {_UNITS.get(k, 'µm')} (not {v!r})")
         if not problems and (self.pitch_x_um <= self.chip_width_um or self.pitch_y_um <= self.chip_height_um):
             problems.append("a pitch larger than the chip (chips cannot overlap)")
+        if not problems:
+            w, h = self.chip_size_px()
+            if min(w, h) < MIN_CHIP_PX:     # the detector cannot measure it: a size in mm for µm?
+                problems.append(f"a chip of at least {MIN_CHIP_PX} px at the lens scale (this one is "
+                                f"{w:.3g} x {h:.3g} px at {self.nominal_scale_um_per_px:g} µm/px)")
         if problems:
             raise ValueError(f"recipe {self.name!r} needs " + "; ".join(problems))
 

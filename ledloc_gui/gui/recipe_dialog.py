@@ -3,15 +3,37 @@ anything is saved."""
 
 from __future__ import annotations
 
-from PySide6 import QtWidgets
+from dataclasses import replace
 
-from ..core.recipes import Recipe
+from PySide6 import QtCore, QtWidgets
+
+from ..core.recipes import RANGES, Recipe
 from .dialog_parts import problem_and_buttons
 
 
-def _spin(value: float, suffix: str, decimals: int = 1, top: float = 50_000.0) -> QtWidgets.QDoubleSpinBox:
-    s = QtWidgets.QDoubleSpinBox()
-    s.setRange(0.0, top)        # impossible values are allowed here and explained on OK
+class DecimalSpin(QtWidgets.QDoubleSpinBox):
+    """A number box that reads a decimal comma as the decimal point: "760,5" is 760.5 (Qt takes
+    the comma for a thousands separator, and 760,5 became 7605), in whatever locale."""
+
+    def __init__(self):
+        super().__init__()
+        c = QtCore.QLocale.c()
+        c.setNumberOptions(QtCore.QLocale.NumberOption.OmitGroupSeparator
+                           | QtCore.QLocale.NumberOption.RejectGroupSeparator)
+        self.setLocale(c)
+
+    def validate(self, text: str, pos: int):
+        state, _, _ = super().validate(text.replace(",", "."), pos)
+        return state, text, pos
+
+    def valueFromText(self, text: str) -> float:
+        return super().valueFromText(text.replace(",", "."))
+
+
+def _spin(value: float, suffix: str, field: str, decimals: int = 3) -> DecimalSpin:
+    s = DecimalSpin()
+    # impossible values are allowed here and explained on OK; the top is the recipe's own
+    s.setRange(0.0, float(RANGES[field][1]))
     s.setDecimals(decimals)
     s.setValue(value)
     s.setSuffix(suffix)
@@ -32,18 +54,19 @@ class RecipeDialog(QtWidgets.QDialog):
         self.name = QtWidgets.QLineEdit(base.name if edit else "")
         self.name.setReadOnly(edit)     # profiles and settings know the recipe by its name
         self.name.setPlaceholderText("e.g. 30mil-blue")
-        self.chip_w = _spin(base.chip_width_um, " µm")
-        self.chip_h = _spin(base.chip_height_um, " µm")
-        self.pitch_x = _spin(base.pitch_x_um, " µm")
-        self.pitch_y = _spin(base.pitch_y_um, " µm")
-        self.scale = _spin(base.nominal_scale_um_per_px, " µm/px", 4, 1000.0)
-        self.accuracy = _spin(base.table_accuracy_um, " µm", 2, 1000.0)
-        self.tolerance = _spin(base.positioning_tolerance_um, " µm", 2, 1000.0)
+        self.base, self.edit = base, edit
+        self.chip_w = _spin(base.chip_width_um, " µm", "chip_width_um")
+        self.chip_h = _spin(base.chip_height_um, " µm", "chip_height_um")
+        self.pitch_x = _spin(base.pitch_x_um, " µm", "pitch_x_um")
+        self.pitch_y = _spin(base.pitch_y_um, " µm", "pitch_y_um")
+        self.scale = _spin(base.nominal_scale_um_per_px, " µm/px", "nominal_scale_um_per_px", 5)
+        self.accuracy = _spin(base.table_accuracy_um, " µm", "table_accuracy_um")
+        self.tolerance = _spin(base.positioning_tolerance_um, " µm", "positioning_tolerance_um")
         self.tolerance.setToolTip("Fine positioning ends when the chip is this close to the localization point. "
                                   "Below the table's repeatability, chips run out of corrections.")
-        self.exposure = _spin(base.exposure_ms or 0.0, " ms", 2, 1000.0)
+        self.exposure = _spin(base.exposure_ms or 0.0, " ms", "exposure_ms")
         self.exposure.setSpecialValueText("camera's own")
-        self.gain = _spin(base.gain or 0.0, " ×", 2, 16.0)
+        self.gain = _spin(base.gain or 0.0, " ×", "gain")
         self.gain.setSpecialValueText("camera's own")
         self.fields = (("Name", self.name), ("Chip width", self.chip_w), ("Chip height", self.chip_h),
                        ("Pitch X (chip to chip)", self.pitch_x), ("Pitch Y", self.pitch_y),
@@ -52,6 +75,9 @@ class RecipeDialog(QtWidgets.QDialog):
                        ("Exposure", self.exposure), ("Gain", self.gain))
         for label, w in self.fields:
             form.addRow(label, w)
+        # what each box showed at the start: a box left alone keeps the recipe's own figure (the
+        # box shows it rounded to its decimals)
+        self._shown = {w: w.value() for _, w in self.fields if isinstance(w, QtWidgets.QDoubleSpinBox)}
         self.problem = problem_and_buttons(self, form)
 
     def accept(self) -> None:
@@ -67,12 +93,23 @@ class RecipeDialog(QtWidgets.QDialog):
         if name in self.taken:
             self._tell(f"A recipe named {name!r} exists already: choose another name.")
             return
+        b = self.base
+
+        def value(box, own):
+            return own if box.value() == self._shown[box] and own is not None else box.value()
+
         try:
-            self.recipe = Recipe(name, self.chip_w.value(), self.chip_h.value(), self.pitch_x.value(),
-                                 self.pitch_y.value(), self.scale.value(),
-                                 table_accuracy_um=self.accuracy.value(),
-                                 positioning_tolerance_um=self.tolerance.value(),
-                                 exposure_ms=self.exposure.value() or None, gain=self.gain.value() or None)
+            fields = dict(chip_width_um=value(self.chip_w, b.chip_width_um),
+                          chip_height_um=value(self.chip_h, b.chip_height_um),
+                          pitch_x_um=value(self.pitch_x, b.pitch_x_um), pitch_y_um=value(self.pitch_y, b.pitch_y_um),
+                          nominal_scale_um_per_px=value(self.scale, b.nominal_scale_um_per_px),
+                          table_accuracy_um=value(self.accuracy, b.table_accuracy_um),
+                          positioning_tolerance_um=value(self.tolerance, b.positioning_tolerance_um),
+                          exposure_ms=value(self.exposure, b.exposure_ms) or None, gain=value(self.gain, b.gain) or None)
+            # an edit keeps what the dialog does not show (the budget the station measured); a new
+            # chip type starts without one
+            self.recipe = replace(b, name=name, **fields) if self.edit else \
+                Recipe(name, **{**fields, "systematic_error_um": None})
         except ValueError as exc:
             self._tell(f"This recipe cannot be used: {exc}. Nothing was saved.")
             return

@@ -27,6 +27,7 @@ __all__ = ["detect", "detect_near", "roi_around", "DetectionResult", "ImageError
            "RepeatabilityResult", "crb_centre", "crb_angle_deg", "crb_angle_exact_deg", "effective_edge_width", "flag_names",
            "FLAG_NAMES", "PARTIAL", "CHIPPED", "MISSHAPEN", "LOW_CONTRAST", "TOUCHING"]
 
+MIN_CHIP_PX = 6               # a chip narrower than this has too few edge points for four lines
 CHIPPED_MIN_POINTS = 3        # profiles rejected inward on one side (by their groups) that make a chip "chipped"
 LOW_CONTRAST_CNR = 8.0        # edge contrast over noise below which a fit is not trusted
 LOW_CONTRAST_FRACTION = 0.7   # ... or below this fraction of the frame's typical chip contrast
@@ -48,8 +49,8 @@ def _parse_size(chip_size_px):
         w, h = (float(v) for v in chip_size_px)
     except (TypeError, ValueError):
         raise ValueError(f"chip size must be two numbers (width, height) in px, got {chip_size_px!r}") from None
-    if not (np.isfinite(w) and np.isfinite(h)) or w < 6 or h < 6:
-        raise ValueError(f"chip size {w:g} x {h:g} px is too small to measure (at least 6 x 6 px)")
+    if not (np.isfinite(w) and np.isfinite(h)) or w < MIN_CHIP_PX or h < MIN_CHIP_PX:
+        raise ValueError(f"chip size {w:g} x {h:g} px is too small to measure (at least {MIN_CHIP_PX} x {MIN_CHIP_PX} px)")
     return w, h
 
 
