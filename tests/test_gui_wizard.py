@@ -9,6 +9,7 @@ import pytest
 from PySide6 import QtGui, QtWidgets
 
 from ledloc_gui.core.recipe_store import RecipeStore
+from ledloc_gui.core.recipes import Recipe
 from ledloc_gui.core.settings import Settings, data_dir
 from ledloc_gui.gui.main_window import MainWindow
 from ledloc_gui.gui.wizard import PAGES
@@ -322,6 +323,42 @@ def test_wizard_edits_the_recipe_in_use_and_the_station_takes_it(window, qtbot):
     assert "Recipes deleted here stay deleted: temp." in log
     assert "the table was stopped" not in log                  # no step was running
     assert RecipeStore().get(name).positioning_tolerance_um == 2.0
+
+
+def test_importing_over_the_recipe_in_use_is_taken_up_by_the_station(window, qtbot, tmp_path):
+    """Import… of a file of the recipe in use, Replace: the station calibrates with the new chip
+    size and tolerance at once (it kept the old ones until a restart, while the page showed the new)."""
+    from ledloc_gui.core.recipe_store import recipe_document
+
+    name = window.station.recipe.name
+    new = Recipe(**{**RecipeStore().get(name).__dict__, "chip_width_um": 600.0, "chip_height_um": 520.0,
+                    "positioning_tolerance_um": 3.0})
+    f = tmp_path / "other_line.json"
+    f.write_text(json.dumps(recipe_document(new)))
+    wiz = open_wizard(window, qtbot)
+    page = wiz.recipe_page
+    assert not page.import_recipe(str(f)) and page.clash == name
+    assert page.import_recipe(str(f), replace=True)
+    assert window.station.recipe.chip_width_um == 600.0 and window.station.settings.tolerance_um == 3.0
+    assert wiz.session.station is window.station, "the session measures on the station as it is now"
+    cancel(wiz)
+
+
+def test_a_recipe_saved_under_the_name_of_a_damaged_file_sets_the_file_aside(window, qtbot):
+    d = data_dir() / "recipes"
+    d.mkdir(parents=True)
+    (d / "blue30.json").write_text('{"format": "ledloc-recipe", "version": 1,}')
+    wiz = open_wizard(window, qtbot)
+    page = wiz.recipe_page
+    assert "blue30.json is damaged" in page.problem.text()
+    dlg = page.new_recipe()
+    dlg.name.setText("blue30")
+    dlg.accept()
+    (aside,) = d.glob("blue30.json.damaged-*")
+    assert aside.read_text() == '{"format": "ledloc-recipe", "version": 1,}', "kept as it was, for a look"
+    assert RecipeStore().get("blue30").name == "blue30"
+    assert f"The damaged file blue30.json was set aside as {aside.name}." in page.problem.text()
+    cancel(wiz)
 
 
 def test_wizard_damaged_recipe_file_is_reported_and_left_alone(window, qtbot, tmp_path):

@@ -2,12 +2,15 @@
 each in the user's data folder, written atomically; import and export to a file.
 
 A damaged recipe file never hides the others and is never overwritten: it is reported,
-and left where it is for someone to look at.
+and left where it is for someone to look at; a recipe saved under its name sets it aside
+first (renamed beside it, as the settings file is).
 """
 
 from __future__ import annotations
 
 import json
+import os
+import time
 from pathlib import Path
 
 from .files import write_json_atomic
@@ -45,6 +48,7 @@ class RecipeStore:
     def __init__(self, root: Path | None = None):
         self.dir = root or data_dir() / "recipes"
         self.problems: list[str] = []
+        self.set_aside: list[tuple[Path, Path]] = []     # (damaged file, its new name) of the last save
 
     def _path(self, name: str) -> Path:
         return self.dir / f"{name}.json"
@@ -90,8 +94,22 @@ class RecipeStore:
         return recipes[name]
 
     def save(self, recipe: Recipe) -> Path:
+        """Write the recipe's file; a damaged file of that name is set aside first (set_aside)."""
         self.dir.mkdir(parents=True, exist_ok=True)
         path = self._path(recipe.name)
+        self.set_aside = []
+        if path.exists():
+            try:
+                ok = self._read(path).name == recipe.name
+            except ValueError:
+                ok = False
+            if not ok:
+                aside = path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%d-%H%M%S')}")
+                n = 1
+                while aside.exists():
+                    aside, n = path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%d-%H%M%S')}-{n}"), n + 1
+                os.replace(path, aside)
+                self.set_aside.append((path, aside))
         write_json_atomic(path, recipe_document(recipe))
         return path
 

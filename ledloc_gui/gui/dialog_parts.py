@@ -21,3 +21,15 @@ def problem_and_buttons(dialog: QtWidgets.QDialog, form: QtWidgets.QFormLayout,
     buttons.rejected.connect(dialog.reject)
     form.addRow(buttons)
     return problem
+
+
+def save_file_name(parent: QtWidgets.QWidget, title: str, start: str, name_filter: str, suffix: str) -> str:
+    """A file name to save to, with the suffix added by the dialog itself, so that its question
+    before replacing a file sees the name written ("chips" typed is chips.csv, and an earlier
+    chips.csv is asked about); "" when cancelled."""
+    dlg = QtWidgets.QFileDialog(parent, title, start, name_filter)
+    dlg.setAcceptMode(QtWidgets.QFileDialog.AcceptMode.AcceptSave)
+    dlg.setDefaultSuffix(suffix)
+    if dlg.exec() != QtWidgets.QDialog.DialogCode.Accepted or not dlg.selectedFiles():
+        return ""
+    return dlg.selectedFiles()[0]

@@ -13,6 +13,7 @@ from PySide6 import QtCore, QtWidgets
 
 from ..core.detection import DetectionResult, flag_names
 from ..core.files import write_atomic
+from .dialog_parts import save_file_name
 
 # table positions in mm, as the Stage panel and the chip box give them (the CSV keeps µm)
 COLUMNS = ("id", "x (px)", "y (px)", "X (mm)", "Y (mm)", "angle (°)", "width (px)", "height (px)", "flags")
@@ -129,8 +130,8 @@ class InspectionPanel(QtWidgets.QWidget):
         write_atomic(path, self.csv_text().encode("utf-8"))
 
     def _export_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export chips", os.path.join(self.export_folder, "chips.csv"),
-                                                        "CSV files (*.csv)")
+        path = save_file_name(self, "Export chips", os.path.join(self.export_folder, "chips.csv"), "CSV files (*.csv)",
+                              "csv")
         if path:
             self.export_to(path)
 

@@ -13,6 +13,7 @@ from ...core.station.focus import focus_reading
 from ...station_setup import recipe_for
 from ..camera_panel import CameraPanel
 from ..live_view import LiveView
+from ..dialog_parts import save_file_name
 from ..recipe_dialog import RecipeDialog
 
 
@@ -131,12 +132,16 @@ class RecipePage(QtWidgets.QWizardPage):
         return dlg
 
     def _edited(self, recipe) -> None:
-        if not self._created(recipe):
-            return
+        if self._created(recipe):
+            self._take_up(recipe.name)
+
+    def _take_up(self, name: str) -> None:
+        """A recipe saved anew (edited, or imported over it) that is the recipe in use: the
+        station takes the change at once, not at the next start."""
         host = self.wiz.host
-        if host.station is not None and host.station.recipe.name == recipe.name:
-            try:            # the recipe in use: the station takes the change at once
-                host.calibration.use_recipe(recipe.name)
+        if host.station is not None and host.station.recipe.name == name:
+            try:
+                host.calibration.use_recipe(name)
             except (ValueError, OSError) as exc:
                 self.problem.setText(f"Saved, but the station cannot use it: {exc}")
                 return
@@ -149,9 +154,15 @@ class RecipePage(QtWidgets.QWizardPage):
             self.problem.setText(f"The recipe could not be saved: {exc}")
             return False
         self.wiz.recipe_changes[recipe.name] = "saved"
-        self.problem.setText("")
-        self.reload(recipe.name)
+        self._saved(recipe.name)
         return True
+
+    def _saved(self, name: str) -> None:
+        self.problem.setText("")
+        self.reload(name)
+        kept = [f"The damaged file {old.name} was set aside as {new.name}." for old, new in self.store.set_aside]
+        if kept:
+            self.problem.setText("\n".join([*kept, self.problem.text()]).strip())
 
     def _import_dialog(self) -> None:
         path, _ = QtWidgets.QFileDialog.getOpenFileName(self, "Import recipe", "", "Recipes (*.json)")
@@ -175,13 +186,12 @@ class RecipePage(QtWidgets.QWizardPage):
             self.problem.setText(f"Not imported: {exc}")
             return False
         self.wiz.recipe_changes[r.name] = "saved"
-        self.problem.setText("")
-        self.reload(r.name)
+        self._saved(r.name)
+        self._take_up(r.name)
         return True
 
     def _export_dialog(self) -> None:
-        path, _ = QtWidgets.QFileDialog.getSaveFileName(self, "Export recipe", f"{self.chosen}.json",
-                                                        "Recipes (*.json)")
+        path = save_file_name(self, "Export recipe", f"{self.chosen}.json", "Recipes (*.json)", "json")
         if path:
             self.export_recipe(path)
 
