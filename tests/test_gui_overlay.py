@@ -263,3 +263,24 @@ def test_a_job_started_as_the_last_one_ends_keeps_the_camera_to_itself(window, q
     assert seen and all(paused for paused, _ in seen), "the camera was resumed during the second job"
     assert seen[-1][1] <= 1, "the live view grabbed frames during the second job"
     qtbot.waitUntil(lambda: not window.grabber.paused, timeout=3000)    # and resumes after it
+
+
+def test_the_chip_table_stays_where_it_was_scrolled_while_a_chip_is_selected(window, qtbot):
+    """A refresh marks the selected chip again without scrolling back to it (every 0.4 s it did,
+    and the other rows could not be read); a chip picked in the view is brought into sight."""
+    window.inspection_dock.raise_()
+    window.resizeDocks([window.inspection_dock], [300], QtCore.Qt.Orientation.Vertical)
+    qtbot.waitUntil(lambda: window.inspection.model.rowCount() > 50, timeout=10000)
+    table, bar = window.inspection.table, window.inspection.table.verticalScrollBar()
+    table.selectRow(2)
+    chip = window.overlay.selected
+    assert chip is not None
+    qtbot.waitUntil(lambda: bar.maximum() > 0, timeout=3000)
+    bar.setValue(bar.maximum())
+    window._refresh_inspection(force=True)
+    assert bar.value() == bar.maximum(), "left where the operator scrolled it"
+    rows = table.selectionModel().selectedRows()
+    assert len(rows) == 1 and window.inspection._index_of_row[rows[0].row()] == window.overlay.selected
+    res = window.overlay.result
+    window._chip_clicked(float(res.x[chip]), float(res.y[chip]), False)
+    assert bar.value() < bar.maximum(), "a chip picked in the view: its row comes into sight"

@@ -92,7 +92,8 @@ class InspectionPanel(QtWidgets.QWidget):
         self._syncing = True
         try:
             self.model.set_rows(rows)
-            self.select_index(selected)
+            # a refresh marks the chip again but leaves the table where the operator scrolled it
+            self.select_index(selected, scroll=False)
         finally:
             self._syncing = False
         n_ok = int((res.flags == 0).sum())
@@ -103,15 +104,20 @@ class InspectionPanel(QtWidgets.QWidget):
         self.model.set_rows([])
         self.count_label.setText(why)
 
-    def select_index(self, k: int | None) -> None:
+    def select_index(self, k: int | None, scroll: bool = True) -> None:
+        """Mark chip k's row (a chip picked in the view: and bring the row into sight)."""
         if k is None or k not in self._index_of_row:
             self.table.clearSelection()
             return
         r = self._index_of_row.index(k)
         was = self._syncing
         self._syncing = True
-        self.table.selectRow(r)
-        self.table.scrollTo(self.model.index(r, 0))
+        if scroll:
+            self.table.selectRow(r)
+            self.table.scrollTo(self.model.index(r, 0))
+        else:               # selectRow makes the row current, and the view scrolls to a current row
+            flags = QtCore.QItemSelectionModel.SelectionFlag
+            self.table.selectionModel().select(self.model.index(r, 0), flags.ClearAndSelect | flags.Rows)
         self._syncing = was
 
     def _row_changed(self, cur, _prev) -> None:
