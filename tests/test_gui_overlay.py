@@ -88,6 +88,7 @@ def test_a_chip_not_centred_is_told_with_the_tolerance_and_why(window, qtbot):
 
 def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     assert "No positioning run yet: Stage → S-order positioning run (Ctrl+R)" in window.errors.summary.text()
+    assert window.errors.before.getPlotItem().titleLabel.text == "No run yet"
     low = window.errors_dock.height()
     assert window.actions_.s_order_run(3)
     qtbot.waitUntil(lambda: len(window.actions_.runs) == 1, timeout=60000)
@@ -97,6 +98,9 @@ def test_an_s_order_run_fills_the_error_plots(window, qtbot):
     # the runs as they came, with their times and calibration: not "before" and "after" a calibration
     title = window.errors.before.getPlotItem().titleLabel.text
     assert title.startswith("Latest run (") and title.endswith(", uncalibrated)")
+    # the maps fit the dock, axes and units in view: the panel is as tall as the room, no taller
+    area = window.errors_dock.widget()
+    assert area.verticalScrollBar().maximum() == 0 and window.errors.height() <= area.viewport().height()
     # the histogram's ticks in µm (no ×0.001 prefix) and in whole chips
     hist = window.errors.hist
     assert not hist.getAxis("bottom").autoSIPrefix and not hist.getAxis("left").autoSIPrefix

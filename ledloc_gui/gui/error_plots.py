@@ -124,6 +124,15 @@ class ErrorHistogram(pg.PlotWidget):
         self.getAxis("left").setTickSpacing(step, step)
 
 
+class _FixedLabel(QtWidgets.QLabel):
+    """A wrapping label that asks for no height for its width. A scroll area gives a panel whose
+    layout has such a height the one it asks for (here the plots' 480 px), not the room in view:
+    the maps' axes and their units ended below the fold of the dock."""
+
+    def hasHeightForWidth(self) -> bool:
+        return False
+
+
 class ErrorComparison(QtWidgets.QWidget):
     """Before and after runs side by side with one arrow scale, and their histogram.
 
@@ -136,11 +145,12 @@ class ErrorComparison(QtWidgets.QWidget):
         self.before = ErrorMap("Before")
         self.after = ErrorMap("After")
         self.hist = ErrorHistogram()
-        self.summary = QtWidgets.QLabel("No positioning run yet.")
+        self.summary = _FixedLabel("No positioning run yet.")
         self.summary.setWordWrap(True)
         # room for every line from the start: a label that grows re-lays the plots, and
         # re-laying a plot is most of its repaint
         self.summary.setMinimumHeight(7 * self.summary.fontMetrics().lineSpacing())
+
         self.summary.setAlignment(QtCore.Qt.AlignmentFlag.AlignTop)
         self.same_scale = QtWidgets.QCheckBox("Same arrow scale for both")
         self.same_scale.setChecked(True)
@@ -169,10 +179,14 @@ class ErrorComparison(QtWidgets.QWidget):
             lay.setColumnStretch(3, 2)
         self._last: tuple | None = None
 
-    def title_runs(self, latest: str = "", previous: str | None = None) -> tuple[str, str]:
+    def title_runs(self, latest: str | None = "", previous: str | None = None) -> tuple[str, str]:
         """Title the maps as the window's runs came, the previous one and the latest (each with
         what it was made on), not before and after a calibration; returns the names set_runs
-        gives them."""
+        gives them. latest None: there is no run yet."""
+        if latest is None:
+            self.before.setTitle("No run yet")
+            self.after.setTitle("The run after it comes here")
+            return ("", "")
         if previous is None:
             self.before.setTitle("Latest run" + (f" ({latest})" if latest else ""))
             self.after.setTitle("The next run comes here")

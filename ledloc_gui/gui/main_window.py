@@ -67,7 +67,7 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         self.errors = ErrorComparison()
         self.errors.summary.setText("No positioning run yet: Stage → S-order positioning run (Ctrl+R) makes one "
                                     "and shows its errors here, beside the run before it.")
-        self.errors.title_runs()
+        self.errors.title_runs(None)
         self.errors_dock = self._dock("Error plots", "errorPlotsDock", self.scrolled(self.errors),
                                       QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
         self.inspection = InspectionPanel()
