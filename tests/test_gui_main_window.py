@@ -172,3 +172,33 @@ def test_a_settings_file_with_damaged_entries_still_opens_the_window_and_says_so
         assert win.stage_panel.step_um == 500.0, "the good values are in use"
     finally:
         win.shutdown()
+
+
+def test_settings_that_cannot_be_saved_are_told_at_the_start_and_on_the_terminal_at_close(qtbot, tmp_path,
+                                                                                         monkeypatch, capsys):
+    """The folder is no folder (a read-only profile, a full disk alike): the start says the
+    changes will not survive; at close, the failure reaches the terminal, not only the closing
+    window's messages."""
+    from ledloc_gui.core.settings import Settings
+
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    monkeypatch.setenv("LEDLOC_CONFIG_DIR", str(blocker / "config"))
+    win = MainWindow(open_devices(preset="ideal", seed=1), Settings.load())
+    qtbot.addWidget(win)
+    win.show()
+    assert "The settings cannot be saved in" in win.log.toPlainText()
+    assert "will not be there after a restart" in win.log.toPlainText()
+    win.close()
+    assert "ledloc-gui: The settings could not be saved to" in capsys.readouterr().err
+
+
+def test_settings_that_can_be_saved_say_nothing_of_it(qtbot, capsys):
+    from ledloc_gui.core.settings import Settings
+
+    win = MainWindow(open_devices(preset="ideal", seed=1), Settings.load())
+    qtbot.addWidget(win)
+    win.show()
+    assert "cannot be saved" not in win.log.toPlainText()
+    win.close()
+    assert "could not be saved" not in capsys.readouterr().err and Settings.load().path.exists()

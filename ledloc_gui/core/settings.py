@@ -207,6 +207,20 @@ class Settings:
             n += 1
         return target
 
+    def cannot_save(self) -> str | None:
+        """Why the settings could not be saved where they live (None: they can), found by making
+        the folder and a file in it, as a save does: told at the start, not when the window
+        that would tell it is closing."""
+        import tempfile
+
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.NamedTemporaryFile(dir=self.path.parent, prefix=".probe-"):
+                pass
+        except OSError as exc:
+            return exc.strerror or str(exc)
+        return None
+
     def save(self) -> None:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         write_json_atomic(self.path, {"version": SETTINGS_VERSION, **self.data})

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import sys
+
 from PySide6 import QtCore, QtGui, QtWidgets
 
 from .. import __version__
@@ -93,6 +95,7 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         self.frames_shown = 0
         self._det_warning = ""                  # what the live detector last said was wrong (told once)
         self._shut = False
+        self._closing = False
         self._attach(devices)
         # the stage panel whole, the camera's below it (a saved layout replaces this)
         self.resizeDocks([self.stage_dock, self.camera_dock], [self.stage_panel.sizeHint().height(),
@@ -101,6 +104,11 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         self._restore_ui()
         for msg in self.settings.messages:
             self.report(msg)
+        why = self.settings.cannot_save()
+        if why:
+            self.report(f"The settings cannot be saved in {self.settings.path.parent} ({why}): what is changed "
+                        "now (jog step, recipe, camera settings…) will not be there after a restart. Make the "
+                        "folder writable, or set LEDLOC_CONFIG_DIR to one that is.")
 
     # ---- devices ------------------------------------------------------------------------------
     def _attach(self, devices: Devices, reuse_stage: bool = False) -> None:
@@ -193,7 +201,10 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         try:
             self.settings.save()
         except OSError as exc:
-            self.report(f"The settings could not be saved to {self.settings.path}: {exc}")
+            msg = f"The settings could not be saved to {self.settings.path}: {exc}"
+            self.report(msg)
+            if self._closing:              # its messages go with the window: the terminal is told
+                print(f"ledloc-gui: {msg}", file=sys.stderr)
 
     # ---- construction -------------------------------------------------------------------------
     @staticmethod
@@ -437,6 +448,7 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
 
     def closeEvent(self, event) -> None:
         if not self._shut:
+            self._closing = True
             self._close_wizard()         # before the settings are saved: it may put the recipe back
             self.save_ui()
         self.shutdown()
