@@ -16,3 +16,36 @@ class FailingCamera:
         from ledloc_gui.hardware.errors import DeviceNotFound
 
         raise DeviceNotFound("camera 3 is not connected")
+
+
+def _one_holder_camera():
+    from ledloc_gui.hardware.errors import DeviceError
+    from ledloc_gui.hardware.sim.camera import SimCamera
+
+    class OneHolderCamera(SimCamera):
+        """A camera plugin that one holder at a time may open (as most USB and GigE cameras):
+        the simulated camera, refused while another instance holds it."""
+
+        holders = 0
+
+        def __init__(self, **options):
+            super().__init__()
+            self._mine = False
+
+        def open(self):
+            if OneHolderCamera.holders:
+                raise DeviceError("the camera is in use by another program")
+            super().open()
+            OneHolderCamera.holders += 1
+            self._mine = True
+
+        def close(self):
+            if self._mine:
+                OneHolderCamera.holders -= 1
+                self._mine = False
+            super().close()
+
+    return OneHolderCamera
+
+
+OneHolderCamera = _one_holder_camera()

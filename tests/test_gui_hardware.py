@@ -287,3 +287,80 @@ def test_another_camera_on_a_real_controller_keeps_the_controller_open(qtbot):
     finally:
         win.shutdown()
         protocol_simgrbl.release(url)
+
+
+def test_ok_unchanged_keeps_the_station_when_the_settings_hold_options_for_the_simulated_camera(qtbot):
+    """An older version kept what was typed as options for the simulated camera; the dialog
+    takes none for it, and OK without a change is still no change."""
+    s = Settings.load()
+    s.data["hardware"]["camera_options"] = {"index": 3}
+    win = MainWindow(open_devices(preset="ideal", seed=1), s)
+    qtbot.addWidget(win)
+    try:
+        before = win.devices
+        win.open_hardware_dialog()
+        dlg = win.hardware_dialog
+        dlg.accept()
+        assert not dlg.changed and win.devices is before
+    finally:
+        win.shutdown()
+
+
+@pytest.fixture
+def one_holder_camera():
+    from simhelpers import OneHolderCamera
+
+    registry.add_entry_point("camera", "usb-cam", "simhelpers:OneHolderCamera")
+    OneHolderCamera.holders = 0
+    yield "usb-cam"
+    registry.remove_entry_point("camera", "usb-cam")
+
+
+def _window_on(qtbot, camera):
+    s = Settings.load()
+    s.data["hardware"]["camera"] = camera
+    win = MainWindow(open_devices(camera, preset="ideal", seed=1), s)
+    qtbot.addWidget(win)
+    win.show()
+    return win
+
+
+def test_a_camera_open_to_one_holder_is_closed_before_the_devices_are_opened_again(qtbot, one_holder_camera,
+                                                                                  broken_camera_plugin):
+    """Another simulated station beside a real camera: the camera is closed, then opened again
+    (opened twice it refused, and the change with it); a new camera that fails brings the old one back."""
+    win = _window_on(qtbot, one_holder_camera)
+    try:
+        assert win.devices.camera_plugin == one_holder_camera and win.devices.fell_back == ()
+        win.open_hardware_dialog()
+        dlg = win.hardware_dialog
+        dlg.preset_combo.setCurrentIndex(dlg.preset_combo.findData("default"))
+        dlg.accept()
+        assert not dlg.isVisible(), dlg.error_label.text()
+        assert win.devices.station.preset_name == "default" and win.devices.camera_plugin == one_holder_camera
+        win.open_hardware_dialog()
+        dlg = win.hardware_dialog
+        dlg.camera_combo.setCurrentText(broken_camera_plugin)
+        dlg.accept()
+        assert dlg.isVisible() and "camera 3 is not connected" in dlg.error_label.text()
+        assert win.devices.camera_plugin == one_holder_camera, "the camera it had, open again"
+        dlg.reject()
+    finally:
+        win.shutdown()
+
+
+def test_a_camera_that_fails_while_a_recorded_image_is_shown_leaves_the_image(window, qtbot, tmp_path,
+                                                                             broken_camera_plugin):
+    import cv2
+    import numpy as np
+
+    img = tmp_path / "frame.png"
+    cv2.imwrite(str(img), (np.random.default_rng(0).random((480, 640)) * 255).astype(np.uint8))
+    assert window.open_image(str(img))
+    window.open_hardware_dialog()
+    dlg = window.hardware_dialog
+    dlg.camera_combo.setCurrentText(broken_camera_plugin)
+    dlg.accept()
+    assert dlg.isVisible() and "camera 3 is not connected" in dlg.error_label.text()
+    assert window.devices.camera_plugin == "image" and window.back_action.isEnabled()
+    dlg.reject()

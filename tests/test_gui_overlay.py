@@ -285,6 +285,7 @@ def test_the_chip_table_stays_where_it_was_scrolled_while_a_chip_is_selected(win
     assert bar.value() == bar.maximum(), "left where the operator scrolled it"
     rows = table.selectionModel().selectedRows()
     assert len(rows) == 1 and window.inspection._index_of_row[rows[0].row()] == window.overlay.selected
+    assert table.currentIndex().row() == rows[0].row(), "the keys go on from the chip selected"
     res = window.overlay.result
     window._chip_clicked(float(res.x[chip]), float(res.y[chip]), False)
     assert bar.value() < bar.maximum(), "a chip picked in the view: its row comes into sight"

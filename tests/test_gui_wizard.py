@@ -568,6 +568,18 @@ def test_the_recipe_dialog_reads_a_decimal_comma_and_refuses_a_chip_of_a_few_hun
         QTest.keyClicks(box.lineEdit(), text)
         box.interpretText()
     assert dlg.pitch_x.value() == 760.5, "not 7605: the comma is the decimal point"
+    for text in ("1,234.5", "1.234,5", "1,2,3"):                # two marks: not typed in
+        dlg.exposure.lineEdit().selectAll()
+        QTest.keyClicks(dlg.exposure.lineEdit(), text)
+        assert "," not in dlg.exposure.cleanText() or "." not in dlg.exposure.cleanText()
+        assert dlg.exposure.cleanText().count(",") <= 1
+    dlg.exposure.lineEdit().selectAll()
+    QTest.keyClicks(dlg.exposure.lineEdit(), "1,500")           # 1.5 ms, or 1500 ms?
+    dlg.accept()
+    assert dlg.isVisible() and dlg.recipe is None
+    assert "Exposure: '1,500' could be 1.500 or 1500; type it with a decimal point" in dlg.problem.text()
+    dlg.exposure.lineEdit().selectAll()
+    QTest.keyClicks(dlg.exposure.lineEdit(), "1500")
     dlg.accept()
     assert dlg.isVisible() and dlg.recipe is None
     assert "a chip of at least 6 px at the lens scale" in dlg.problem.text() and "0.064 x" in dlg.problem.text()
@@ -848,10 +860,27 @@ def test_a_station_never_calibrated_shows_the_way_to_the_wizard(window, qtbot):
     button.click()
     wiz = window.calibration.wizard
     qtbot.waitUntil(wiz.isVisible, timeout=3000)
-    assert PAGES[wiz.currentId()] == PAGES[wiz.startId()]
+    assert PAGES[wiz.startId()] == PAGES[wiz.currentId()] == "recipe"
     cancel(wiz)
     calibrate_headless(window, qtbot)
     window.update_station_status()
     assert not button.isVisible()
     _drifted(window, 0.5, 0.0)
     assert button.isVisible() and button.text() == "RECALIBRATE…"
+    assert "Press RECALIBRATE… in the status bar" in window.log.toPlainText()
+
+
+def test_the_calibrate_button_goes_with_the_station(window, qtbot, monkeypatch):
+    """A device change after which no station can be set up: no button to a wizard that cannot
+    run (a click on the one left raised AttributeError)."""
+    import ledloc_gui.gui.main_window as mw
+
+    def no_station(*a, **k):
+        raise OSError("the data folder is gone")
+
+    monkeypatch.setattr(mw, "build_station", no_station)
+    window.switch_devices(open_devices(preset="default", seed=3, clock=VirtualClock()))
+    assert window.station is None and "no station" in window.calibration_label.text()
+    assert not window.calibration.drift_button.isVisible()
+    assert window.calibration.open_for_drift() is None
+    assert "The station is not ready" in window.log.toPlainText()

@@ -137,3 +137,18 @@ def test_a_working_plugin_does_not_fall_back():
 def test_unknown_device_kind_is_a_plugin_error():
     with pytest.raises(PluginError, match="unknown device kind"):
         registry.discover("microscope")
+
+
+def test_a_device_choice_refused_leaves_the_shared_simulated_station(extra_plugins):
+    """open_devices without the fallback raises for a device that fails, and the station the
+    simulated plugins share stays the one in use (a refused choice had replaced it)."""
+    from ledloc_gui.hardware.devices import open_devices
+    from ledloc_gui.hardware.sim.station import shared_station
+
+    extra_plugins("camera", "acme-cam", "simhelpers:FailingCamera")
+    extra_plugins("stage", "acme-xy", "simhelpers:FailingCamera")
+    in_use = shared_station()
+    for camera, stage in (("acme-cam", "sim"), ("sim", "acme-xy")):
+        with pytest.raises(PluginError, match="could not be opened"):
+            open_devices(camera, stage, preset="ideal", seed=4, fallback=False)
+        assert shared_station() is in_use

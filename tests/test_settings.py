@@ -67,16 +67,25 @@ def test_values_beyond_what_the_controls_hold_are_told_and_their_defaults_used(t
     """A jog speed a control would clamp to the table's top speed, NaN, a negative count: not
     taken, told, and the file as it was copied aside; the good values stay in use."""
     p, s = _load_with(tmp_path, ui={"jog_speed_um_s": 2_000_000, "record_interval_s": float("nan"),
-                                    "record_frames": -5, "jog_step_um": 500.0})
+                                    "record_frames": -5, "jog_step_um": 500.0, "wizard_frames": 500,
+                                    "wizard_returns": 0})
     assert s.get("ui", "jog_speed_um_s") == DEFAULTS["ui"]["jog_speed_um_s"]
     assert s.get("ui", "record_interval_s") == 0.0 and s.get("ui", "record_frames") == 0
     assert s.get("ui", "jog_step_um") == 500.0, "the good value is kept"
     (msg,) = s.messages
     assert "ui.jog_speed_um_s = 2000000 is outside 100 to 500000" in msg
     assert "ui.record_interval_s = nan is not a number" in msg and "ui.record_frames = -5 is outside" in msg
+    assert "ui.wizard_frames = 500 is outside 2 to 100" in msg, "what the wizard's box holds"
+    assert s.get("ui", "wizard_returns") == 0 and "wizard_returns" not in msg, "0: the wizard's own default"
     kept = [f for f in tmp_path.iterdir() if ".damaged-" in f.name]
     assert len(kept) == 1 and kept[0].name in msg and json.loads(kept[0].read_text())["ui"]["record_frames"] == -5
     assert p.exists(), "the file itself stays (its good values are in use)"
+
+
+def test_a_jog_step_the_panel_does_not_offer_is_told(tmp_path):
+    _, s = _load_with(tmp_path, ui={"jog_step_um": 7.0})
+    assert s.get("ui", "jog_step_um") == DEFAULTS["ui"]["jog_step_um"]
+    assert "ui.jog_step_um = 7.0 is none of 1, 5, 10, 50, 100, 500, 1000, 5000" in s.messages[0]
 
 
 def test_damaged_entries_of_free_groups_are_dropped_one_by_one(tmp_path):

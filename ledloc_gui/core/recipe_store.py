@@ -127,7 +127,9 @@ class RecipeStore:
     def import_file(self, path: str | Path, replace: bool = False) -> Recipe:
         """Read a recipe file and save it; an existing recipe of that name is kept unless replace."""
         r = self._read(Path(path))
-        if not replace and r.name in self.all():
-            raise RecipeExists(r.name)
+        # by case too: on Windows and macOS, ABC.json is abc.json
+        same = [n for n in self.all() if n.casefold() == r.name.casefold()]
+        if same and not replace:
+            raise RecipeExists(same[0])
         self.save(r)
         return r

@@ -72,15 +72,18 @@ def data_dir() -> Path:
 # What the window's controls hold (they take these ranges from here): a value beyond them (a hand
 # edit, a damaged file) is not taken, for a control would silently clamp it to an extreme (a jog
 # speed of 2000 mm/s came up as the table's top speed)
+JOG_STEPS_UM = (1, 5, 10, 50, 100, 500, 1000, 5000)    # the Stage panel's step choices
+WIZARD_COUNT_RANGE = (2, 100)      # the wizard's still frames and out-and-back moves
 RANGES: dict[tuple[str, str], tuple[float, float]] = {
-    ("ui", "jog_step_um"): (1.0, 5000.0),
     ("ui", "jog_speed_um_s"): (100.0, 500_000.0),
     ("ui", "record_interval_s"): (0.0, 3600.0),
     ("ui", "record_frames"): (0, 1_000_000),
-    ("ui", "wizard_frames"): (0, 1_000_000),
-    ("ui", "wizard_returns"): (0, 1_000_000),
+    ("ui", "wizard_frames"): WIZARD_COUNT_RANGE,
+    ("ui", "wizard_returns"): WIZARD_COUNT_RANGE,
     ("hardware", "seed"): (0, 2 ** 31 - 1),
 }
+CHOICES = {("ui", "jog_step_um"): JOG_STEPS_UM}
+_ZERO_UNSET = {("ui", "wizard_frames"), ("ui", "wizard_returns")}    # 0: the wizard's own defaults
 TOLD_PROBLEMS = 6             # a start names this many of a file's unusable values, and counts the rest
 _ASCII_ONLY = {("ui", "geometry"), ("ui", "window_state")}     # Qt's saved states, in base64
 
@@ -137,9 +140,11 @@ def _merge(defaults: dict, found: dict, problems: list[str] | None = None, where
             problems.append(f"{name} = {v!r} is not a {_type_name(d)}")
         elif isinstance(v, float) and not math.isfinite(v):
             problems.append(f"{name} = {v!r} is not a number")
-        elif at in RANGES and not RANGES[at][0] <= v <= RANGES[at][1]:
+        elif at in RANGES and not RANGES[at][0] <= v <= RANGES[at][1] and not (at in _ZERO_UNSET and v == 0):
             lo, hi = RANGES[at]
             problems.append(f"{name} = {v!r} is outside {lo:g} to {hi:g}")
+        elif at in CHOICES and v not in CHOICES[at]:
+            problems.append(f"{name} = {v!r} is none of {', '.join(f'{c:g}' for c in CHOICES[at])}")
         elif at in _ASCII_ONLY and not v.isascii():
             problems.append(f"{name} is not a saved window state")
         else:

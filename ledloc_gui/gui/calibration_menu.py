@@ -95,8 +95,9 @@ class CalibrationActions(QtCore.QObject):
 
     def open_for_drift(self):
         st = self.w.station
-        if st is not None and not st.calibrated and not st.drift_status().recalibrate:
-            # never calibrated, and nothing measured since: the wizard from its first page
+        if st is None or (not st.calibrated and not st.drift_status().recalibrate):
+            # never calibrated, and nothing measured since: the wizard from its first page (which
+            # says so when there is no station to calibrate)
             return self.open_wizard()
         step, why = where_to_recalibrate(st.drift_status(), st.systematic_error_um)
         return self.open_wizard(step, why)

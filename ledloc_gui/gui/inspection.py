@@ -112,12 +112,13 @@ class InspectionPanel(QtWidgets.QWidget):
         r = self._index_of_row.index(k)
         was = self._syncing
         self._syncing = True
+        # selectRow makes the row current (the keys go on from it), and the view scrolls to a
+        # current row unless told not to
+        self.table.setAutoScroll(scroll)
+        self.table.selectRow(r)
+        self.table.setAutoScroll(True)
         if scroll:
-            self.table.selectRow(r)
             self.table.scrollTo(self.model.index(r, 0))
-        else:               # selectRow makes the row current, and the view scrolls to a current row
-            flags = QtCore.QItemSelectionModel.SelectionFlag
-            self.table.selectionModel().select(self.model.index(r, 0), flags.ClearAndSelect | flags.Rows)
         self._syncing = was
 
     def _row_changed(self, cur, _prev) -> None:

@@ -351,6 +351,7 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         st = self.station
         if st is None:
             self.calibration_label.setText("no station")
+            self.calibration.show_drift(False)        # nothing to calibrate, nor to drift
             return
         if st.calibrated:
             f = st.profiles.active_file()

@@ -3,17 +3,22 @@ anything is saved."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
-from PySide6 import QtCore, QtWidgets
+from PySide6 import QtCore, QtGui, QtWidgets
 
 from ..core.recipes import RANGES, Recipe
 from .dialog_parts import problem_and_buttons
 
 
+_AMBIGUOUS = re.compile(r"\d{1,3},\d{3}")       # 1,500: 1.5 with a decimal comma, 1500 with a group comma
+
+
 class DecimalSpin(QtWidgets.QDoubleSpinBox):
     """A number box that reads a decimal comma as the decimal point: "760,5" is 760.5 (Qt takes
-    the comma for a thousands separator, and 760,5 became 7605), in whatever locale."""
+    the comma for a thousands separator, and 760,5 became 7605), in whatever locale. A comma
+    that could be either ("1,500") is not taken, nor two marks ("1,234.5")."""
 
     def __init__(self):
         super().__init__()
@@ -22,7 +27,21 @@ class DecimalSpin(QtWidgets.QDoubleSpinBox):
                            | QtCore.QLocale.NumberOption.RejectGroupSeparator)
         self.setLocale(c)
 
+    def _number(self, text: str) -> str:
+        if self.suffix() and text.endswith(self.suffix()):
+            text = text[:-len(self.suffix())]
+        return text.strip()
+
+    def ambiguous(self) -> bool:
+        """The text typed has a comma that may be a decimal or a thousands mark."""
+        return bool(_AMBIGUOUS.fullmatch(self._number(self.lineEdit().text())))
+
     def validate(self, text: str, pos: int):
+        body = self._number(text)
+        if "," in body and ("." in body or body.count(",") > 1):
+            return QtGui.QValidator.State.Invalid, text, pos
+        if _AMBIGUOUS.fullmatch(body):        # typing may go on; OK refuses it as it stands
+            return QtGui.QValidator.State.Intermediate, text, pos
         state, _, _ = super().validate(text.replace(",", "."), pos)
         return state, text, pos
 
@@ -48,7 +67,8 @@ class RecipeDialog(QtWidgets.QDialog):
         """edit: change base itself (its name stays); otherwise a new recipe starting from base."""
         super().__init__(parent)
         self.setWindowTitle(f"Edit recipe {base.name}" if edit else "New recipe")
-        self.taken = set(taken) - ({base.name} if edit else set())
+        # by case too: on Windows and macOS, ABC.json is abc.json
+        self.taken = {t.casefold() for t in taken} - ({base.name.casefold()} if edit else set())
         self.recipe: Recipe | None = None
         form = QtWidgets.QFormLayout(self)
         self.name = QtWidgets.QLineEdit(base.name if edit else "")
@@ -84,13 +104,18 @@ class RecipeDialog(QtWidgets.QDialog):
         for label, w in self.fields:
             # a half-typed number ("-", "-5" where no minus is allowed) leaves the box holding its
             # old value: saving that would silently replace what was typed
+            if isinstance(w, DecimalSpin) and w.ambiguous():
+                self._tell(f"{label}: {w.cleanText()!r} could be {w.cleanText().replace(',', '.')} or "
+                           f"{w.cleanText().replace(',', '')}; type it with a decimal point. Nothing was saved.")
+                w.setFocus()
+                return
             if isinstance(w, QtWidgets.QDoubleSpinBox) and not w.hasAcceptableInput():
                 self._tell(f"{label}: {w.cleanText()!r} is not a number this field takes; type one from "
                            f"{w.minimum():g} to {w.maximum():g}{w.suffix()}. Nothing was saved.")
                 w.setFocus()
                 return
         name = self.name.text().strip()
-        if name in self.taken:
+        if name.casefold() in self.taken:
             self._tell(f"A recipe named {name!r} exists already: choose another name.")
             return
         b = self.base

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 from PySide6 import QtCore, QtGui, QtWidgets
 
-from ..core.settings import RANGES
+from ..core.settings import JOG_STEPS_UM, RANGES
 from ..core.words import sentence
 from ..hardware.errors import TravelLimitError
 from ..hardware.stage import StageState, StageStatus
 from .stage_adapter import StageAdapter
 
-STEPS_UM = (1, 5, 10, 50, 100, 500, 1000, 5000)
+STEPS_UM = JOG_STEPS_UM
 STATE_TEXT = {
     StageState.IDLE: ("Idle", "#2e7d32"), StageState.MOVING: ("Moving", "#1565c0"),
     StageState.JOG: ("Jogging", "#1565c0"), StageState.HOLD: ("Feed hold", "#ef6c00"),

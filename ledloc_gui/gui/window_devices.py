@@ -17,10 +17,15 @@ class DevicesMixin:
     save_settings."""
 
     def switch_devices(self, devices: Devices) -> None:
+        self._replace_devices(lambda: devices)
+
+    def _replace_devices(self, make) -> None:
+        """The window on the devices make() opens once the ones in use are closed; the jog
+        settings kept."""
         step, speed = self.stage_panel.step_um, self.stage_panel.jog_speed_um_s
         self._keep_camera_settings()
         self._detach()
-        self._attach(devices)
+        self._attach(make())
         self.stage_panel.set_step_um(step)
         self.stage_panel.speed_spin.setValue(speed / 1000.0)
         self.back_action.setEnabled(False)
@@ -106,7 +111,8 @@ class DevicesMixin:
         # a recorded image shown in place of the camera: the camera it stands in for (which OK reopens)
         camera = self._live_camera if d.camera_plugin == "image" else d.camera_plugin
         out = {"camera": camera, "stage": d.stage_plugin,
-               "camera_options": hw["camera_options"] if camera == hw["camera"] else {},
+               # the simulated camera takes none (an older version kept what was typed for it)
+               "camera_options": hw["camera_options"] if camera == hw["camera"] != "sim" else {},
                "stage_options": hw["stage_options"] if d.stage_plugin == hw["stage"] else {},
                "preset": hw["preset"], "seed": hw["seed"], "fell_back": d.fell_back}
         if d.station is not None:
@@ -130,13 +136,18 @@ class DevicesMixin:
         the station as it was, and what went wrong is returned (and told in Messages).
 
         A stage that stays the same is kept open: a controller's port opened twice has two
-        readers, and opening it again resets the controller."""
+        readers, and opening it again resets the controller. A camera, or a port, that may be open
+        to one holder only is closed before the new devices open, and reopened if they fail."""
         in_use = self.hardware_in_use()
         same_stage = (chosen["stage"], chosen["stage_options"]) == (in_use["stage"], in_use["stage_options"]) \
             and "stage" not in in_use["fell_back"]
         same_station = (chosen["preset"], chosen["seed"]) == (in_use["preset"], in_use["seed"])
         if same_stage and (chosen["stage"] != "sim" or same_station):
             return self._reopen_camera(chosen, same_station)
+        same_port = "sim" not in (in_use["stage"], chosen["stage"]) and \
+            chosen["stage_options"].get("port") == in_use["stage_options"].get("port")
+        if self._camera_held() or same_port:
+            return self._reopen_all(chosen, in_use)
         try:
             devices = open_devices(chosen["camera"], chosen["stage"], chosen["camera_options"],
                                    chosen["stage_options"], preset=chosen["preset"], seed=chosen["seed"],
@@ -147,9 +158,33 @@ class DevicesMixin:
         self.switch_devices(devices)
         return None
 
+    def _camera_held(self) -> bool:
+        """The camera in use is a device that may be open to one holder only (the simulator and
+        a recorded image are not)."""
+        return self.devices.camera_plugin not in ("sim", "image")
+
+    def _reopen_all(self, chosen: dict, old: dict) -> str | None:
+        """Every device anew, the ones in use closed first; they are reopened if the new fail."""
+        def make():
+            try:
+                devices = open_devices(chosen["camera"], chosen["stage"], chosen["camera_options"],
+                                       chosen["stage_options"], preset=chosen["preset"], seed=chosen["seed"],
+                                       fallback=False)
+            except Exception as exc:
+                problems.append(self._not_opened(exc))
+                return open_devices(old["camera"], old["stage"], old["camera_options"], old["stage_options"],
+                                    preset=old["preset"], seed=old["seed"])
+            self.settings.data["hardware"].update(chosen)
+            return devices
+
+        problems: list[str] = []
+        self._replace_devices(make)
+        return problems[0] if problems else None
+
     def _reopen_camera(self, chosen: dict, same_station: bool) -> str | None:
-        """Another camera (or other options) on the stage in use. The old camera is closed first
-        (a camera is often open to one holder only) and reopened if the new one fails."""
+        """Another camera (or other options) on the stage in use. A camera that may be open to one
+        holder only is closed first, and reopened if the new one fails; beside the simulator or
+        a recorded image the new one opens first."""
         from ..hardware.sim.station import SimStation
 
         d = self.devices
@@ -159,6 +194,18 @@ class DevicesMixin:
             station = d.station
         else:                                # the simulated camera on a real table: a station of its own
             station = SimStation(chosen["preset"], seed=chosen["seed"])
+        fell = tuple(k for k in d.fell_back if k != "camera")
+        if not self._camera_held():
+            # the simulator or a recorded image: the new camera opens beside it, and a failure
+            # leaves the window as it is (a recorded image shown, too)
+            try:
+                got = open_camera(chosen["camera"], chosen["camera_options"], station, fallback=False)
+            except Exception as exc:
+                return self._not_opened(exc)
+            self.settings.data["hardware"].update(chosen)
+            self._release_camera()
+            self._attach_camera(got.device, got.name, station, fell, got.messages)
+            return None
         old = self.hardware_in_use()
         self._release_camera()
         problem = None

@@ -59,9 +59,13 @@ def open_devices(camera: str = "sim", stage: str = "sim", camera_options: dict[s
         from .sim.presets import preset as preset_config, with_chip
 
         station = SimStation(with_chip(preset_config(preset), chip), seed=seed, clock=clock, preset_name=preset)
-    set_shared_station(station)
+    before = set_shared_station(station)
     sim_stage = {"station": station}
-    cam = open_camera(camera, camera_options, station, render_mode, fallback)
+    try:
+        cam = open_camera(camera, camera_options, station, render_mode, fallback)
+    except Exception:
+        set_shared_station(before)       # a choice refused leaves the station the window has
+        raise
     if stage == "sim":
         stg = _simulated_controller(station)
     else:
@@ -69,6 +73,7 @@ def open_devices(camera: str = "sim", stage: str = "sim", camera_options: dict[s
             stg = registry.open_device("stage", stage, stage_options, sim_stage, fallback)
         except Exception:
             Devices(cam.device, None).close()       # the camera opened: it must not stay held
+            set_shared_station(before)
             raise
     uses_sim = cam.name == "sim" or stg.name == "sim"
     fell = tuple(kind for kind, r in (("camera", cam), ("stage", stg)) if r.fell_back)

@@ -143,7 +143,8 @@ class RecipePage(QtWidgets.QWizardPage):
             try:
                 host.calibration.use_recipe(name)
             except (ValueError, OSError) as exc:
-                self.problem.setText(f"Saved, but the station cannot use it: {exc}")
+                told = self.problem.text()       # a damaged file set aside stays told
+                self.problem.setText("\n".join(t for t in (told, f"Saved, but the station cannot use it: {exc}") if t))
                 return
             self.wiz.new_session()
 

@@ -7,6 +7,7 @@ from __future__ import annotations
 from PySide6 import QtCore, QtWidgets
 
 from ...core.calibration import CalibrationError
+from ...core.settings import WIZARD_COUNT_RANGE
 from ...core.station.positioning import ChipLost
 from ...core.words import sentence
 from ...hardware.errors import DeviceError, StageAlarm
@@ -76,7 +77,7 @@ class WorkPage(QtWidgets.QWizardPage):
         """A count the step takes (frames, moves), shown before its Start button; setting: the
         window's ui setting that keeps the one last used (kept_count stores it)."""
         box = QtWidgets.QSpinBox()
-        box.setRange(2, 100)
+        box.setRange(*WIZARD_COUNT_RANGE)
         kept = self._ui().get(setting, 0) if setting else 0
         box.setValue(kept if isinstance(kept, int) and box.minimum() <= kept <= box.maximum() else value)
         box.setSuffix(suffix)

@@ -199,9 +199,12 @@ def shared_station(preset_name: str = "default", seed: int = 0, clock: Clock | N
         return st
 
 
-def set_shared_station(station: SimStation | None, key: str = "default") -> None:
+def set_shared_station(station: SimStation | None, key: str = "default") -> SimStation | None:
+    """Make station the shared one (None: none); returns the one it replaces."""
     with _shared_lock:
+        before = _shared.get(key)
         if station is None:
             _shared.pop(key, None)
         else:
             _shared[key] = station
+        return before
