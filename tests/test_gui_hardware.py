@@ -173,14 +173,21 @@ def test_the_dialog_shows_the_station_in_use_and_ok_unchanged_keeps_it(qtbot):
         win.shutdown()
 
 
+def _window_on(qtbot, camera):
+    """A window started on settings that name this camera (as at a start: a camera that does
+    not open gives way to the simulator)."""
+    s = Settings.load()
+    s.data["hardware"]["camera"] = camera
+    win = MainWindow(open_devices(camera, preset="ideal", seed=1), s)
+    qtbot.addWidget(win)
+    win.show()
+    return win
+
+
 @pytest.fixture
 def fallen_back(qtbot, broken_camera_plugin):
     """A window started on settings that name a camera that does not open (the simulator stands in)."""
-    s = Settings.load()
-    s.data["hardware"]["camera"] = broken_camera_plugin
-    win = MainWindow(open_devices(broken_camera_plugin, preset="ideal", seed=1), s)
-    qtbot.addWidget(win)
-    win.show()
+    win = _window_on(qtbot, broken_camera_plugin)
     yield win
     win.shutdown()
 
@@ -314,15 +321,6 @@ def one_holder_camera():
     OneHolderCamera.holders = 0
     yield "usb-cam"
     registry.remove_entry_point("camera", "usb-cam")
-
-
-def _window_on(qtbot, camera):
-    s = Settings.load()
-    s.data["hardware"]["camera"] = camera
-    win = MainWindow(open_devices(camera, preset="ideal", seed=1), s)
-    qtbot.addWidget(win)
-    win.show()
-    return win
 
 
 def test_a_camera_open_to_one_holder_is_closed_before_the_devices_are_opened_again(qtbot, one_holder_camera,
