@@ -194,7 +194,7 @@ def test_inspection_table_follows_the_overlay_both_ways_and_exports(window, qtbo
     k = window.inspection._index_of_row[row]
     uv = res.centres[k] - window.station.ctx.point
     assert model.rows[row][3] == pytest.approx(st.x_um + window.station.pixel_to_table(uv[None])[0][0], abs=0.5)
-    assert model.headerData(3, QtCore.Qt.Orientation.Horizontal) == "X (mm)"
+    assert model.headerData(3, QtCore.Qt.Orientation.Horizontal) == "X (mm, nominal)", "no calibration yet"
     assert model.data(model.index(row, 3)) == f"{model.rows[row][3] / 1000:.4f}", "shown in mm, as the Stage panel"
     assert window.inspection.export_to(str(tmp_path / "chips"))          # .csv added, and told
     out = tmp_path / "chips.csv"
@@ -289,3 +289,61 @@ def test_the_chip_table_stays_where_it_was_scrolled_while_a_chip_is_selected(win
     res = window.overlay.result
     window._chip_clicked(float(res.x[chip]), float(res.y[chip]), False)
     assert bar.value() < bar.maximum(), "a chip picked in the view: its row comes into sight"
+
+
+def test_the_frame_is_drawn_where_the_detector_counts_its_pixels_and_fit_shows_it_whole(window, qtbot):
+    """Pixel i covers i − ½ … i + ½ (the centre of the top-left pixel is 0, 0): drawn at 0 … W,
+    every outline and the crosshair sat half a pixel up and left of the image."""
+    qtbot.waitUntil(lambda: window.live.image_rect() is not None, timeout=5000)
+    w, h = window.devices.camera.sensor_size
+    r = window.live.image.mapRectToParent(window.live.image.boundingRect())
+    assert (r.x(), r.y(), r.width(), r.height()) == (-0.5, -0.5, w, h)
+    qtbot.waitUntil(lambda: window.overlay.result is not None, timeout=10000)
+    window.live.view.setRange(rect=QtCore.QRectF(100, 100, 50, 50), padding=0.0)     # zoomed in
+    window.live.fit_image()
+    vr = window.live.view.viewRect()
+    # the whole frame in view along its long side, with the chip ids' labels not counted in
+    assert vr.left() <= -0.5 and vr.right() >= w - 0.5 and vr.top() <= -0.5 and vr.bottom() >= h - 0.5
+    assert min(-0.5 - vr.left(), vr.right() - (w - 0.5)) < 1 or min(-0.5 - vr.top(), vr.bottom() - (h - 0.5)) < 1
+
+
+def test_the_scale_bar_follows_the_scale_the_station_uses(window, qtbot, tmp_path):
+    import cv2
+
+    qtbot.waitUntil(lambda: window.live.image_rect() is not None, timeout=5000)
+    st = window.station
+    assert not st.calibrated and window.live.um_per_px == st.recipe.nominal_scale_um_per_px
+    assert window.live._scale_bar.isVisible()
+    img = tmp_path / "other_lens.png"
+    cv2.imwrite(str(img), np.zeros((480, 640), np.uint8))
+    assert window.open_image(str(img))
+    assert window.live.um_per_px is None and not window.live._scale_bar.isVisible(), "another lens, perhaps"
+    assert window.back_to_camera()
+    assert window.live.um_per_px == window.station.scale_um_per_px
+
+
+def test_an_uncalibrated_station_gives_chip_positions_as_nominal(window, qtbot):
+    qtbot.waitUntil(lambda: window.overlay.result is not None and window.stage.last_status is not None,
+                    timeout=10000)
+    res = window.overlay.result
+    k = int(np.flatnonzero(window.overlay.ids > 0)[0])
+    window._chip_clicked(float(res.x[k]), float(res.y[k]), False)
+    assert "centred at about X" in window.overlay.info.textItem.toPlainText()
+    assert "(nominal scale)" in window.overlay.info.textItem.toPlainText()
+
+
+def test_enter_on_a_row_of_the_chip_table_centres_that_chip_and_a_detection_off_is_told(window, qtbot,
+                                                                                        monkeypatch):
+    window.inspection_dock.raise_()
+    qtbot.waitUntil(lambda: window.inspection.model.rowCount() > 5, timeout=10000)
+    asked = []
+    monkeypatch.setattr(window.actions_, "centre_at", lambda x, y, at=None: asked.append((x, y)))
+    window.inspection.table.selectRow(3)
+    window.inspection.table.setFocus()
+    qtbot.waitUntil(lambda: window.inspection.table.hasFocus(), timeout=2000)
+    window.return_pressed()
+    chip = window.overlay.selected_chip()
+    assert asked == [(chip["x"], chip["y"])], "the chip of the row, centred"
+    window.overlay_action.setChecked(False)                 # detection off
+    window._chip_clicked(100.0, 100.0, True)
+    assert "Chip detection is off: View → Chip overlay (O) turns it on" in window.log.toPlainText()

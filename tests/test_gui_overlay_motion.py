@@ -184,8 +184,9 @@ def test_a_selected_chip_that_leaves_the_view_is_selected_again_when_it_comes_ba
     window.live.chipClicked.emit(float(res_a.x[k]), float(res_a.y[k]), False)
     shown = window.overlay.info.textItem.toPlainText()
     # the selected chip's table position, as the stage panel shows positions: mm
-    assert "centred at X" in shown and "mm" in shown
-    x_mm = float(shown.split("centred at X ")[1].split(",")[0])
+    # (uncalibrated: "about", to 10 µm, and said to be the nominal scale's)
+    assert "centred at about X" in shown and "mm (nominal scale)" in shown
+    x_mm = float(shown.split("centred at about X ")[1].split(",")[0])
     s = window.devices.station.camera.scale_um_per_px
     truth_x = a.meta["truth"]["table"]["encoder_um"][0] + s * (res_a.x[k] - window.station.ctx.point[0])
     assert abs(x_mm * 1000 - truth_x) < s * tolerance_px(window)

@@ -435,6 +435,10 @@ def test_wizard_model_comparison_shows_why_the_choice_was_made(window, qtbot):
     qtbot.waitUntil(lambda: len(dlg.view.results) == 3, timeout=30_000)
     res = dict(dlg.view.results)
     assert res["common"].model == "common" and res["paper"].model == "paper"
+    # the profile's own fit, beside the others on the pairs it was solved on (not refitted with
+    # other options, nor on the chips of the verification that checks it)
+    assert res["chosen"] is wiz.session.solution.final
+    assert len(res["common"].residuals) == len(res["paper"].residuals) == len(res["chosen"].residuals)
     # the common model assumes the nominal scale: it leaves the swap's scale change behind
     assert res["chosen"].residual_rms_um < res["common"].residual_rms_um
     assert "held out" in dlg.view.texts[2].text()
@@ -884,3 +888,26 @@ def test_the_calibrate_button_goes_with_the_station(window, qtbot, monkeypatch):
     assert not window.calibration.drift_button.isVisible()
     assert window.calibration.open_for_drift() is None
     assert "The station is not ready" in window.log.toPlainText()
+
+
+def test_the_calibration_age_goes_on_counting_and_compare_says_what_it_needs(window, qtbot):
+    import os
+
+    import ledloc_gui.gui.main_window as mw
+
+    calibrate_headless(window, qtbot)
+    window.update_station_status()
+    assert "0 min old" in window.calibration_label.text()
+    f = window.station.profiles.active_file()
+    t = f.stat().st_mtime - 3 * 3600
+    os.utime(f, (t, t))
+    window._station_status_at -= mw.STATION_STATUS_EVERY_S     # as if the half minute had passed
+    window._update_status()
+    assert "3.0 h old" in window.calibration_label.text()
+    assert window.live.um_per_px == pytest.approx(window.station.scale_um_per_px)
+    assert window.live.um_per_px != window.station.recipe.nominal_scale_um_per_px, "the calibration's scale"
+    # a profile of an earlier session has no pairs to compare on: the menu item says so, not greyed
+    assert window.calibration.compare_action.isEnabled()
+    window.calibration.compare_action.trigger()
+    assert "the comparison fits the models to the chip pairs a calibration wizard run collects" \
+        in window.log.toPlainText()

@@ -20,7 +20,8 @@ class CalibrationActions(QtCore.QObject):
         wiz.setShortcut(QtGui.QKeySequence("Ctrl+K"))
         wiz.triggered.connect(lambda: self.open_wizard())
         self.compare_action = menu.addAction("&Compare models on the last calibration…")
-        self.compare_action.setEnabled(False)
+        # always there: a greyed item says nothing of why, compare_last does (the pairs of a
+        # wizard run of this session are what it compares on)
         self.compare_action.triggered.connect(self.compare_last)
         menu.addSeparator()
         # another wafer type with a profile of its own: no wizard needed to take it up again
@@ -145,7 +146,6 @@ class CalibrationActions(QtCore.QObject):
 
     def recalibrated(self, session) -> None:
         self.last_session = session
-        self.compare_action.setEnabled(session.flow is not None)
         v = session.verification
         self.w.report(f"Calibration wizard: profile {session.saved_path.name} saved and active "
                       f"({session.solution.final.model}, verified within ±{v.max_axis_error_um:.2f} µm on each axis, "
@@ -157,7 +157,9 @@ class CalibrationActions(QtCore.QObject):
 
         s = self.last_session
         if s is None or s.flow is None:
-            self.w.report("No calibration made in this session yet: run the calibration wizard first.")
+            self.w.report("No calibration made in this session yet: the comparison fits the models to the chip "
+                          "pairs a calibration wizard run collects (a profile saved before keeps only its fit). "
+                          "Run the calibration wizard first (Ctrl+K).")
             return None
         self.dialog = compare_session(s, self.w)
         return self.dialog

@@ -14,6 +14,9 @@ from .keyjog import TYPING
 from .overlay import reading_order
 
 
+DETECTION_OFF = "Chip detection is off: View → Chip overlay (O) turns it on, then a chip can be chosen."
+
+
 class ChipViewMixin:
     """For MainWindow: needs its grabber, live_detector, live, overlay, station, stage,
     stage_panel, devices, inspection, actions_ and report."""
@@ -123,6 +126,9 @@ class ChipViewMixin:
             self.detect_label.setText("detection off")
 
     def _chip_clicked(self, x: float, y: float, double: bool) -> None:
+        if double and not self.overlay_action.isChecked():
+            self.report(DETECTION_OFF)
+            return
         k = self.overlay.select_at(x, y)
         self.inspection.select_index(k)
         if double and k is not None:
@@ -138,13 +144,14 @@ class ChipViewMixin:
                 f.interpretText()         # what was typed, before Enter reached the field
             if panel.go_button.isEnabled():
                 panel.go_to()
-        elif not isinstance(focus, TYPING):
-            self.centre_selected()
+        elif not isinstance(focus, TYPING) or focus is self.inspection.table:
+            self.centre_selected()       # the chip table: its row is the chip selected
 
     def centre_selected(self) -> None:
         c = self.overlay.selected_chip()
         if c is None:
-            self.report("Select a chip first (click it in the live view).")
+            self.report(DETECTION_OFF if not self.overlay_action.isChecked()
+                        else "Select a chip first (click it in the live view, or its row in Inspection).")
             return
         # from the table position of the frame the chip was measured on, not where it is now
         self.actions_.centre_at(c["x"], c["y"], self.overlay_table_position())

@@ -24,6 +24,14 @@ class ChipTableModel(QtCore.QAbstractTableModel):
     def __init__(self):
         super().__init__()
         self.rows: list[tuple] = []
+        self.nominal = False          # table positions from the nominal scale (no calibration yet)
+
+    def set_nominal(self, on: bool) -> None:
+        """Table positions from the nominal scale: the headers say so (they are off by the lens's
+        turn and scale error, tens of µm at the field's edge)."""
+        if on != self.nominal:
+            self.nominal = on
+            self.headerDataChanged.emit(QtCore.Qt.Orientation.Horizontal, 3, 4)
 
     def set_rows(self, rows: list[tuple]) -> None:
         self.beginResetModel()
@@ -38,7 +46,7 @@ class ChipTableModel(QtCore.QAbstractTableModel):
 
     def headerData(self, section, orientation, role=QtCore.Qt.ItemDataRole.DisplayRole):
         if role == QtCore.Qt.ItemDataRole.DisplayRole and orientation == QtCore.Qt.Orientation.Horizontal:
-            return COLUMNS[section]
+            return COLUMNS[section].replace("(mm)", "(mm, nominal)") if self.nominal else COLUMNS[section]
         return None
 
     def data(self, index, role=QtCore.Qt.ItemDataRole.DisplayRole):

@@ -81,5 +81,23 @@ class LiveView(pg.GraphicsLayoutWidget):
         self.image.setImage(image, levels=levels, autoLevels=False)
         if first:
             self._shape = image.shape
-            self.view.autoRange(padding=0.0)
+            # pixel i covers i − ½ … i + ½, as the detector counts (the centre of the top-left
+            # pixel is 0, 0): placed at 0 … W the image sat half a pixel off its outlines
+            h, w = image.shape[:2]
+            self.image.setRect(QtCore.QRectF(-0.5, -0.5, w, h))
             self._layout_scale_bar()
+            self.fit_image()
+
+    def image_rect(self) -> QtCore.QRectF | None:
+        """The frame's extent in view coordinates (None before the first frame)."""
+        if not self._shape:
+            return None
+        h, w = self._shape[:2]
+        return QtCore.QRectF(-0.5, -0.5, w, h)
+
+    def fit_image(self) -> None:
+        """The whole frame in view, and no more (the overlay's labels and a scale bar left
+        from another frame size reach beyond it)."""
+        r = self.image_rect()
+        if r is not None:
+            self.view.setRange(rect=r, padding=0.0)

@@ -35,6 +35,7 @@ from .stage_adapter import StageAdapter
 from .stage_panel import StagePanel
 
 VIEW_INTERVAL_MS = 15   # poll twice per frame of a 30-60 fps camera; stale frames are skipped
+STATION_STATUS_EVERY_S = 30   # the calibration label (its age, the drift) brought up to date this often
 
 
 class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
@@ -76,6 +77,7 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         self.inspection_dock = self._dock("Inspection", "inspectionDock", self.inspection,
                                           QtCore.Qt.DockWidgetArea.BottomDockWidgetArea)
         self.inspection.chipSelected.connect(self._chip_chosen_in_table)
+        self.inspection.table.doubleClicked.connect(lambda _index: self.centre_selected())
         self.inspection.exported.connect(self.report)
         self.tabifyDockWidget(self.log_dock, self.errors_dock)
         self.tabifyDockWidget(self.log_dock, self.inspection_dock)
@@ -96,6 +98,7 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         self._det_warning = ""                  # what the live detector last said was wrong (told once)
         self._shut = False
         self._closing = False
+        self._station_status_at = 0
         self._attach(devices)
         # the stage panel whole, the camera's below it (a saved layout replaces this)
         self.resizeDocks([self.stage_dock, self.camera_dock], [self.stage_panel.sizeHint().height(),
@@ -119,7 +122,6 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         w, h = devices.camera.sensor_size
         self.live.set_localization_point((w - 1) / 2, (h - 1) / 2)
         self.overlay.set_image_size(w, h)
-        self.live.set_scale(devices.station.camera.scale_um_per_px if devices.station is not None else None)
         self.errors.set_field((w, h))      # laid out now, not in the middle of the first run's results
         if not reuse_stage:
             self.stage = StageAdapter(devices.stage, self)
@@ -348,7 +350,14 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
             self.progress_bar.reset()          # empty, as before the first job (not a "0%")
 
     def update_station_status(self) -> None:
+        self._station_status_at = QtCore.QDateTime.currentSecsSinceEpoch()
         st = self.station
+        # the scale bar: the scale positioning uses (the calibration's, or the recipe's nominal
+        # one), on the live camera; a recorded image may come from another lens
+        self.live.set_scale(st.scale_um_per_px if st is not None and self.camera_sees_table else None)
+        nominal = st is not None and not st.calibrated
+        self.overlay.nominal = nominal
+        self.inspection.model.set_nominal(nominal)
         if st is None:
             self.calibration_label.setText("no station")
             self.calibration.show_drift(False)        # nothing to calibrate, nor to drift
@@ -403,6 +412,10 @@ class MainWindow(ChipViewMixin, DevicesMixin, QtWidgets.QMainWindow):
         self.fps_label.setText(text)
         if self.grabber.error:
             self.statusBar().showMessage(f"Camera: {self.grabber.error}", 2000)
+        # the calibration's age goes on counting (an engineer judges its freshness by it)
+        now = QtCore.QDateTime.currentSecsSinceEpoch()
+        if now - self._station_status_at >= STATION_STATUS_EVERY_S:
+            self.update_station_status()
 
     def _show_stage_status(self, st) -> None:
         self.position_label.setText(f"X {st.x_um / 1000:.3f} mm  Y {st.y_um / 1000:.3f} mm  · {st.state.value}")

@@ -41,7 +41,8 @@ def build_menus(win) -> None:
     unlock.setShortcut(QtGui.QKeySequence("Ctrl+U"))
     st_menu.addSeparator()
     centre = st_menu.addAction("&Centre selected chip")
-    centre.setShortcut(QtGui.QKeySequence(QtCore.Qt.Key.Key_Return))
+    # Return, and Enter of the number pad
+    centre.setShortcuts([QtGui.QKeySequence(QtCore.Qt.Key.Key_Return), QtGui.QKeySequence(QtCore.Qt.Key.Key_Enter)])
     centre.triggered.connect(win.return_pressed)
     srun = st_menu.addAction("&S-order positioning run (25 chips)")
     srun.setShortcut(QtGui.QKeySequence("Ctrl+R"))
@@ -76,7 +77,7 @@ def build_menus(win) -> None:
     win.overlay_action.toggled.connect(win._overlay_toggled)
     fit = view_menu.addAction("&Fit image")
     fit.setShortcut(QtGui.QKeySequence("Ctrl+0"))
-    fit.triggered.connect(lambda: win.live.view.autoRange(padding=0.0))
+    fit.triggered.connect(win.live.fit_image)
     view_menu.addSeparator()
     for d in (win.stage_dock, win.camera_dock, win.log_dock, win.errors_dock, win.inspection_dock):
         view_menu.addAction(d.toggleViewAction())

@@ -15,11 +15,16 @@ TITLES = {"common": "Common (nominal scale, alpha only)", "paper": "The paper's 
 
 
 def fit_models(uv, w, scale, budget, image_size, wd=None, chosen=None) -> list[tuple[str, object]]:
-    """(label, CalibrationResult or an error message) for common, paper and the chosen model."""
+    """(label, CalibrationResult or an error message) for common, paper and the chosen model.
+    chosen: the model's name (fitted here), or the CalibrationResult the station saved (shown as
+    it is: refitted with other options, its numbers were not the profile's)."""
     uv, w = np.asarray(uv, float), np.asarray(w, float)
     best = chosen or "auto"
     out = []
     for label, name in (("common", "common"), ("paper", "paper"), ("chosen", best)):
+        if not isinstance(name, str):
+            out.append((label, name))
+            continue
         try:
             r = fit(uv, w, name, scale_um_per_px=scale, systematic_error_um=budget, working_distance_um=wd,
                     radial=name in ("physical", "auto") and len(uv) >= 20, image_size=tuple(image_size))
@@ -82,12 +87,15 @@ class ModelComparison(QtWidgets.QWidget):
 
 
 def compare_session(session, parent: QtWidgets.QWidget) -> "ModelComparisonDialog":
-    """Open the comparison over the pairs a recalibration session gathered."""
+    """Open the comparison over the pairs the session's calibration was solved on: its profile's
+    own fit beside the other two models on the same pairs. The chips of the verification that
+    came after the solve are left out (they are its independent check)."""
     st = session.station
+    final = session.solution.final if session.solution else None
+    n = len(final.residuals) if final is not None else len(session.flow.uv)
     dlg = ModelComparisonDialog(parent)
-    dlg.compare(session.flow.uv, session.flow.w, st.recipe.nominal_scale_um_per_px, session.budget_um,
-                st.ctx.point, st.camera.sensor_size, st.working_distance_um,
-                chosen=session.solution.final.model if session.solution else None)
+    dlg.compare(session.flow.uv[:n], session.flow.w[:n], st.recipe.nominal_scale_um_per_px, session.budget_um,
+                st.ctx.point, st.camera.sensor_size, st.working_distance_um, chosen=final)
     dlg.open()
     return dlg
 

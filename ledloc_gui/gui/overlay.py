@@ -141,6 +141,7 @@ class ChipOverlay:
         self.selected: int | None = None     # index into the current result
         self.selected_id: int | None = None  # the id selected, kept while its chip is out of view
         self.visible = True
+        self.nominal = False      # table positions from the nominal scale (no calibration yet)
         # where the result's chips are in the frame shown, relative to where they were measured
         # (the table moved in between): the items are drawn shifted by it, clicks shifted back
         self.offset = np.zeros(2)
@@ -257,8 +258,12 @@ class ChipOverlay:
         self.info.setVisible(self.visible)
         self.curves["selected"].setData(*outline_segments(self.result, np.array([self.selected])))
         flags = ", ".join(c["flags"]) or "no flags"
-        at = "" if c["table_um"] is None else \
-            f"centred at X {c['table_um'][0] / 1000:.3f}, Y {c['table_um'][1] / 1000:.3f} mm\n"
+        if c["table_um"] is None:
+            at = ""
+        elif self.nominal:     # no calibration: the lens's turn and scale error are in it, tens of µm
+            at = f"centred at about X {c['table_um'][0] / 1000:.2f}, Y {c['table_um'][1] / 1000:.2f} mm (nominal scale)\n"
+        else:
+            at = f"centred at X {c['table_um'][0] / 1000:.3f}, Y {c['table_um'][1] / 1000:.3f} mm\n"
         self.info.setText(f"chip {c['id'] if c['id'] > 0 else '(no id yet)'}\nx {c['x']:.3f} px, y {c['y']:.3f} px\n{at}angle {c['angle_deg']:.3f}°\n"
                           f"{c['width']:.2f} × {c['height']:.2f} px\n{flags}")
         self._place_info()

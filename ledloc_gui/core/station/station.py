@@ -114,7 +114,7 @@ class Station:
         except Exception as exc:
             self.messages.append(f"The active calibration profile cannot be used ({exc}); recalibrate.")
             return False
-        scale = float(np.mean([np.hypot(*(w[1] - w[0])), np.hypot(*(w[2] - w[0]))])) / 100.0
+        scale = _mean_scale(w)
         nominal = self.recipe.nominal_scale_um_per_px
         if not 0.8 <= scale / nominal <= 1.25:
             self.messages.append(
@@ -124,6 +124,15 @@ class Station:
         return True
 
     # ---- maps ---------------------------------------------------------------------------------
+    @property
+    def scale_um_per_px(self) -> float:
+        """The scale positioning uses at the localization point: the calibration's (its mean
+        over both image axes), or the recipe's nominal scale before one."""
+        if self.profile is None:
+            return self.recipe.nominal_scale_um_per_px
+        p = np.asarray(self.ctx.point, float)
+        return _mean_scale(self.profile.pixel_to_table(np.array([p, p + (100.0, 0.0), p + (0.0, 100.0)])))
+
     def pixel_to_table(self, uv: np.ndarray) -> np.ndarray:
         if self.profile is not None:
             return self.profile.pixel_to_table(uv)
@@ -290,3 +299,8 @@ class Station:
             self.use_budget(b)
         self._record(Run("budget", self.recipe.name, summary=b.as_dict()))
         return b, img, tab
+
+
+def _mean_scale(w: np.ndarray) -> float:
+    """µm per px from the table positions of a point and of the points 100 px from it along u and v."""
+    return float(np.mean([np.hypot(*(w[1] - w[0])), np.hypot(*(w[2] - w[0]))])) / 100.0
