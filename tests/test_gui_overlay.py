@@ -201,6 +201,7 @@ def test_inspection_table_follows_the_overlay_both_ways_and_exports(window, qtbo
     lines = out.read_text().splitlines()
     assert lines[0].startswith("id,x_px,y_px,table_x_um") and len(lines) == model.rowCount() + 1
     assert lines[-1].startswith(",") and not any(ln.startswith("0,") for ln in lines)
+    assert lines[0].endswith(",flags,table_scale") and lines[1].endswith(",nominal"), "no calibration yet: said"
     assert f"Exported {model.rowCount()} chips to {out}." in window.log.toPlainText()
 
 

@@ -17,7 +17,10 @@ from .dialog_parts import save_file_name
 
 # table positions in mm, as the Stage panel and the chip box give them (the CSV keeps µm)
 COLUMNS = ("id", "x (px)", "y (px)", "X (mm)", "Y (mm)", "angle (°)", "width (px)", "height (px)", "flags")
-CSV_COLUMNS = ("id", "x_px", "y_px", "table_x_um", "table_y_um", "angle_deg", "width_px", "height_px", "flags")
+# table_scale: what the table positions come from ("calibration", or "nominal" before one: off by
+# the lens's turn and scale error, tens of µm at the field's edge)
+CSV_COLUMNS = ("id", "x_px", "y_px", "table_x_um", "table_y_um", "angle_deg", "width_px", "height_px", "flags",
+               "table_scale")
 
 
 class ChipTableModel(QtCore.QAbstractTableModel):
@@ -138,7 +141,10 @@ class InspectionPanel(QtWidgets.QWidget):
         w = csv.writer(out, lineterminator="\n")
         w.writerow(CSV_COLUMNS)
         for r in self.model.rows:
-            w.writerow(["" if r[0] is None else r[0], *(f"{v:.4f}" if np.isfinite(v) else "" for v in r[1:8]), r[8]])
+            # a row without table positions (a recorded image) has no scale to name
+            scale = "" if not np.isfinite(r[3]) else "nominal" if self.model.nominal else "calibration"
+            w.writerow(["" if r[0] is None else r[0], *(f"{v:.4f}" if np.isfinite(v) else "" for v in r[1:8]), r[8],
+                        scale])
         return out.getvalue()
 
     def export_csv(self, path: str) -> None:
