@@ -133,6 +133,11 @@ def test_wizard_full_pass_after_a_wafer_swap(qtbot, tmp_path, preset, limit_um):
         wiz.button(Btn.FinishButton).click()
         assert wiz.isVisible() and "The profile is saved, but the report" in wiz.save_page.problem.text()
         assert win.station.calibrated and "NOT calibrated" not in win.calibration_label.text()
+        # a folder left empty (or relative) would land wherever the program was started from
+        for typed in ("", "reports"):
+            wiz.save_page.folder.setText(typed)
+            wiz.button(Btn.FinishButton).click()
+            assert wiz.isVisible() and "choose a folder (a full path" in wiz.save_page.problem.text()
         wiz.save_page.folder.setText(str(tmp_path / "reports"))
         wiz.button(Btn.FinishButton).click()
         qtbot.waitUntil(lambda: not wiz.isVisible(), timeout=3000)
@@ -147,6 +152,11 @@ def test_wizard_full_pass_after_a_wafer_swap(qtbot, tmp_path, preset, limit_um):
         rows = next((tmp_path / "reports").glob("*.csv")).read_text().splitlines()
         assert rows[0].startswith("chip,u_px") and len(rows) == 26
         assert "saved and active" in win.log.toPlainText()
+        assert f"Calibration report written: {tmp_path / 'reports'}" in win.log.toPlainText(), "where it went"
+        if s.solution.step2 is not None and s.solution.step2.selection["method"] == "aicc":
+            # the report says why step 2 chose as the window does (the budget left out on purpose)
+            assert rep["step2"]["selection"]["budget_left_out"] is True
+            assert "no systematic error given" not in rep["step2"]["selection"]["reason"]
         assert Settings.load().data["ui"]["report_folder"] == str(tmp_path / "reports"), "offered next time"
         assert "calibrated" in win.calibration_label.text()
     finally:

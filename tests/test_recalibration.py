@@ -146,3 +146,45 @@ def test_the_noise_the_wizard_measures_is_used_at_once_and_given_back_unsaved(tm
     rc.measure_image()
     rc.clear_from("image")                     # redone from the start: the old figures until measured
     assert (st.settings.image_sigma_um, st.settings.table_sigma_um) == before
+
+
+def _calibration_runs(st):
+    return [r for r in st.results.runs(kind="calibration")]
+
+
+def test_every_verified_calibration_is_recorded_with_the_budget_it_was_judged_by(tmp_path):
+    """A verification that fails is recorded when it fails (nothing will be saved), one that
+    passes but is left before Finish when it is left; each says its budget and whether a profile
+    was saved. The budget measured is a run of its own, started when its measuring began."""
+    st, sim = make_station(tmp_path, seed=9)
+    st.systematic_error_um = 0.01            # a budget no calibration meets
+    rc = Recalibration(st)
+    rc.collect()
+    rc.solve()
+    rc.verify()
+    assert not rc.passed
+    (failed,) = _calibration_runs(st)
+    assert failed.summary["passed"] is False and failed.summary["budget_um"] == 0.01
+    assert failed.summary["saved_profile"] is None and "nothing was saved" in failed.note
+    assert failed.started >= rc.started - 1e-6, "dated from the collect step, not the session's making"
+    st.systematic_error_um = 50.0
+    rc = Recalibration(st, frames=4, returns=4)
+    rc.measure_image()
+    rc.measure_table()
+    rc.collect()
+    rc.solve()
+    rc.verify()
+    assert rc.passed
+    rc.abandon()                             # left at the Save page
+    runs = _calibration_runs(st)
+    assert len(runs) == 2 and runs[0].status == "cancelled" and runs[0].summary["passed"] is True
+    assert "left before Finish" in runs[0].note and runs[0].summary["saved_profile"] is None
+    rc.save()
+    saved = _calibration_runs(st)[0]
+    assert saved.status == "ok" and saved.summary["saved_profile"] == str(rc.saved_path)
+    assert saved.summary["budget_um"] == pytest.approx(rc.budget.systematic_error_um)
+    (budget,) = st.results.runs(kind="budget")
+    assert budget.summary["systematic_error_um"] == pytest.approx(rc.budget.systematic_error_um)
+    image, table = sorted(st.results.runs(kind="repeatability"), key=lambda r: r.started)
+    assert budget.started <= image.started < image.ended and table.started < table.ended
+    assert saved.started >= table.ended, "the calibration began after the measurements it follows"

@@ -645,3 +645,15 @@ def test_a_budget_of_zero_on_a_noise_free_station_is_told_not_saved(capsys):
     assert not list(data_dir().rglob("budget.json"))
     main(["station", "--preset", "ideal", "repeatability", "--frames", "2"])
     assert "damaged" not in capsys.readouterr().err
+
+
+def test_results_say_the_budget_a_calibration_passed_by_and_whether_it_was_saved(capsys):
+    assert main(["station", "--seed", "5", "calibrate", "--no-save"]) == 0
+    capsys.readouterr()
+    assert main(["results", "--kind", "calibration"]) == 0
+    row = capsys.readouterr().out.splitlines()[1]
+    assert "passed (±6.00 µm)" in row and "not saved" in row
+    assert main(["results", "--json"]) == 0
+    (run,) = json.loads(capsys.readouterr().out)
+    assert run["ended"] >= run["started"] and "alpha_deg" in run["params"]
+    assert run["summary"]["budget_um"] == 6.0 and run["summary"]["saved_profile"] is None

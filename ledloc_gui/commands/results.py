@@ -13,11 +13,15 @@ from ._io import name_text, not_used, output_path, positive_int, warn_ignored
 def register(sub) -> None:
     from ..core.results import RUN_KINDS
 
+    # the kinds the station writes ("verification" and "drift" are kept for reading older stores)
+    RECORDED_KINDS = tuple(k for k in RUN_KINDS if k not in ("verification", "drift"))
+
     p = sub.add_parser("results", help="list recorded runs; export their chips as CSV",
-                       description="The station records every calibration, verification, positioning, "
-                                   "repeatability and budget run in a local SQLite database. This lists "
-                                   "them, newest first, and writes the per-chip rows as CSV.")
-    p.add_argument("--kind", choices=RUN_KINDS, help="only runs of this kind")
+                       description="The station records every calibration (with its verification), "
+                                   "positioning run (S order, far chips), repeatability and budget run in a "
+                                   "local SQLite database. This lists them, newest first, and writes the "
+                                   "per-chip rows as CSV.")
+    p.add_argument("--kind", choices=RECORDED_KINDS, help="only runs of this kind")
     p.add_argument("--recipe", type=name_text, metavar="NAME", help="only runs of this recipe")
     p.add_argument("--limit", type=positive_int, default=20, help="how many runs (default 20)")
     p.add_argument("--csv", type=output_path, metavar="FILE", help="write the per-chip rows of the listed runs to FILE ('-': stdout)")
@@ -51,8 +55,9 @@ def run(args) -> int:
             print(f"{args.csv}: {text.count(chr(10)) - 1} chip rows from {len(runs)} runs", file=sys.stderr)
         return 0
     if args.json:
-        json.dump(plain_json([{"id": r.id, "started": r.started, "kind": r.kind, "recipe": r.recipe, "model": r.model,
-                               "status": r.status, "summary": r.summary, "note": r.note} for r in runs]),
+        json.dump(plain_json([{"id": r.id, "started": r.started, "ended": r.ended, "kind": r.kind, "recipe": r.recipe,
+                               "model": r.model, "params": r.params, "status": r.status, "summary": r.summary,
+                               "note": r.note} for r in runs]),
                   sys.stdout, indent=1)
         print()
         return 0
@@ -94,7 +99,12 @@ def _figures(r) -> str:
     elif _num(s.get("max_error_um")):
         out.append(f"max {s['max_error_um']:.2f} µm")
     if "passed" in s:
-        out.append("passed" if s["passed"] else "FAILED the budget")
+        verdict = "passed" if s["passed"] else "FAILED the budget"
+        if _num(s.get("budget_um")):          # what the verdict was judged by
+            verdict += f" (±{s['budget_um']:.2f} µm)" if s["passed"] else f" of ±{s['budget_um']:.2f} µm"
+        out.append(verdict)
+    if r.kind == "calibration" and "saved_profile" in s:
+        out.append("profile saved" if s["saved_profile"] else "not saved")
     if _num(s.get("systematic_error_um")):
         out.append(f"budget ±{s['systematic_error_um']:.2f} µm")
     if _num(s.get("sigma_um")):

@@ -34,6 +34,10 @@ READABLE = {"alpha": "alpha_deg", "scale": "scale_um_per_px", "beta": "beta_deg"
             "psi": "nonorthogonality_deg", "ky": "y_scale_ratio", "k1": "k1"}
 
 
+# why step 2 chose its model when the information criterion did (the budget left out on purpose)
+STEP2_AICC = "the lowest AICc: the budget does not choose among the richer models"
+
+
 @dataclass
 class Solution:
     step1: CalibrationResult
@@ -66,7 +70,7 @@ class Recalibration:
         self.verification: Verification | None = None
         self.saved_path: Path | None = None
         self.saved_any: Path | None = None      # the last profile this session saved (kept by a redo)
-        self.started = time.time()
+        self.started = self.budget_started = time.time()
         self._noise_before = (station.settings.image_sigma_um, station.settings.table_sigma_um)
 
     # ---- state --------------------------------------------------------------------------------
@@ -113,6 +117,7 @@ class Recalibration:
     # ---- stages -------------------------------------------------------------------------------
     def measure_image(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
         self.clear_from("image")
+        self.budget_started = time.time()
         self.image = self.station.image_repeatability(self.frames, progress, cancel)
         # fine positioning in the later stages averages out the noise measured now
         self.station.settings.use_noise(self.image.sigma_um, self.station.settings.table_sigma_um)
@@ -120,6 +125,8 @@ class Recalibration:
 
     def measure_table(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None):
         self.clear_from("table")
+        if self.image is None:
+            self.budget_started = time.time()
         img = self.image.sigma_um if self.image is not None else 0.0
         self.table = self.station.table_repeatability(self.returns, img, progress, cancel)
         self.budget = self.station.error_budget(img, self.table.sigma_um)
@@ -127,12 +134,17 @@ class Recalibration:
         return self.budget
 
     def abandon(self) -> None:
-        """Leaving without saving: the station goes back to the noise figures of its saved budget."""
+        """Leaving without saving: the station goes back to the noise figures of its saved budget.
+        A verification that passed is recorded, as cancelled (one that failed was recorded then)."""
         if self.saved_any is None:
             self.station.settings.use_noise(*self._noise_before)
+        if self.verification is not None and self.passed and self.saved_path is None:
+            self._record_calibration("cancelled", "guided recalibration: verified, but left before Finish; "
+                                     "nothing was saved, the previous profile is kept")
 
     def collect(self, progress: ProgressFn = no_progress, cancel: CancelToken | None = None) -> None:
         self.clear_from("collect")
+        self.started = time.time()        # the calibration's own start (the measurements before are runs of their own)
         st = self.station
         fs = FlowSettings(st.recipe.nominal_scale_um_per_px, self.budget_um,
                           working_distance_um=st.working_distance_um)
@@ -166,8 +178,7 @@ class Recalibration:
             sel = step2.selection
             # step 2 leaves the budget out on purpose (the check already called for more than step 1,
             # so the budget does not choose among richer models): say so, not "no systematic error given"
-            why = ("" if not sel else " (the lowest AICc: the budget does not choose among the richer models)"
-                   if sel["method"] == "aicc" else f" ({sel['reason']})")
+            why = ("" if not sel else f" ({STEP2_AICC})" if sel["method"] == "aicc" else f" ({sel['reason']})")
             decisions.append(f"Step 2 chose the {step2.model} model{why}.")
         self.solution = Solution(step1, check, step2, decisions)
         self.checked = len(f.uv)          # the collected chips and the check's
@@ -180,7 +191,23 @@ class Recalibration:
         # the check's chips stay in the list, so the final verification uses others
         f = self._prepare(self.checked, progress, cancel)
         self.verification = self._run(lambda: f.verify_again(self.solution.final, "Final verification"), f.cancel)
+        if not self.passed:           # nothing will be saved: the record is kept now
+            self._record_calibration("ok", "guided recalibration: the verification missed the budget; nothing "
+                                     "was saved, the previous profile is kept")
         return self.verification
+
+
+    def _record_calibration(self, status: str, note: str = "") -> None:
+        """The calibration in the results store, with the budget its verdict was judged by."""
+        st, v, final = self.station, self.verification, self.solution.final
+        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in v.results]
+        st._record(Run("calibration", st.recipe.name, final.model, params=final.params,
+                       summary={"passed": self.passed, "max_error_um": v.max_error_um,
+                                "max_axis_error_um": v.max_axis_error_um, "rms_error_um": v.rms_error_um,
+                                "budget_um": self.budget_um, "budget_source": self.budget_source,
+                                "decisions": self.solution.decisions, "guided": True,
+                                "saved_profile": None if self.saved_path is None else str(self.saved_path)},
+                       chips=chips, started=self.started, status=status, note=note))
 
     def _run(self, fn, cancel: CancelToken):
         """Record a fault or cancel in the results store, as the station's own jobs do (a move
@@ -236,16 +263,13 @@ class Recalibration:
         if self.budget is not None:
             st.profiles.save_budget(self.budget.as_dict())
             st.use_budget(self.budget)
+            st._record(Run("budget", st.recipe.name, summary={**self.budget.as_dict(), "guided": True},
+                           started=self.budget_started))
         self.saved_path = self.saved_any = st.profiles.save(final, note="; ".join(self.solution.decisions),
                                                             verification=v.as_dict())
         st.profile = final.map
         st.drift.reset()
-        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in v.results]
-        st._record(Run("calibration", st.recipe.name, final.model, params=final.params,
-                       summary={"passed": True, "max_error_um": v.max_error_um,
-                                "max_axis_error_um": v.max_axis_error_um, "rms_error_um": v.rms_error_um,
-                                "decisions": self.solution.decisions, "guided": True},
-                       chips=chips, started=self.started, status="ok"))
+        self._record_calibration("ok")
         return self.saved_path
 
     def report(self) -> dict[str, Any]:
@@ -263,6 +287,10 @@ class Recalibration:
             d["step1"] = result_dict(s.step1)
             d["check"] = s.check.as_dict()
             d["step2"] = result_dict(s.step2) if s.step2 is not None else None
+            sel = (d["step2"] or {}).get("selection")
+            if isinstance(sel, dict) and sel.get("method") == "aicc":
+                # as the decisions say it: the budget was left out on purpose, not missing
+                d["step2"]["selection"] = {**sel, "reason": STEP2_AICC, "budget_left_out": True}
             d["decisions"] = s.decisions
             d["parameters"] = self.parameter_table(s.final)
         if self.verification is not None:

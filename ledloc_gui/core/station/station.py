@@ -206,7 +206,9 @@ class Station:
         self._record(Run("calibration", self.recipe.name, res.final.model, params=res.final.params,
                          summary={"passed": res.passed, "max_error_um": ver.max_error_um,
                                   "max_axis_error_um": ver.max_axis_error_um,
-                                  "rms_error_um": ver.rms_error_um, "decisions": res.decisions},
+                                  "rms_error_um": ver.rms_error_um, "decisions": res.decisions,
+                                  "budget_um": self.systematic_error_um,
+                                  "saved_profile": res.saved_profile},
                          chips=chips, started=started, status="failed" if res.problems else "ok",
                          note=" ".join(res.problems)))
         res.problems.extend(self.take_problems())
@@ -270,8 +272,9 @@ class Station:
 
     def image_repeatability(self, frames: int = STILL_FRAMES, progress: ProgressFn = no_progress,
                             cancel: CancelToken | None = None) -> ImageRepeatability:
+        started = time.time()
         res = image_repeatability(self.positioner(), self.recipe.nominal_scale_um_per_px, frames, progress, cancel)
-        self._record(Run("repeatability", self.recipe.name, summary=res.as_dict()))
+        self._record(Run("repeatability", self.recipe.name, summary=res.as_dict(), started=started))
         return res
 
     def table_repeatability(self, returns: int = 10, image_sigma_um: float = 0.0, progress: ProgressFn = no_progress,
@@ -279,13 +282,15 @@ class Station:
         cancel = cancel or CancelToken()
         cancel.on_cancel.append(self.stage.stop)
         # seen as precisely as fine positioning sees a chip with that image noise
+        started = time.time()
         res = table_repeatability(self.positioner(), returns, image_sigma_um=image_sigma_um,
                                   progress=progress, cancel=cancel, frames=self.settings.frames_for(image_sigma_um))
-        self._record(Run("repeatability", self.recipe.name, summary={"table": res.as_dict()}))
+        self._record(Run("repeatability", self.recipe.name, summary={"table": res.as_dict()}, started=started))
         return res
 
     def measure_budget(self, frames: int = STILL_FRAMES, returns: int = 10, progress: ProgressFn = no_progress,
                        cancel: CancelToken | None = None) -> tuple[ErrorBudget, ImageRepeatability, TableRepeatability]:
+        started = time.time()
         img = self.image_repeatability(frames, progress, cancel)
         tab = self.table_repeatability(returns, img.sigma_um, progress, cancel)
         b = self.error_budget(img.sigma_um, tab.sigma_um)
@@ -297,7 +302,7 @@ class Station:
                                      f"{exc.strerror or exc}. It is used until the station is closed; make the "
                                      "folder writable and measure it again to keep it.")
             self.use_budget(b)
-        self._record(Run("budget", self.recipe.name, summary=b.as_dict()))
+        self._record(Run("budget", self.recipe.name, summary=b.as_dict(), started=started))
         return b, img, tab
 
 

@@ -261,14 +261,22 @@ class SavePage(QtWidgets.QWizardPage):
             self.wiz.host.report(m)
         self.wiz.host.update_station_status()    # active from now, whatever becomes of the report
         if self.write_report.isChecked():
+            # "~" is the home folder; a folder left empty or given relative would land wherever the
+            # program was started from
+            folder = Path(self.folder.text().strip()).expanduser()
+            if not self.folder.text().strip() or not folder.is_absolute():
+                self.problem.setText("The profile is saved. For the report, choose a folder (a full path, or "
+                                     "Choose folder…) and press Finish again, or untick the report.")
+                return False
             try:
-                self.report_paths = s.write_report(self.folder.text(), self.wiz.verify_page.plots_png())
+                self.report_paths = s.write_report(folder, self.wiz.verify_page.plots_png())
             except OSError as exc:
                 self.problem.setText(f"The profile is saved, but the report could not be written to "
-                                     f"{self.folder.text()}: {exc}. Choose another folder and press Finish again.")
+                                     f"{folder}: {exc}. Choose another folder and press Finish again.")
                 return False
+            self.wiz.host.report(f"Calibration report written: {', '.join(str(p) for p in self.report_paths)}.")
             settings = self.wiz.host.settings
-            settings.data["ui"]["report_folder"] = self.folder.text()      # offered again next time
+            settings.data["ui"]["report_folder"] = str(folder)      # offered again next time
             try:
                 settings.save()
             except OSError:
