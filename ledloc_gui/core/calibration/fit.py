@@ -300,8 +300,10 @@ def _warnings(model, th, uv, w, res: CalibrationResult, image_size, budget) -> l
                    "so its standard errors cannot be estimated; add points")
     if res.outliers:
         rows = ", ".join(str(i + 1) for i in res.outliers)
-        out.append(f"outliers left out of the fit (robust loss): point(s) {rows} (counted from 1, as the "
-                   f"residual table; the JSON's outliers count from 0)")
+        # in words every command's output has: the order of the pairs (ledloc station calibrate
+        # prints no residual table)
+        out.append(f"outliers left out of the fit (robust loss): point(s) {rows} (counted from 1 in the order of "
+                   f"the pairs; the outlier lists of JSON and profile files count from 0)")
     if budget is not None and res.residual_rms_um > budget:
         out.append(f"the residual RMS ({res.residual_rms_um:.3g} µm) exceeds the systematic error "
                    f"({budget:.3g} µm): this model does not explain the data")
