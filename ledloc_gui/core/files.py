@@ -105,3 +105,14 @@ def check_writable(path: str | os.PathLike) -> None:
 
 def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
     write_atomic(path, (json.dumps(obj, indent=1) + "\n").encode())
+
+
+def aside_path(path: Path) -> Path:
+    """A free name beside path for a damaged file kept aside: path.damaged-STAMP[-n]."""
+    import time
+
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    target, n = path.with_name(f"{path.name}.damaged-{stamp}"), 1
+    while target.exists():
+        target, n = path.with_name(f"{path.name}.damaged-{stamp}-{n}"), n + 1
+    return target

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 import json
 import os
-import time
 from pathlib import Path
 
-from .files import write_json_atomic
+from .files import aside_path, write_json_atomic
 from .recipes import SHIPPED, Recipe
 from .settings import data_dir
 
@@ -104,10 +103,7 @@ class RecipeStore:
             except ValueError:
                 ok = False
             if not ok:
-                aside = path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%d-%H%M%S')}")
-                n = 1
-                while aside.exists():
-                    aside, n = path.with_name(f"{path.name}.damaged-{time.strftime('%Y%m%d-%H%M%S')}-{n}"), n + 1
+                aside = aside_path(path)
                 os.replace(path, aside)
                 self.set_aside.append((path, aside))
         write_json_atomic(path, recipe_document(recipe))

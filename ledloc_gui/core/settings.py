@@ -12,11 +12,10 @@ import json
 import math
 import os
 import shutil
-import time
 from pathlib import Path
 from typing import Any
 
-from .files import write_json_atomic
+from .files import aside_path, write_json_atomic
 
 SETTINGS_VERSION = 1
 FILE_NAME = "settings.json"
@@ -204,13 +203,7 @@ class Settings:
         return target
 
     def _aside_name(self) -> Path:
-        stamp = time.strftime("%Y%m%d-%H%M%S")
-        target = self.path.with_name(f"{self.path.name}.damaged-{stamp}")
-        n = 1
-        while target.exists():
-            target = self.path.with_name(f"{self.path.name}.damaged-{stamp}-{n}")
-            n += 1
-        return target
+        return aside_path(self.path)
 
     def cannot_save(self) -> str | None:
         """Why the settings could not be saved where they live (None: they can), found by making

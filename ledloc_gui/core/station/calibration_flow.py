@@ -374,3 +374,19 @@ def _scratch():
     from .positioning import Timings
 
     return Timings()
+
+
+def calibration_run(recipe: str, final: CalibrationResult, verification: Verification, passed: bool,
+                    decisions: list[str], budget_um: float, saved_profile: str | None, started: float,
+                    status: str = "ok", note: str = "", **summary: Any):
+    """The results store's record of a verified calibration (the station's command and the
+    wizard alike): the verdict, the budget it was judged by, and the profile it saved, if any."""
+    from ..results import ChipRecord, Run
+
+    chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in verification.results]
+    return Run("calibration", recipe, final.model, params=final.params,
+               summary={"passed": passed, "max_error_um": verification.max_error_um,
+                        "max_axis_error_um": verification.max_axis_error_um,
+                        "rms_error_um": verification.rms_error_um, "decisions": decisions,
+                        "budget_um": budget_um, "saved_profile": saved_profile, **summary},
+               chips=chips, started=started, status=status, note=note)

@@ -22,9 +22,9 @@ import numpy as np
 from ..calibration import CalibrationResult
 from ..calibration.report import edge_effects, result_dict
 from ..files import plain_json, write_atomic, write_json_atomic
-from ..results import ChipRecord, Run
+from ..results import Run
 from .analysis import STILL_FRAMES, ErrorBudget, ImageRepeatability, TableRepeatability
-from .calibration_flow import CalibrationFlow, FlowSettings, Verification
+from .calibration_flow import CalibrationFlow, FlowSettings, Verification, calibration_run
 from .control import CancelToken, Cancelled, ProgressFn, no_progress
 from .positioning import anchored
 
@@ -199,15 +199,11 @@ class Recalibration:
 
     def _record_calibration(self, status: str, note: str = "") -> None:
         """The calibration in the results store, with the budget its verdict was judged by."""
-        st, v, final = self.station, self.verification, self.solution.final
-        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in v.results]
-        st._record(Run("calibration", st.recipe.name, final.model, params=final.params,
-                       summary={"passed": self.passed, "max_error_um": v.max_error_um,
-                                "max_axis_error_um": v.max_axis_error_um, "rms_error_um": v.rms_error_um,
-                                "budget_um": self.budget_um, "budget_source": self.budget_source,
-                                "decisions": self.solution.decisions, "guided": True,
-                                "saved_profile": None if self.saved_path is None else str(self.saved_path)},
-                       chips=chips, started=self.started, status=status, note=note))
+        st = self.station
+        st._record(calibration_run(st.recipe.name, self.solution.final, self.verification, self.passed,
+                                   self.solution.decisions, self.budget_um,
+                                   None if self.saved_path is None else str(self.saved_path), self.started,
+                                   status, note, budget_source=self.budget_source, guided=True))
 
     def _run(self, fn, cancel: CancelToken):
         """Record a fault or cancel in the results store, as the station's own jobs do (a move

@@ -16,7 +16,7 @@ from ..recipes import ProfileStore, Recipe
 from ..results import ChipRecord, ResultsStore, Run
 from .analysis import (STILL_FRAMES, VERIFY_FRAMES, ErrorBudget, ImageRepeatability, TableRepeatability,
                        image_repeatability, table_repeatability)
-from .calibration_flow import CalibrationFlow, FlowResult, FlowSettings
+from .calibration_flow import CalibrationFlow, FlowResult, FlowSettings, calibration_run
 from .control import CancelToken, Cancelled, ProgressFn, no_progress
 from .drift import DriftStatus, DriftWatch
 from .positioning import (ErrorSummary, Positioner, PositioningResult, PositioningSettings, StationContext,
@@ -202,15 +202,9 @@ class Station:
                 res.problems.append(f"The calibration passed but its profile could not be saved in "
                                     f"{self.profiles.dir}: {exc.strerror or exc}. The previous profile "
                                     f"stays in use; make the folder writable and calibrate again.")
-        chips = [ChipRecord(r.chip, *r.uv_px, *r.final_um, *r.positioning_error_um) for r in ver.results]
-        self._record(Run("calibration", self.recipe.name, res.final.model, params=res.final.params,
-                         summary={"passed": res.passed, "max_error_um": ver.max_error_um,
-                                  "max_axis_error_um": ver.max_axis_error_um,
-                                  "rms_error_um": ver.rms_error_um, "decisions": res.decisions,
-                                  "budget_um": self.systematic_error_um,
-                                  "saved_profile": res.saved_profile},
-                         chips=chips, started=started, status="failed" if res.problems else "ok",
-                         note=" ".join(res.problems)))
+        self._record(calibration_run(self.recipe.name, res.final, ver, res.passed, res.decisions,
+                                     self.systematic_error_um, res.saved_profile, started,
+                                     "failed" if res.problems else "ok", " ".join(res.problems)))
         res.problems.extend(self.take_problems())
         return res
 
